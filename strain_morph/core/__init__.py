@@ -1,0 +1,23 @@
+"""The numerical engine: numpy and scipy only, never bpy.
+
+Public names::
+
+    morph_tets(rest, tets, target, times, ...)     -> MorphResult
+    morph_surface(source, target, faces, times, ...) -> MorphResult
+    green_strain(rest, tets, points)               -> (m, 6)
+    MorphError, Cancelled
+"""
+
+from .errors import Cancelled, MorphError
+from .strain import green_strain
+from .pipeline import MorphResult, morph_tets
+from .surface import morph_surface
+
+__all__ = [
+    "Cancelled",
+    "MorphError",
+    "MorphResult",
+    "green_strain",
+    "morph_surface",
+    "morph_tets",
+]

@@ -1,0 +1,136 @@
+"""Lagrange (Green) strain of linear tetrahedra, paper eq. (1)-(3) and (8).
+
+A tiny tensor vocabulary keeps the element axis ``m`` first in every array, so
+each formula below is one vectorized pass over all tetrahedra::
+
+    G = shape_gradients(rest, tets)        # (m, 4, 3)  dN_k/dx of eq. (3)
+    F = deformation_gradient(G, X[tets])   # (m, 3, 3)  dx'_i/dx_j of eq. (2)
+    e = strain_of(F)                       # (m, 6)     eq. (1)
+    B = strain_jacobian(F, G)              # (m, 6, 4, 3)  eq. (8)
+
+The strain vector is in the paper's order
+``[eps_x, eps_y, eps_z, gamma_yz, gamma_zx, gamma_xy]`` with engineering shear
+(``gamma_yz = 2 E_yz``).
+"""
+
+import numpy as np
+
+#: (row, column) of the strain tensor for each of the 6 components of eq. (1).
+VOIGT = np.array([[0, 0], [1, 1], [2, 2], [1, 2], [2, 0], [0, 1]])
+
+
+def edge_matrix(P):
+    """Edge vectors of each tetrahedron as columns.
+
+    P : (m, 4, 3) float, vertex positions per tetrahedron.
+    Returns D : (m, 3, 3), ``D[:, :, k] = P[:, k+1] - P[:, 0]``.
+    """
+    return np.swapaxes(P[:, 1:] - P[:, :1], 1, 2)
+
+
+def signed_volumes(points, tets):
+    """Signed volume of every tetrahedron.
+
+    points : (n, 3) float; tets : (m, 4) int. Returns (m,) float, positive for
+    the right-handed orientation (v1-v0, v2-v0, v3-v0).
+    """
+    return np.linalg.det(edge_matrix(points[tets])) / 6.0
+
+
+def shape_gradients(rest, tets):
+    """Gradients of the linear shape functions N_k (eq. 3) in the rest shape.
+
+    rest : (n, 3) float; tets : (m, 4) int with nonzero volume.
+    Returns G : (m, 4, 3), ``G[e, k] = grad N_k`` (constant per element); the
+    four rows of each element sum to zero.
+    """
+    Dinv = np.linalg.inv(edge_matrix(rest[tets]))  # (m, 3, 3): row k = grad N_{k+1}
+    G = np.empty((len(tets), 4, 3))
+    G[:, 1:] = Dinv
+    G[:, 0] = -Dinv.sum(axis=1)
+    return G
+
+
+def deformation_gradient(G, P):
+    """Deformation gradient F = sum_k x'_k (grad N_k)^T of each element (eq. 2).
+
+    G : (m, 4, 3) shape gradients; P : (m, 4, 3) deformed vertex positions.
+    Returns F : (m, 3, 3) with ``F[e, i, j] = d x'_i / d x_j``.
+    """
+    return np.einsum("eki,ekj->eij", P, G)
+
+
+def strain_of(F):
+    """Green strain vector of eq. (1) from deformation gradients.
+
+    F : (m, 3, 3). Returns (m, 6) ``[eps_x, eps_y, eps_z, g_yz, g_zx, g_xy]``
+    where ``eps_a = (|F e_a|^2 - 1) / 2`` and ``g_ab = (F e_a) . (F e_b)``.
+    """
+    C = np.einsum("eia,eib->eab", F, F)  # right Cauchy-Green tensor
+    e = C[:, VOIGT[:, 0], VOIGT[:, 1]]
+    e[:, :3] -= 1.0
+    e[:, :3] *= 0.5
+    return e
+
+
+def voigt_to_tensor(v):
+    """Symmetric 3x3 weights S with ``sum_c v_c d(eps_c) = sum_ab S_ab d(C_ab)/2``.
+
+    v : (m, 6) in the strain order. Returns S : (m, 3, 3) with the tension
+    entries on the diagonal and each shear entry at both off-diagonal places.
+    This is the tensor that turns a residual in strain space into forces.
+    """
+    S = np.empty((len(v), 3, 3))
+    S[:, VOIGT[:, 0], VOIGT[:, 1]] = v
+    S[:, VOIGT[:, 1], VOIGT[:, 0]] = v
+    return S
+
+
+def tensor_to_strain(E):
+    """Strain vector from a symmetric Green strain tensor E = (C - I)/2.
+
+    E : (m, 3, 3). Returns (m, 6) with engineering shear (2 E_ab).
+    """
+    v = E[:, VOIGT[:, 0], VOIGT[:, 1]].copy()
+    v[:, 3:] *= 2.0
+    return v
+
+
+def strain_to_tensor(v):
+    """Inverse of :func:`tensor_to_strain`: (m, 6) -> symmetric (m, 3, 3)."""
+    w = np.array(v, dtype=float, copy=True)
+    w[:, 3:] *= 0.5
+    return voigt_to_tensor(w)
+
+
+def strain_jacobian(F, G):
+    """The strain matrix B of eq. (8): d eps_c / d x'_{k,i} for every element.
+
+    F : (m, 3, 3) deformation gradients; G : (m, 4, 3) shape gradients.
+    Returns B : (m, 6, 4, 3). Tension rows are ``g_ka F_ia``; shear rows are
+    ``g_ka F_ib + g_kb F_ia`` for the pair (a, b).
+    """
+    a, b = VOIGT[:, 0], VOIGT[:, 1]
+    Ga = G[:, :, a]  # (m, 4, 6)
+    Gb = G[:, :, b]
+    Fa = F[:, :, a]  # (m, 3, 6)
+    Fb = F[:, :, b]
+    B = np.einsum("ekc,eic->ecki", Ga, Fb) + np.einsum("ekc,eic->ecki", Gb, Fa)
+    B[:, :3] *= 0.5  # a == b counts the same term twice
+    return B
+
+
+def green_strain(rest, tets, points):
+    """Lagrange strain of every tetrahedron between ``rest`` and ``points``.
+
+    rest : (n, 3) float, source positions; tets : (m, 4) int;
+    points : (n, 3) float, deformed positions with the same connectivity.
+    Returns (m, 6) float in the paper's order
+    ``[eps_x, eps_y, eps_z, gamma_yz, gamma_zx, gamma_xy]`` (eq. 1), in the
+    axes of ``rest``.
+    """
+    rest = np.asarray(rest, dtype=float)
+    points = np.asarray(points, dtype=float)
+    tets = np.asarray(tets, dtype=np.int64)
+    G = shape_gradients(rest, tets)
+    return strain_of(deformation_gradient(G, points[tets]))
