@@ -22,3 +22,7 @@ clean:
 	rm -rf $(VENV) out dist build .pytest_cache
 
 # ---- targets owned by later issues are appended below this line ----
+
+# demo (issue 6 fills this in)
+demo: $(STAMP)
+	@echo "make demo: not built yet (issue 6)"
