@@ -1,0 +1,468 @@
+"""Build the bundled source/target pairs of the demo (assets/<pair>/).
+
+Usage::
+
+    .venv/bin/python tools/make_assets.py [--out assets] [--blend]
+
+Every pair is written as two OBJ files with the same vertices (in the same
+order) and the same faces: ``assets/<pair>/source.obj`` and
+``assets/<pair>/target.obj``. ``--blend`` also writes ``assets/pairs.blend``
+with each pair's two objects side by side (one collection per pair).
+
+The procedural pairs (trunk, twist, bend, grow) are built as a structured
+tetrahedral grid of the body's volume; the OBJ surface is the boundary of that
+grid, so :func:`build_pair` also returns the tetrahedral mesh (used by the
+demo's strain-time plot, the paper's Fig. 3). Suzanne is Blender's own
+primitive, posed with a lattice deformation that is applied; building it needs
+the ``bpy`` module. Output is deterministic: the same command writes the same
+bytes.
+
+OBJ axes: files use the OBJ convention (Y up), i.e. file ``(x, y, z)`` =
+Blender ``(x, z, -y)``, so Blender's OBJ importer with its default settings
+(forward -Z, up Y) shows the models upright. :func:`read_obj` converts back to
+Blender axes.
+"""
+
+import argparse
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+ASSETS = REPO / "assets"
+
+#: The bundled pairs; the first is the demo's default.
+PAIRS = ("trunk", "twist", "bend", "grow", "suzanne")
+DEFAULT_PAIR = "trunk"
+
+DESCRIPTIONS = {
+    "trunk": "a tapered trunk that curls by 270 degrees towards its tip (paper Figs. 1-3)",
+    "twist": "a square rod twisted by 180 degrees about its axis (paper Fig. 4)",
+    "bend": "a square bar bent by 90 degrees into a quarter circle",
+    "grow": "a tapered sprout that grows 2.5x longer and 1.5x thicker, more at the tip",
+    "suzanne": "Blender's Suzanne posed with a 3x3x3 lattice (nod, turn, squash), applied",
+}
+
+
+@dataclass
+class Pair:
+    """A consistent source/target pair, in Blender axes (Z up).
+
+    source, target : (n, 3) float64 surface vertices, same order;
+    faces : (f, 3) int64 triangles, or a list of index tuples (Suzanne);
+    rest, goal : (N, 3) float64 tetrahedral-mesh vertices or None;
+    tets : (m, 4) int64 positively oriented in ``rest``, or None;
+    surface_index : (n,) int64, ``source == rest[surface_index]``, or None;
+    axis_param : (N,) float64 arc-length parameter in [0, 1] along the body
+        (0 = base), or None. The demo uses it to find the tip tetrahedron.
+    """
+
+    name: str
+    source: np.ndarray
+    target: np.ndarray
+    faces: object
+    rest: np.ndarray = None
+    goal: np.ndarray = None
+    tets: np.ndarray = None
+    surface_index: np.ndarray = None
+    axis_param: np.ndarray = None
+
+
+# --------------------------------------------------------------------------
+# Structured tetrahedral grids of tube-like bodies
+# --------------------------------------------------------------------------
+
+#: The 6 tetrahedra of the Kuhn (Freudenthal) subdivision of the unit cube:
+#: each follows one monotone path 000 -> 111, so neighbouring cubes agree on
+#: the diagonals of their shared faces. Corner index = 4*a + 2*b + c.
+_KUHN = np.array([
+    [0, 4, 6, 7], [0, 4, 5, 7], [0, 2, 6, 7],
+    [0, 2, 3, 7], [0, 1, 5, 7], [0, 1, 3, 7],
+])
+
+
+def tube_grid(n_along, n_cross):
+    """Parameter grid of a tube: vertices and Kuhn tetrahedra.
+
+    Returns P : (N, 3) with ``P[:, 0] = s`` in [0, 1] along the axis and
+    ``P[:, 1:] = (u, v)`` in [-1, 1]^2 across; tets : (m, 4) int64 (not yet
+    oriented). N = (n_along+1)(n_cross+1)^2, m = 6 n_along n_cross^2.
+    """
+    s = np.linspace(0.0, 1.0, n_along + 1)
+    u = np.linspace(-1.0, 1.0, n_cross + 1)
+    S, U, V = np.meshgrid(s, u, u, indexing="ij")
+    P = np.stack([S.ravel(), U.ravel(), V.ravel()], axis=1)
+    idx = np.arange(len(P)).reshape(S.shape)
+    base = idx[:-1, :-1, :-1].ravel()
+    da, db, dc = idx[1, 0, 0] - idx[0, 0, 0], idx[0, 1, 0] - idx[0, 0, 0], 1
+    corner = np.array([a * da + b * db + c * dc
+                       for a in (0, 1) for b in (0, 1) for c in (0, 1)])
+    tets = (base[:, None, None] + corner[_KUHN][None]).reshape(-1, 4)
+    return P, tets.astype(np.int64)
+
+
+def orient_tets(points, tets):
+    """Swap two vertices of every negatively oriented tetrahedron.
+
+    points : (n, 3); tets : (m, 4) int. Returns a new (m, 4) array whose
+    signed volumes in ``points`` are all positive.
+    """
+    D = points[tets[:, 1:]] - points[tets[:, :1]]
+    neg = np.linalg.det(D) < 0
+    out = tets.copy()
+    out[neg, 1], out[neg, 2] = tets[neg, 2], tets[neg, 1]
+    return out
+
+
+def boundary_faces(tets):
+    """Boundary triangles of a positively oriented tetrahedral mesh.
+
+    tets : (m, 4) int. Returns (f, 3) int64 triangles, outward facing, in a
+    deterministic order (sorted by their sorted vertex triple).
+    """
+    local = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+    F = tets[:, local].reshape(-1, 3)
+    key = np.sort(F, axis=1)
+    _, first, count = np.unique(key, axis=0, return_index=True, return_counts=True)
+    return F[np.sort(first[count == 1])].astype(np.int64)
+
+
+def square_to_disk(u, v):
+    """Map the square [-1, 1]^2 onto the unit disk along rays (concentric).
+
+    Keeps the square's rings as circles, so the grid stays regular and no
+    element degenerates (unlike the smooth elliptical map, singular at corners).
+    """
+    m = np.maximum(np.abs(u), np.abs(v))
+    r = np.hypot(u, v)
+    f = np.divide(m, r, out=np.ones_like(r), where=r > 0)
+    return u * f, v * f
+
+
+def _planar_curve(theta, length, n=4001):
+    """Arc-length parametrised planar curve in the x-z plane.
+
+    theta : callable s -> tangent angle (s in [0, 1], arc length s*length);
+    tangent = (sin th, 0, -cos th), i.e. starting downwards (-z) and turning
+    towards +x. Returns callables c(s) (k, 3) and normal(s) (k, 3) where
+    normal = d tangent / d theta = (cos th, 0, sin th).
+    """
+    ss = np.linspace(0.0, 1.0, n)
+    th = theta(ss)
+    tx, tz = np.sin(th), -np.cos(th)
+    ds = length / (n - 1)
+    cx = np.concatenate([[0.0], np.cumsum(0.5 * (tx[1:] + tx[:-1]) * ds)])
+    cz = np.concatenate([[0.0], np.cumsum(0.5 * (tz[1:] + tz[:-1]) * ds)])
+
+    def c(s):
+        return np.stack([np.interp(s, ss, cx), np.zeros_like(s), np.interp(s, ss, cz)], 1)
+
+    def normal(s):
+        t = theta(s)
+        return np.stack([np.cos(t), np.zeros_like(s), np.sin(t)], 1)
+
+    return c, normal
+
+
+def _bent_tube(s, x, y, length, theta):
+    """Place cross-section offsets (x, y) along the curve of tangent angle theta."""
+    c, normal = _planar_curve(theta, length)
+    return c(s) + x[:, None] * normal(s) + y[:, None] * np.array([0.0, 1.0, 0.0])
+
+
+def _straight_tube(s, x, y, length):
+    return np.stack([x, y, -s * length], axis=1)
+
+
+def _tube_pair(name, n_along, n_cross, rest_map, goal_map):
+    """Tet grid + boundary surface of a tube, mapped to rest and goal shapes."""
+    P, tets = tube_grid(n_along, n_cross)
+    rest = rest_map(P)
+    goal = goal_map(P)
+    tets = orient_tets(rest, tets)
+    faces_full = boundary_faces(tets)
+    surface_index = np.unique(faces_full)
+    remap = np.full(len(P), -1, dtype=np.int64)
+    remap[surface_index] = np.arange(len(surface_index))
+    return Pair(name=name, source=rest[surface_index], target=goal[surface_index],
+                faces=remap[faces_full], rest=rest, goal=goal, tets=tets,
+                surface_index=surface_index, axis_param=P[:, 0].copy())
+
+
+# Trunk: tapered round tube hanging down from z = 0, curling in the x-z plane.
+TRUNK_LENGTH = 4.0
+TRUNK_RADII = (0.5, 0.15)  # base, tip
+TRUNK_CURL = 1.5 * math.pi  # tangent angle at the tip; theta(s) = CURL * s^2
+
+
+def build_trunk(n_along=40, n_cross=6):
+    """The default pair: a tapered trunk whose tip curls up (like Figs. 1-3)."""
+    r0, r1 = TRUNK_RADII
+
+    def section(P):
+        x, y = square_to_disk(P[:, 1], P[:, 2])
+        r = r0 + (r1 - r0) * P[:, 0]
+        return x * r, y * r
+
+    def rest(P):
+        return _straight_tube(P[:, 0], *section(P), TRUNK_LENGTH)
+
+    def goal(P):
+        return _bent_tube(P[:, 0], *section(P), TRUNK_LENGTH, lambda s: TRUNK_CURL * s**2)
+
+    return _tube_pair("trunk", n_along, n_cross, rest, goal)
+
+
+# Twist: square rod along x, twisted by 180 degrees about the x axis.
+TWIST_LENGTH = 4.0
+TWIST_WIDTH = 0.6
+TWIST_ANGLE = math.pi
+
+
+def twist_about_x(points, x0, length, angle):
+    """Rotate each point about the x axis by ``angle * (x - x0) / length``.
+
+    points : (n, 3). Returns (n, 3). This is the closed form of the twist pair.
+    """
+    phi = angle * (points[:, 0] - x0) / length
+    c, s = np.cos(phi), np.sin(phi)
+    y, z = points[:, 1], points[:, 2]
+    return np.stack([points[:, 0], c * y - s * z, s * y + c * z], axis=1)
+
+
+def build_twist(n_along=32, n_cross=4):
+    """A square rod twisted by 180 degrees (the paper's Fig. 4)."""
+    h = TWIST_WIDTH / 2
+
+    def rest(P):
+        return np.stack([(P[:, 0] - 0.5) * TWIST_LENGTH, P[:, 1] * h, P[:, 2] * h], 1)
+
+    def goal(P):
+        return twist_about_x(rest(P), -TWIST_LENGTH / 2, TWIST_LENGTH, TWIST_ANGLE)
+
+    return _tube_pair("twist", n_along, n_cross, rest, goal)
+
+
+# Bend: square bar hanging down, bent by 90 degrees with constant curvature.
+BEND_LENGTH = 4.0
+BEND_WIDTH = 0.5
+
+
+def build_bend(n_along=32, n_cross=4):
+    """A square bar bent by 90 degrees into a quarter circle."""
+    h = BEND_WIDTH / 2
+
+    def rest(P):
+        return _straight_tube(P[:, 0], P[:, 1] * h, P[:, 2] * h, BEND_LENGTH)
+
+    def goal(P):
+        return _bent_tube(P[:, 0], P[:, 1] * h, P[:, 2] * h, BEND_LENGTH,
+                          lambda s: 0.5 * math.pi * s)
+
+    return _tube_pair("bend", n_along, n_cross, rest, goal)
+
+
+# Grow: a short tapered sprout that grows, more towards its tip.
+GROW_LENGTH = 1.6
+GROW_RADII = (0.4, 0.2)
+
+
+def build_grow(n_along=16, n_cross=6):
+    """A sprout that grows 2.5x longer and 1.5x thicker (growth rising to the tip).
+
+    Axial stretch rises linearly from 1.5 at the base to 3.5 at the tip
+    (mean 2.5); the radius scales from 1.3 at the base to 1.7 at the tip.
+    """
+    r0, r1 = GROW_RADII
+
+    def section(P, grow):
+        x, y = square_to_disk(P[:, 1], P[:, 2])
+        s = P[:, 0]
+        r = (r0 + (r1 - r0) * s) * (1.0 + grow * (0.3 + 0.4 * s))
+        return x * r, y * r
+
+    def rest(P):
+        return _straight_tube(P[:, 0], *section(P, 0.0), GROW_LENGTH)
+
+    def goal(P):
+        s = P[:, 0]
+        z = -GROW_LENGTH * (1.5 * s + s**2)  # d z / d s rises from 1.5 to 3.5
+        x, y = section(P, 1.0)
+        return np.stack([x, y, z], axis=1)
+
+    return _tube_pair("grow", n_along, n_cross, rest, goal)
+
+
+# --------------------------------------------------------------------------
+# Suzanne (needs bpy)
+# --------------------------------------------------------------------------
+
+def _lattice_pose(P):
+    """Deformed positions of lattice points P : (n, 3) given in lattice space [-1, 1]^3.
+
+    The top layer (z = 1) nods forward by 35 degrees and turns by 35 degrees,
+    the middle layer follows half way; the bottom (chin) widens by 25 %.
+    """
+    k = (P[:, 2] + 1.0) / 2.0  # 0 bottom, 0.5 middle, 1 top
+    nod = np.radians(35.0) * k
+    turn = np.radians(35.0) * k
+    x, y, z = P.T
+    x, y = np.cos(turn) * x - np.sin(turn) * y, np.sin(turn) * x + np.cos(turn) * y
+    y, z = np.cos(nod) * y - np.sin(nod) * z, np.sin(nod) * y + np.cos(nod) * z  # top to -y
+    x = x * (1.0 + 0.25 * (1.0 - k) ** 2)
+    return np.stack([x, y, z], axis=1)
+
+
+def build_suzanne():
+    """Suzanne (Blender's monkey primitive) and a lattice-posed copy, applied.
+
+    Needs bpy. The scene is reset to factory settings first.
+    """
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_monkey_add(size=2.0, location=(0.0, 0.0, 0.0))
+    src = bpy.context.active_object
+    me = src.data
+    n = len(me.vertices)
+    source = np.empty(n * 3)
+    me.vertices.foreach_get("co", source)
+    source = source.reshape(n, 3)
+    faces = [tuple(p.vertices) for p in me.polygons]
+
+    lo, hi = source.min(0), source.max(0)
+    lat_data = bpy.data.lattices.new("Pose")
+    lat_data.points_u = lat_data.points_v = lat_data.points_w = 3
+    lat_data.interpolation_type_u = lat_data.interpolation_type_v = 'KEY_BSPLINE'
+    lat_data.interpolation_type_w = 'KEY_BSPLINE'
+    lat = bpy.data.objects.new("Pose", lat_data)
+    bpy.context.scene.collection.objects.link(lat)
+    lat.location = (lo + hi) / 2
+    lat.scale = (hi - lo) / 2 * 1.05  # lattice points span [-1, 1]^3
+    rest = np.array([p.co for p in lat_data.points])
+    posed = _lattice_pose(rest)
+    for p, co in zip(lat_data.points, posed):
+        p.co_deform = co.tolist()
+    mod = src.modifiers.new("Pose", 'LATTICE')
+    mod.object = lat
+    dg = bpy.context.evaluated_depsgraph_get()
+    ev = src.evaluated_get(dg)
+    m2 = ev.to_mesh()
+    if len(m2.vertices) != n:
+        raise RuntimeError("lattice changed the vertex count")
+    target = np.empty(n * 3)
+    m2.vertices.foreach_get("co", target)
+    ev.to_mesh_clear()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return Pair(name="suzanne", source=source, target=target.reshape(n, 3), faces=faces)
+
+
+BUILDERS = {
+    "trunk": build_trunk,
+    "twist": build_twist,
+    "bend": build_bend,
+    "grow": build_grow,
+    "suzanne": build_suzanne,
+}
+
+
+def build_pair(name, **kwargs):
+    """Build pair ``name`` (one of :data:`PAIRS`); kwargs go to its builder."""
+    if name not in BUILDERS:
+        raise ValueError(f"unknown pair {name!r}; choose one of {', '.join(PAIRS)}")
+    return BUILDERS[name](**kwargs)
+
+
+# --------------------------------------------------------------------------
+# OBJ in/out
+# --------------------------------------------------------------------------
+
+def _to_obj_axes(p):
+    return np.stack([p[:, 0], p[:, 2], -p[:, 1]], axis=1)
+
+
+def _from_obj_axes(p):
+    return np.stack([p[:, 0], -p[:, 2], p[:, 1]], axis=1)
+
+
+def obj_text(points, faces, name):
+    """OBJ text of a mesh in Blender axes. points : (n, 3); faces : polygons."""
+    p = np.round(_to_obj_axes(np.asarray(points, float)), 6) + 0.0  # no "-0.000000"
+    lines = [f"# Strain Morph demo asset (see assets/README.md)", f"o {name}"]
+    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in p]
+    lines += ["f " + " ".join(str(int(i) + 1) for i in f) for f in faces]
+    return "\n".join(lines) + "\n"
+
+
+def read_obj(path):
+    """Read an OBJ written by :func:`obj_text` (or any plain v/f OBJ).
+
+    Returns points : (n, 3) float64 in Blender axes and faces : list of tuples
+    of 0-based vertex indices (texture/normal indices are dropped).
+    """
+    pts, faces = [], []
+    for line in Path(path).read_text().splitlines():
+        if line.startswith("v "):
+            pts.append([float(t) for t in line.split()[1:4]])
+        elif line.startswith("f "):
+            faces.append(tuple(int(t.split("/")[0]) - 1 for t in line.split()[1:]))
+    return _from_obj_axes(np.array(pts, dtype=float).reshape(-1, 3)), faces
+
+
+def write_pair(pair, out_dir):
+    """Write ``out_dir/<name>/source.obj`` and ``target.obj``; return the paths."""
+    d = Path(out_dir) / pair.name
+    d.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for which, pts in (("source", pair.source), ("target", pair.target)):
+        path = d / f"{which}.obj"
+        path.write_text(obj_text(pts, pair.faces, f"{pair.name}_{which}"))
+        paths.append(path)
+    return paths
+
+
+def write_blend(pairs, path):
+    """A .blend with each pair's source and target side by side (needs bpy)."""
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    x = 0.0
+    for pair in pairs:
+        coll = bpy.data.collections.new(pair.name)
+        scene.collection.children.link(coll)
+        width = np.ptp(np.vstack([pair.source, pair.target])[:, 0]) + 1.0
+        for k, (which, pts) in enumerate((("source", pair.source), ("target", pair.target))):
+            me = bpy.data.meshes.new(f"{pair.name}_{which}")
+            me.from_pydata(pts.tolist(), [], [list(f) for f in pair.faces])
+            me.update()
+            ob = bpy.data.objects.new(f"{pair.name}_{which}", me)
+            ob.location = (x + k * width, 0.0, 0.0)
+            coll.objects.link(ob)
+        x += 2 * width + 1.0
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(ASSETS), help="output folder (default: assets/)")
+    ap.add_argument("--pairs", nargs="*", default=list(PAIRS), choices=PAIRS)
+    ap.add_argument("--blend", action="store_true", help="also write <out>/pairs.blend")
+    args = ap.parse_args(argv)
+    pairs = []
+    for name in args.pairs:
+        pair = build_pair(name)
+        pairs.append(pair)
+        for path in write_pair(pair, args.out):
+            print(f"{path}  ({len(pair.source)} vertices, {len(pair.faces)} faces,"
+                  f" {path.stat().st_size // 1024} KB)")
+    if args.blend:
+        path = Path(args.out) / "pairs.blend"
+        write_blend(pairs, path)
+        print(f"{path}  ({path.stat().st_size // 1024} KB)")
+
+
+if __name__ == "__main__":
+    main()
