@@ -1,0 +1,419 @@
+"""Tetrahedralize a surface mesh at the solver's own resolution (fTetWild via pytetwild).
+
+The solver needs a tet mesh at its own resolution, not at the render mesh's. The surface is first
+reduced by normal-aware vertex clustering (cells a fraction of the target tet edge length, with
+separate clusters for differently facing vertices so that thin parts and parts that touch are not
+welded), then tetrahedralized by fTetWild, which accepts open, non-manifold and self-intersecting
+input. fTetWild's output surface lies within an envelope of its input, not on the input vertices:
+embed the input surface in the tets (``embedding.embed_points``), never assume it is their boundary.
+
+pytetwild holds Python's GIL for its whole call, so by default it runs in a child process (the same
+interpreter, the same ``sys.path``) that is polled: the caller stays responsive, ``progress`` is
+reported while waiting and ``cancel`` kills the child at once. fTetWild's output differs from run
+to run, so results are cached by content (input arrays + settings) in a directory shared by all
+processes.
+
+Resolution
+----------
+``resolution`` is the number of tetrahedron edges that fit along the diagonal of the mesh's
+bounding box: the target tet edge length is ``diagonal / resolution``. Higher is finer and slower.
+The default, ``DEFAULT_RESOLUTION = 20`` (edges about 5% of the object's size), gives a few
+thousand tet vertices on an animal-like shape and takes seconds to tens of seconds.
+
+Cache
+-----
+``cache_dir`` argument, else ``$STRAIN_MORPH_CACHE``, else ``~/.cache/strain_morph``; files are
+``tets-<sha256>.npz`` written atomically. Delete the directory to clear it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .errors import Cancelled, MorphError
+
+__all__ = ["tetrahedralize", "DEFAULT_RESOLUTION", "ALGORITHM_VERSION", "default_cache_dir"]
+
+#: Tet edges along the bounding-box diagonal (target edge length = diagonal / resolution).
+DEFAULT_RESOLUTION = 20.0
+#: Bump whenever the output for the same input and settings changes (invalidates caches).
+ALGORITHM_VERSION = 1
+
+_MIN_RESOLUTION = 2.0
+_MAX_RESOLUTION = 1000.0
+#: Vertex-clustering cell size, as a fraction of the target tet edge length.
+_CLUSTER_FRACTION = 0.4
+#: fTetWild envelope (max distance of its output surface from its input), relative to the diagonal.
+_ENVELOPE = 2e-3
+#: fTetWild optimization settings: stop early, the solver does not need top-quality elements.
+_STOP_ENERGY = 20.0
+_NUM_OPT_ITER = 20
+#: Tets with |volume| below this times (longest edge)^3 are dropped as degenerate.
+_DEGENERATE_VOLUME = 1e-9
+
+_POLL_SECONDS = 0.05
+_PROGRESS_SECONDS = 0.25
+
+# Run by the child process: only numpy and pytetwild, no import of this package (which Blender
+# imports under a name like ``bl_ext.<repo>.strain_morph`` that a plain interpreter cannot import).
+_CHILD_CODE = r"""
+import json, sys
+import numpy as np
+src, dst, params = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+try:
+    import pytetwild
+except ImportError as exc:
+    sys.stderr.write("IMPORT-ERROR: %s\n" % exc)
+    sys.exit(3)
+data = np.load(src)
+v, t = pytetwild.tetrahedralize(data["points"], data["faces"].astype(np.int32), **params)
+tmp = dst + ".part.npz"
+np.savez(tmp, points=np.asarray(v, dtype=np.float64), tets=np.asarray(t, dtype=np.int64))
+import os
+os.replace(tmp, dst)
+"""
+
+
+def default_cache_dir() -> Path:
+    """``$STRAIN_MORPH_CACHE`` if set, else ``~/.cache/strain_morph``."""
+    env = os.environ.get("STRAIN_MORPH_CACHE")
+    if env:
+        return Path(env).expanduser()
+    return Path.home() / ".cache" / "strain_morph"
+
+
+def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None,
+                   in_process=False, cache_dir=None):
+    """Tetrahedralize the volume enclosed by (or around) a triangle surface.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        Surface vertex positions.
+    faces : (f, 3) int
+        Triangles (indices into ``points``). Open, non-manifold, self-intersecting meshes and
+        several separate pieces are accepted.
+    resolution : float, optional
+        Number of tet edges along the bounding-box diagonal (default ``DEFAULT_RESOLUTION``).
+    progress : callable(fraction: float, message: str), optional
+        Called while waiting (about 4 times per second).
+    cancel : threading.Event, optional
+        When set, the child process is killed and ``Cancelled`` is raised (within ~0.1 s).
+    in_process : bool
+        Run fTetWild in this process (blocks the GIL for the whole call, cannot be cancelled
+        mid-way). Used automatically, with a warning, when a child process cannot be started.
+    cache_dir : str or Path, optional
+        Where results are cached (default ``default_cache_dir()``).
+
+    Returns
+    -------
+    tet_points : (p, 3) float64
+    tets : (m, 4) int64, positively oriented, every vertex referenced, no degenerate tets.
+    """
+    points, faces = _validate(points, faces)
+    resolution = _validate_resolution(resolution)
+    report = _Reporter(progress)
+    _check_cancel(cancel)
+
+    key = _cache_key(points, faces, resolution)
+    cache_path = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+    cache_file = cache_path / f"tets-{key}.npz"
+    cached = _load_cache(cache_file)
+    if cached is not None:
+        report(1.0, "tetrahedralization: cached")
+        return cached
+
+    report(0.0, "tetrahedralization: reducing the surface")
+    diag = _diagonal(points)
+    edge = diag / resolution
+    red_points, red_faces = _cluster_vertices(points, faces, _CLUSTER_FRACTION * edge)
+    if len(red_faces) == 0:
+        raise MorphError("the surface has no triangles of non-zero size at this resolution; "
+                         "increase the resolution")
+    _check_cancel(cancel)
+
+    params = dict(edge_length_fac=1.0 / resolution, epsilon=_ENVELOPE, simplify=False,
+                  stop_energy=_STOP_ENERGY, num_opt_iter=_NUM_OPT_ITER, quiet=True)
+    expected = _expected_seconds(len(red_faces), resolution)
+    if in_process:
+        raw_points, raw_tets = _run_in_process(red_points, red_faces, params, report, cancel)
+    else:
+        raw_points, raw_tets = _run_child(red_points, red_faces, params, report, cancel, expected)
+
+    tet_points, tets = _clean(np.asarray(raw_points, dtype=np.float64),
+                              np.asarray(raw_tets, dtype=np.int64))
+    if len(tets) == 0:
+        raise MorphError("fTetWild produced no tetrahedra for this mesh; check that it is not "
+                         "flat (zero volume) and try a higher resolution")
+    _store_cache(cache_file, tet_points, tets)
+    report(1.0, f"tetrahedralization: {len(tet_points)} vertices, {len(tets)} tets")
+    return tet_points, tets
+
+
+# --------------------------------------------------------------------------------------------
+# validation
+
+
+def _validate(points, faces):
+    try:
+        points = np.asarray(points, dtype=np.float64)
+        faces = np.asarray(faces)
+    except (TypeError, ValueError) as exc:
+        raise MorphError(f"mesh arrays could not be read as numbers: {exc}") from None
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise MorphError(f"points must have shape (n, 3), got {points.shape}")
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise MorphError(f"faces must be triangles with shape (f, 3), got {faces.shape}")
+    if len(points) == 0 or len(faces) == 0:
+        raise MorphError("the mesh is empty: it needs vertices and triangles")
+    if not np.isfinite(points).all():
+        bad = int(np.flatnonzero(~np.isfinite(points).all(axis=1))[0])
+        raise MorphError(f"vertex {bad} has a NaN or infinite coordinate")
+    if faces.dtype.kind not in "iu":
+        if faces.dtype.kind == "f" and np.all(faces == np.round(faces)):
+            faces = faces.astype(np.int64)
+        else:
+            raise MorphError("face indices must be integers")
+    faces = faces.astype(np.int64)
+    if faces.min() < 0 or faces.max() >= len(points):
+        bad = int(np.flatnonzero((faces < 0).any(1) | (faces >= len(points)).any(1))[0])
+        raise MorphError(f"face {bad} refers to vertex {faces[bad].tolist()} but the mesh has "
+                         f"{len(points)} vertices")
+    if _diagonal(points) <= 0.0:
+        raise MorphError("all vertices are at the same position: the mesh has no size")
+    return np.ascontiguousarray(points), np.ascontiguousarray(faces)
+
+
+def _validate_resolution(resolution):
+    if resolution is None:
+        return float(DEFAULT_RESOLUTION)
+    try:
+        r = float(resolution)
+    except (TypeError, ValueError):
+        raise MorphError(f"resolution must be a number, got {resolution!r}") from None
+    if not np.isfinite(r) or r < _MIN_RESOLUTION or r > _MAX_RESOLUTION:
+        raise MorphError(f"resolution must be between {_MIN_RESOLUTION:g} and "
+                         f"{_MAX_RESOLUTION:g} (tet edges along the bounding-box diagonal), "
+                         f"got {resolution!r}")
+    return r
+
+
+def _diagonal(points):
+    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+
+
+def _check_cancel(cancel):
+    if cancel is not None and cancel.is_set():
+        raise Cancelled()
+
+
+class _Reporter:
+    def __init__(self, progress):
+        self.progress = progress
+
+    def __call__(self, fraction, message):
+        if self.progress is not None:
+            self.progress(float(min(max(fraction, 0.0), 1.0)), message)
+
+
+# --------------------------------------------------------------------------------------------
+# reduction
+
+
+def _cluster_vertices(points, faces, cell):
+    """Normal-aware vertex clustering.
+
+    Vertices are grouped by the grid cell of size ``cell`` they fall in and by the dominant
+    signed axis of their area-weighted normal (6 bins), so that the two sides of a thin part,
+    or two parts that touch, keep separate vertices. Each cluster is replaced by the mean of its
+    vertices; collapsed and duplicate triangles are removed. Returns (q, 3) float64, (g, 3) int64.
+    """
+    fn = np.cross(points[faces[:, 1]] - points[faces[:, 0]],
+                  points[faces[:, 2]] - points[faces[:, 0]])
+    vn = np.zeros_like(points)
+    for k in range(3):
+        for d in range(3):
+            vn[:, d] += np.bincount(faces[:, k], weights=fn[:, d], minlength=len(points))
+    axis = np.argmax(np.abs(vn), axis=1)
+    sign = vn[np.arange(len(points)), axis] >= 0
+    cells = np.floor((points - points.min(axis=0)) / cell).astype(np.int64)
+    key = np.column_stack([cells, axis * 2 + sign])
+    _, inverse = np.unique(key, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    count = np.bincount(inverse)
+    q = np.column_stack([np.bincount(inverse, weights=points[:, d]) for d in range(3)])
+    q /= count[:, None]
+    g = inverse[faces]
+    keep = (g[:, 0] != g[:, 1]) & (g[:, 1] != g[:, 2]) & (g[:, 0] != g[:, 2])
+    g = g[keep]
+    _, first = np.unique(np.sort(g, axis=1), axis=0, return_index=True)
+    g = g[np.sort(first)]
+    used = np.unique(g)
+    remap = np.full(len(q), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return q[used], remap[g]
+
+
+# --------------------------------------------------------------------------------------------
+# running fTetWild
+
+
+def _require_pytetwild():
+    if importlib.util.find_spec("pytetwild") is None:
+        raise MorphError("pytetwild (fTetWild) is not installed; install it with "
+                         "'pip install \"pytetwild>=0.2.3,<0.3\"'")
+
+
+def _run_in_process(points, faces, params, report, cancel):
+    _require_pytetwild()
+    import pytetwild
+
+    report(0.05, "tetrahedralization: running fTetWild (in process)")
+    try:
+        v, t = pytetwild.tetrahedralize(points, faces.astype(np.int32), **params)
+    except (RuntimeError, ValueError) as exc:
+        raise MorphError(f"fTetWild failed on this mesh: {exc}") from None
+    _check_cancel(cancel)
+    return v, t
+
+
+def _expected_seconds(n_faces, resolution):
+    """Rough duration estimate, only used to shape the progress bar."""
+    return 2.0 + 0.6e-3 * n_faces + 0.03 * resolution ** 2
+
+
+def _run_child(points, faces, params, report, cancel, expected):
+    _require_pytetwild()
+    with tempfile.TemporaryDirectory(prefix="strain_morph_tet_") as tmp:
+        src = os.path.join(tmp, "input.npz")
+        dst = os.path.join(tmp, "output.npz")
+        log = os.path.join(tmp, "log.txt")
+        np.savez(src, points=points, faces=faces)
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+        with open(log, "wb") as logf:
+            try:
+                proc = subprocess.Popen(
+                    [sys.executable, "-c", _CHILD_CODE, src, dst, json.dumps(params)],
+                    stdin=subprocess.DEVNULL, stdout=logf, stderr=logf, env=env)
+            except OSError as exc:
+                warnings.warn(f"could not start a child process for fTetWild ({exc}); "
+                              "running it in this process (it cannot be cancelled mid-way)",
+                              RuntimeWarning, stacklevel=3)
+                return _run_in_process(points, faces, params, report, cancel)
+            try:
+                start = time.monotonic()
+                last = -1.0
+                while proc.poll() is None:
+                    if cancel is not None and cancel.is_set():
+                        proc.kill()
+                        proc.wait()
+                        raise Cancelled()
+                    now = time.monotonic()
+                    if now - last >= _PROGRESS_SECONDS:
+                        elapsed = now - start
+                        frac = 0.05 + 0.9 * (1.0 - np.exp(-elapsed / expected))
+                        report(frac, f"tetrahedralization: running fTetWild ({elapsed:.0f} s)")
+                        last = now
+                    time.sleep(_POLL_SECONDS)
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+        with open(log, "rb") as logf:
+            text = logf.read().decode("utf-8", "replace")
+        if proc.returncode == 3 and "IMPORT-ERROR" in text:
+            warnings.warn("the child process could not import pytetwild; running fTetWild in "
+                          "this process (it cannot be cancelled mid-way)",
+                          RuntimeWarning, stacklevel=3)
+            return _run_in_process(points, faces, params, report, cancel)
+        if proc.returncode != 0 or not os.path.exists(dst):
+            lines = [ln for ln in text.strip().splitlines() if ln.strip()]
+            detail = lines[-1] if lines else f"exit code {proc.returncode}"
+            raise MorphError(f"fTetWild failed on this mesh ({detail}); try another resolution "
+                             "or clean up the mesh")
+        with np.load(dst) as data:
+            return data["points"], data["tets"]
+
+
+# --------------------------------------------------------------------------------------------
+# cleaning
+
+
+def _clean(tet_points, tets):
+    """Orient tets positively, drop degenerate ones, remove unreferenced vertices."""
+    if len(tets) == 0:
+        return tet_points[:0], tets
+    x = tet_points[tets]
+    e1, e2, e3 = x[:, 1] - x[:, 0], x[:, 2] - x[:, 0], x[:, 3] - x[:, 0]
+    vol6 = np.einsum("ij,ij->i", np.cross(e1, e2), e3)
+    edges = np.stack([e1, e2, e3, x[:, 2] - x[:, 1], x[:, 3] - x[:, 1], x[:, 3] - x[:, 2]], 1)
+    longest = np.sqrt((edges ** 2).sum(-1).max(axis=1))
+    keep = np.abs(vol6) > 6.0 * _DEGENERATE_VOLUME * longest ** 3
+    tets = tets[keep].copy()
+    flip = vol6[keep] < 0
+    tets[flip, 2], tets[flip, 3] = tets[flip, 3].copy(), tets[flip, 2].copy()
+    used = np.unique(tets)
+    remap = np.full(len(tet_points), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return np.ascontiguousarray(tet_points[used]), np.ascontiguousarray(remap[tets])
+
+
+# --------------------------------------------------------------------------------------------
+# cache
+
+
+def _cache_key(points, faces, resolution):
+    h = hashlib.sha256()
+    h.update(f"strain_morph-tetrahedralize-v{ALGORITHM_VERSION}|".encode())
+    h.update(repr((float(resolution), _CLUSTER_FRACTION, _ENVELOPE, _STOP_ENERGY,
+                   _NUM_OPT_ITER)).encode())
+    h.update(str(points.shape).encode())
+    h.update(np.ascontiguousarray(points, dtype="<f8").tobytes())
+    h.update(str(faces.shape).encode())
+    h.update(np.ascontiguousarray(faces, dtype="<i8").tobytes())
+    return h.hexdigest()
+
+
+def _load_cache(path):
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as data:
+            pts = np.array(data["points"], dtype=np.float64)
+            tets = np.array(data["tets"], dtype=np.int64)
+    except (OSError, ValueError, KeyError, EOFError) as exc:
+        warnings.warn(f"ignoring unreadable tet-mesh cache file {path}: {exc}", RuntimeWarning,
+                      stacklevel=3)
+        return None
+    if pts.ndim != 2 or pts.shape[1] != 3 or tets.ndim != 2 or tets.shape[1] != 4:
+        return None
+    return pts, tets
+
+
+def _store_cache(path, tet_points, tets):
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, points=tet_points, tets=tets)
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+    except OSError as exc:
+        warnings.warn(f"could not write the tet-mesh cache in {path.parent}: {exc}",
+                      RuntimeWarning, stacklevel=3)
