@@ -26,3 +26,15 @@ clean:
 # demo (issue 6 fills this in)
 demo: $(STAMP)
 	@echo "make demo: not built yet (issue 6)"
+
+# ---- issue 5: installable extension (blender_manifest.toml, tools/) ----
+.PHONY: wheels extension
+
+# Download exactly the wheels pinned in tools/wheels.lock into wheels/ (sha256-checked).
+wheels: $(STAMP)
+	$(PY) tools/fetch_wheels.py
+
+# Validate and build dist/strain_morph-<version>-<blender range>-<platform>.zip with
+# Blender's own blender_ext.py (shipped in the bpy wheel); prints the zips and sizes.
+extension: wheels $(STAMP)
+	$(PY) tools/build_extension.py

@@ -1,0 +1,395 @@
+#!/usr/bin/env python3
+"""Download exactly the wheels pinned in ``tools/wheels.lock`` into ``./wheels/``.
+
+The extension bundles scipy and pytetwild as unmodified PyPI wheels, one per
+Blender platform and per Python that Blender ships (3.11 for Blender 4.2-5.0,
+3.13 for Blender 5.1 and later). numpy is never bundled: Blender ships it.
+
+Usage::
+
+    python tools/fetch_wheels.py                # download + verify (make wheels)
+    python tools/fetch_wheels.py --verify       # only verify ./wheels/, no network
+    python tools/fetch_wheels.py --update-lock  # resolve the pins below again,
+                                                # rewrite tools/wheels.lock and the
+                                                # `wheels = [...]` of blender_manifest.toml
+
+Every download goes through ``pip download --no-deps --only-binary=:all:
+--platform ... --python-version ... --implementation cp --abi ...`` with
+``--require-hashes``, and the file name and sha256 are checked against the lock.
+Each wheel's METADATA is read: its only run-time requirement must be numpy, and
+its numpy specifier must accept every numpy that the Blender versions of its
+target ship (see ``TARGETS``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import tomllib
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+try:
+    from packaging.requirements import Requirement
+    from packaging.specifiers import SpecifierSet
+    from packaging.version import Version
+except ImportError:  # pip always vendors it
+    from pip._vendor.packaging.requirements import Requirement  # type: ignore
+    from pip._vendor.packaging.specifiers import SpecifierSet  # type: ignore
+    from pip._vendor.packaging.version import Version  # type: ignore
+
+ROOT = Path(__file__).resolve().parents[1]
+LOCK = ROOT / "tools" / "wheels.lock"
+WHEELS = ROOT / "wheels"
+MANIFEST = ROOT / "blender_manifest.toml"
+
+
+@dataclass(frozen=True)
+class Target:
+    """One Python ABI that a range of Blender versions uses."""
+
+    name: str  # also the suffix of the built zip, e.g. "blender4.2-5.0"
+    blender_min: str  # inclusive
+    blender_max: str  # exclusive ("" = open)
+    python: str  # pip --python-version
+    abi: str  # pip --abi
+    numpy: tuple[str, ...]  # numpy versions that these Blender builds ship
+    pins: tuple[tuple[str, str], ...]  # (distribution, exact version)
+
+
+# numpy that Blender ships, from Blender's build_files/build_environment/cmake/versions.cmake:
+# 4.2 LTS: 1.24.3 (Python 3.11.9); 4.5 LTS and 5.0: 1.26.4 (Python 3.11); 5.1: 2.3.4 (Python 3.13).
+# scipy 1.16 needs numpy >= 1.25.2 and 1.17 needs >= 1.26.4, so Python 3.11 stays on scipy 1.15.
+# pytetwild 0.3 imports pyvista at import time: stay on 0.2.x.
+TARGETS = (
+    Target(
+        name="blender4.2-5.0",
+        blender_min="4.2.0",
+        blender_max="5.1.0",
+        python="3.11",
+        abi="cp311",
+        numpy=("1.24.3", "1.26.4"),
+        pins=(("scipy", "1.15.3"), ("pytetwild", "0.2.3")),
+    ),
+    Target(
+        name="blender5.1-up",
+        blender_min="5.1.0",
+        blender_max="",
+        python="3.13",
+        abi="cp313",
+        numpy=("2.3.4",),
+        pins=(("scipy", "1.17.1"), ("pytetwild", "0.2.3")),
+    ),
+)
+
+# Blender platform -> pip --platform tags to try, oldest system requirement first.
+PLATFORMS = {
+    "linux-x64": ("manylinux2014_x86_64", "manylinux_2_28_x86_64"),
+    "windows-x64": ("win_amd64",),
+    # pytetwild only publishes macOS 15 arm64 wheels.
+    "macos-arm64": ("macosx_15_0_arm64",),
+}
+
+# The bundled wheels may need nothing at run time but these (Blender ships numpy).
+ALLOWED_RUNTIME_REQUIREMENTS = {"numpy"}
+
+
+class WheelError(RuntimeError):
+    pass
+
+
+# ---------------------------------------------------------------------------
+# Lock file
+
+
+def read_lock(path: Path = LOCK) -> dict:
+    """Return ``{"target": [...], "wheel": [...]}`` from the TOML lock."""
+    with open(path, "rb") as fh:
+        data = tomllib.load(fh)
+    for key in ("target", "wheel"):
+        if key not in data:
+            raise WheelError(f"{path}: missing [[{key}]] tables")
+    return data
+
+
+def _toml_str(value: str) -> str:
+    return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def write_lock(targets: list[dict], wheels: list[dict], path: Path = LOCK) -> None:
+    lines = [
+        "# Wheels bundled in the Strain Morph extension: exact files from PyPI.",
+        "# Written by `python tools/fetch_wheels.py --update-lock`; `make wheels` downloads",
+        "# exactly these files and checks their sha256. Do not edit by hand.",
+        "",
+    ]
+    for t in targets:
+        lines.append("[[target]]")
+        for key in ("name", "blender_min", "blender_max", "python", "abi"):
+            lines.append(f"{key} = {_toml_str(t[key])}")
+        lines.append("numpy = [" + ", ".join(_toml_str(v) for v in t["numpy"]) + "]")
+        lines.append("")
+    for w in wheels:
+        lines.append("[[wheel]]")
+        for key in ("filename", "name", "version", "target", "platform", "pip_platform",
+                    "sha256", "requires_numpy", "requires_python"):
+            lines.append(f"{key} = {_toml_str(w[key])}")
+        lines.append(f"size = {int(w['size'])}")
+        lines.append("")
+    path.write_text("\n".join(lines), encoding="utf-8")
+
+
+# ---------------------------------------------------------------------------
+# Wheel inspection
+
+
+def sha256_of(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def wheel_metadata(path: Path) -> dict:
+    """Read ``Requires-Dist`` and ``Requires-Python`` from a wheel's METADATA.
+
+    Returns ``{"requires": [Requirement, ...] (run-time only, extras dropped),
+    "requires_numpy": str, "requires_python": str}``.
+    """
+    with zipfile.ZipFile(path) as zf:
+        names = [n for n in zf.namelist() if n.endswith(".dist-info/METADATA")]
+        if len(names) != 1:
+            raise WheelError(f"{path.name}: expected one .dist-info/METADATA, found {names}")
+        text = zf.read(names[0]).decode("utf-8")
+    headers = text.split("\n\n", 1)[0]
+    requires = []
+    requires_python = ""
+    for line in headers.splitlines():
+        if line.startswith("Requires-Dist:"):
+            req = Requirement(line.split(":", 1)[1].strip())
+            if req.marker is not None and "extra" in str(req.marker):
+                continue
+            requires.append(req)
+        elif line.startswith("Requires-Python:"):
+            requires_python = line.split(":", 1)[1].strip()
+    numpy_specs = [str(r.specifier) for r in requires if r.name.lower() == "numpy"]
+    return {
+        "requires": requires,
+        "requires_numpy": ",".join(numpy_specs),
+        "requires_python": requires_python,
+    }
+
+
+def check_numpy_accepts(requires_numpy: str, numpy_versions, what: str) -> None:
+    """Raise unless the specifier accepts every numpy version Blender ships."""
+    spec = SpecifierSet(requires_numpy)
+    rejected = [v for v in numpy_versions if not spec.contains(Version(v), prereleases=True)]
+    if rejected:
+        raise WheelError(
+            f"{what} requires numpy{requires_numpy or ' (any)'}, which rejects the numpy "
+            f"{', '.join(rejected)} that Blender ships for it; pin an older version in "
+            "tools/fetch_wheels.py TARGETS"
+        )
+
+
+def check_wheel(path: Path, entry: dict, target: dict) -> None:
+    """Check one downloaded wheel against its lock entry and its target Blender."""
+    if path.name != entry["filename"]:
+        raise WheelError(f"pip chose {path.name}, the lock expects {entry['filename']}")
+    digest = sha256_of(path)
+    if digest != entry["sha256"]:
+        raise WheelError(f"{path.name}: sha256 {digest} does not match the lock {entry['sha256']}")
+    meta = wheel_metadata(path)
+    extra = sorted({r.name.lower() for r in meta["requires"]} - ALLOWED_RUNTIME_REQUIREMENTS)
+    if extra:
+        raise WheelError(f"{path.name} needs {extra} at run time: bundle them too")
+    if meta["requires_numpy"] != entry["requires_numpy"]:
+        raise WheelError(
+            f"{path.name}: METADATA says numpy{meta['requires_numpy']}, "
+            f"the lock says numpy{entry['requires_numpy']}"
+        )
+    check_numpy_accepts(meta["requires_numpy"], target["numpy"], path.name)
+    spec_py = SpecifierSet(meta["requires_python"])
+    if not spec_py.contains(Version(target["python"] + ".0")):
+        raise WheelError(f"{path.name} requires Python {meta['requires_python']}, not {target['python']}")
+
+
+# ---------------------------------------------------------------------------
+# pip
+
+
+def _pip_download(dest: Path, requirement: str, *, pip_platform: str, python: str, abi: str,
+                  require_hashes: bool) -> subprocess.CompletedProcess:
+    req_file = dest / "requirements.txt"
+    req_file.write_text(requirement + "\n", encoding="utf-8")
+    cmd = [
+        sys.executable, "-m", "pip", "download",
+        "--no-deps", "--only-binary=:all:",
+        "--platform", pip_platform,
+        "--python-version", python,
+        "--implementation", "cp",
+        "--abi", abi,
+        "--dest", str(dest),
+        "--disable-pip-version-check",
+        "-r", str(req_file),
+    ]
+    if require_hashes:
+        cmd.insert(4, "--require-hashes")
+    return subprocess.run(cmd, capture_output=True, text=True)
+
+
+def _single_wheel(dest: Path) -> Path:
+    found = sorted(dest.glob("*.whl"))
+    if len(found) != 1:
+        raise WheelError(f"expected one wheel in {dest}, found {[p.name for p in found]}")
+    return found[0]
+
+
+def fetch(lock: dict, wheels_dir: Path = WHEELS, *, verbose: bool = True) -> list[Path]:
+    """Make ``wheels_dir`` hold every locked wheel with the locked hash; return their paths."""
+    targets = {t["name"]: t for t in lock["target"]}
+    wheels_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for entry in lock["wheel"]:
+        target = targets[entry["target"]]
+        path = wheels_dir / entry["filename"]
+        if path.exists() and sha256_of(path) == entry["sha256"]:
+            check_wheel(path, entry, target)
+            paths.append(path)
+            continue
+        if verbose:
+            print(f"downloading {entry['filename']}", flush=True)
+        with tempfile.TemporaryDirectory(prefix="strain-morph-wheel-") as tmp:
+            tmp_dir = Path(tmp)
+            requirement = f"{entry['name']}=={entry['version']} --hash=sha256:{entry['sha256']}"
+            proc = _pip_download(tmp_dir, requirement, pip_platform=entry["pip_platform"],
+                                 python=target["python"], abi=target["abi"], require_hashes=True)
+            if proc.returncode != 0:
+                raise WheelError(f"pip download failed for {entry['filename']}:\n{proc.stdout}\n{proc.stderr}")
+            got = _single_wheel(tmp_dir)
+            check_wheel(got, entry, target)
+            shutil.move(str(got), path)
+        paths.append(path)
+    locked = {e["filename"] for e in lock["wheel"]}
+    for stale in sorted(wheels_dir.glob("*.whl")):
+        if stale.name not in locked:
+            print(f"note: {stale.relative_to(ROOT) if stale.is_relative_to(ROOT) else stale} "
+                  "is not in the lock and will not be bundled", flush=True)
+    return paths
+
+
+def verify(lock: dict, wheels_dir: Path = WHEELS) -> list[Path]:
+    """Check without network that every locked wheel is present and intact."""
+    targets = {t["name"]: t for t in lock["target"]}
+    paths = []
+    missing = []
+    for entry in lock["wheel"]:
+        path = wheels_dir / entry["filename"]
+        if not path.exists():
+            missing.append(entry["filename"])
+            continue
+        check_wheel(path, entry, targets[entry["target"]])
+        paths.append(path)
+    if missing:
+        raise WheelError("missing wheels (run `make wheels`): " + ", ".join(missing))
+    return paths
+
+
+# ---------------------------------------------------------------------------
+# Lock regeneration
+
+
+def resolve_lock(wheels_dir: Path = WHEELS) -> tuple[list[dict], list[dict]]:
+    """Download the pinned versions for every target and platform; return lock tables."""
+    targets = []
+    wheels = []
+    wheels_dir.mkdir(parents=True, exist_ok=True)
+    for t in TARGETS:
+        targets.append({
+            "name": t.name, "blender_min": t.blender_min, "blender_max": t.blender_max,
+            "python": t.python, "abi": t.abi, "numpy": list(t.numpy),
+        })
+        for name, version in t.pins:
+            for platform, pip_platforms in PLATFORMS.items():
+                errors = []
+                for pip_platform in pip_platforms:
+                    with tempfile.TemporaryDirectory(prefix="strain-morph-wheel-") as tmp:
+                        tmp_dir = Path(tmp)
+                        proc = _pip_download(tmp_dir, f"{name}=={version}", pip_platform=pip_platform,
+                                             python=t.python, abi=t.abi, require_hashes=False)
+                        if proc.returncode != 0:
+                            errors.append(f"{pip_platform}: {proc.stderr.strip().splitlines()[-1:]}")
+                            continue
+                        got = _single_wheel(tmp_dir)
+                        meta = wheel_metadata(got)
+                        entry = {
+                            "filename": got.name, "name": name, "version": version,
+                            "target": t.name, "platform": platform, "pip_platform": pip_platform,
+                            "sha256": sha256_of(got), "requires_numpy": meta["requires_numpy"],
+                            "requires_python": meta["requires_python"], "size": got.stat().st_size,
+                        }
+                        check_wheel(got, entry, targets[-1])
+                        shutil.move(str(got), wheels_dir / got.name)
+                        wheels.append(entry)
+                        print(f"{t.name:15s} {platform:12s} {got.name}", flush=True)
+                        break
+                else:
+                    raise WheelError(
+                        f"no {name}=={version} wheel for Python {t.python} on {platform}:\n  "
+                        + "\n  ".join(errors)
+                    )
+    return targets, wheels
+
+
+def manifest_wheels_block(wheels: list[dict]) -> str:
+    lines = ["wheels = ["]
+    lines += [f'  "./wheels/{w["filename"]}",' for w in wheels]
+    lines.append("]")
+    return "\n".join(lines)
+
+
+WHEELS_BLOCK_RE = re.compile(r"^wheels = \[.*?^\]", re.S | re.M)
+
+
+def replace_manifest_wheels(manifest_text: str, wheels: list[dict]) -> str:
+    if not WHEELS_BLOCK_RE.search(manifest_text):
+        raise WheelError("blender_manifest.toml has no `wheels = [` ... `]` block to replace")
+    return WHEELS_BLOCK_RE.sub(lambda _m: manifest_wheels_block(wheels), manifest_text, count=1)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--update-lock", action="store_true",
+                       help="resolve the pins again, rewrite tools/wheels.lock and the manifest's wheels")
+    group.add_argument("--verify", action="store_true", help="only check ./wheels/ against the lock")
+    parser.add_argument("--wheels-dir", type=Path, default=WHEELS)
+    args = parser.parse_args(argv)
+    try:
+        if args.update_lock:
+            targets, wheels = resolve_lock(args.wheels_dir)
+            write_lock(targets, wheels)
+            MANIFEST.write_text(replace_manifest_wheels(MANIFEST.read_text(encoding="utf-8"), wheels),
+                                encoding="utf-8")
+            print(f"wrote {LOCK.relative_to(ROOT)} ({len(wheels)} wheels) and the wheels of "
+                  f"{MANIFEST.relative_to(ROOT)}")
+            return 0
+        lock = read_lock()
+        paths = verify(lock, args.wheels_dir) if args.verify else fetch(lock, args.wheels_dir)
+    except WheelError as ex:
+        print(f"error: {ex}", file=sys.stderr)
+        return 1
+    total = sum(p.stat().st_size for p in paths)
+    print(f"{len(paths)} wheels verified in {args.wheels_dir} ({total / 1e6:.1f} MB)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
