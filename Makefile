@@ -23,9 +23,12 @@ clean:
 
 # ---- targets owned by later issues are appended below this line ----
 
-# demo (issue 6 fills this in)
+# demo (issue 6): bake, render and plot a bundled pair (assets/), headless with bpy.
+# make demo PAIR=twist   (pairs: trunk twist bend grow suzanne)   DEMO_ARGS="--resolution 800"
+PAIR ?= trunk
+DEMO_ARGS ?=
 demo: $(STAMP)
-	@echo "make demo: not built yet (issue 6)"
+	$(PY) tools/demo.py --pair $(PAIR) --out out $(DEMO_ARGS)
 
 # ---- issue 5: installable extension (blender_manifest.toml, tools/) ----
 .PHONY: wheels extension
