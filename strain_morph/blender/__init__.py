@@ -1,0 +1,39 @@
+"""The Blender layer: properties, operators, panel, viewport markers, job runner, baking.
+
+Only imported by :func:`strain_morph.register` (and :mod:`strain_morph.api`), so
+``import strain_morph`` never needs bpy.
+"""
+
+import bpy
+from bpy.app.handlers import persistent
+
+from . import draw, job, operators, panel, properties
+
+#: Modules whose ``classes`` are registered in this order (and unregistered in reverse).
+UI_MODULES = (properties, operators, panel)
+
+
+@persistent
+def _stop_jobs_on_load(*_args):
+    """A file is being closed: stop every solve; nothing is baked."""
+    job.stop_all()
+
+
+def register():
+    for module in UI_MODULES:
+        for cls in module.classes:
+            bpy.utils.register_class(cls)
+    properties.attach()
+    bpy.app.handlers.load_pre.append(_stop_jobs_on_load)
+    draw.register()
+
+
+def unregister():
+    job.stop_all()
+    draw.unregister()
+    if _stop_jobs_on_load in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_stop_jobs_on_load)
+    properties.detach()
+    for module in reversed(UI_MODULES):
+        for cls in reversed(module.classes):
+            bpy.utils.unregister_class(cls)

@@ -1,0 +1,487 @@
+"""Operators: Morph & Bake, cancel, and the three ways of setting A, B, C."""
+
+import bmesh
+import bpy
+import numpy as np
+from bpy.props import EnumProperty, IntProperty, IntVectorProperty, StringProperty
+
+from .. import core
+from . import bake, job as job_runner, picking
+from .properties import INTERPOLATION_ITEMS, RIGID_ITEMS, SPACE_ITEMS
+
+
+# ---------------------------------------------------------------------------
+# Which objects
+
+def context_source(context):
+    """The source: the scene's explicit Source field, else the active object."""
+    scene_props = getattr(context.scene, "strain_morph", None)
+    if scene_props is not None and scene_props.source is not None:
+        return scene_props.source
+    return context.active_object
+
+
+def context_target(context, source):
+    """The target: the source's explicit Target field, else the one other selected mesh."""
+    if source is None:
+        return None
+    props = getattr(source, "strain_morph", None)
+    if props is not None and props.target is not None:
+        return props.target
+    others = [o for o in (context.selected_objects or ())
+              if o != source and o.type == 'MESH']
+    return others[0] if len(others) == 1 else None
+
+
+def context_problem(context, *, check_pair=True):
+    """Why the bake button cannot run in this context, or None."""
+    source = context_source(context)
+    if source is None:
+        return "Make the source mesh the active object"
+    if source.type != 'MESH':
+        return f"Source '{source.name}' is not a mesh"
+    if context.mode != 'OBJECT':
+        return "Switch to Object Mode to bake"
+    if job_runner.job_for(source) is not None:
+        return f"'{source.name}' is already being morphed"
+    if not check_pair:
+        return None
+    target = context_target(context, source)
+    if target is None:
+        others = [o for o in (context.selected_objects or ())
+                  if o != source and o.type == 'MESH']
+        if len(others) > 1:
+            return "Select only the source and one target mesh, or set the Target field"
+    return job_runner.pair_problem(source, target)
+
+
+def _poll_fail(cls, message):
+    if hasattr(cls, "poll_message_set"):
+        cls.poll_message_set(message)
+    return False
+
+
+def _tag_redraw(context):
+    screen = getattr(context, "screen", None)
+    if screen is None:
+        return
+    for area in screen.areas:
+        if area.type == 'VIEW_3D':
+            area.tag_redraw()
+
+
+# ---------------------------------------------------------------------------
+# Morph & Bake
+
+class STRAINMORPH_OT_bake(bpy.types.Operator):
+    """Morph the source into the target and bake the frames to shape keys on the timeline"""
+
+    bl_idname = "strain_morph.bake"
+    bl_label = "Morph & Bake"
+    bl_options = {'UNDO'}
+
+    source: StringProperty(
+        name="Source", default="",
+        description="Name of the mesh object that morphs; empty uses the panel's source "
+                    "(the active object)")
+    target: StringProperty(
+        name="Target", default="",
+        description="Name of the mesh object to morph into; empty uses the panel's target "
+                    "(the other selected mesh)")
+    frames: IntProperty(
+        name="Frames", default=30, min=2,
+        description="Number of baked frames, counting the source and the target")
+    start_frame: IntProperty(
+        name="Start Frame", default=1,
+        description="Timeline frame of the first baked shape key")
+    anchors: IntVectorProperty(
+        name="Anchors", size=3, default=(-1, -1, -1), min=-1,
+        description="Vertex indices of reference points A, B, C; -1s use the panel's points "
+                    "(or the automatic choice)")
+    interpolation: EnumProperty(
+        name="Interpolation", items=INTERPOLATION_ITEMS, default="LINEAR",
+        description="How the strain is blended over time")
+    rigid: EnumProperty(
+        name="Rigid Motion", items=RIGID_ITEMS, default="SLERP",
+        description="How the overall rotation and translation are blended over time")
+    space: EnumProperty(
+        name="Space", items=SPACE_ITEMS, default="LOCAL",
+        description="Which coordinates are morphed")
+    resolution: IntProperty(
+        name="Resolution", default=0, min=0,
+        description="Rough number of vertices of the solver's volume mesh (0 = automatic)")
+
+    @classmethod
+    def poll(cls, context):
+        # A script may name the objects explicitly, so in background mode only the
+        # context-independent checks apply; execute() validates everything.
+        problem = context_problem(context, check_pair=not bpy.app.background)
+        return True if problem is None else _poll_fail(cls, problem)
+
+    # --- settings -------------------------------------------------------
+    def _value(self, props, name):
+        if self.properties.is_property_set(name) or props is None:
+            return getattr(self, name)
+        return getattr(props, name)
+
+    def _inputs(self, context):
+        if self.source:
+            source = bpy.data.objects.get(self.source)
+            if source is None:
+                raise core.MorphError(f"There is no object named '{self.source}'")
+        else:
+            source = context_source(context)
+        props = getattr(source, "strain_morph", None) if source is not None else None
+        if self.target:
+            target = bpy.data.objects.get(self.target)
+            if target is None:
+                raise core.MorphError(f"There is no object named '{self.target}'")
+        else:
+            target = context_target(context, source)
+        anchors = tuple(self.anchors)
+        if all(a < 0 for a in anchors) and props is not None:
+            anchors = props.anchors()
+        if source is not None and job_runner.job_for(source) is not None:
+            raise core.MorphError(f"'{source.name}' is already being morphed; wait or cancel")
+        return job_runner.gather(
+            source, target, frames=self._value(props, "frames"),
+            start_frame=self._value(props, "start_frame"), anchors=anchors,
+            interpolation=self._value(props, "interpolation"), rigid=self._value(props, "rigid"),
+            space=self._value(props, "space"), resolution=self._value(props, "resolution"))
+
+    # --- synchronous (scripts, background) -------------------------------
+    def execute(self, context):
+        try:
+            inputs = self._inputs(context)
+            result = job_runner.solve_blocking(inputs)
+            obj = job_runner.source_object(inputs)
+        except core.MorphError as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        except core.Cancelled:
+            self.report({'WARNING'}, "Strain Morph cancelled; nothing was baked")
+            return {'CANCELLED'}
+        keys = bake.write_bake(obj, inputs, result)
+        for w in result.warnings:
+            self.report({'WARNING'}, str(w))
+        self.report({'INFO'}, bake.summary(inputs, keys))
+        return {'FINISHED'}
+
+    # --- interactive ------------------------------------------------------
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            inputs = self._inputs(context)
+            self._job = job_runner.start(inputs)
+        except core.MorphError as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.05, window=context.window)
+        wm.modal_handler_add(self)
+        self._status(context)
+        return {'RUNNING_MODAL'}
+
+    def _status(self, context, text=None):
+        workspace = getattr(context, "workspace", None)
+        if workspace is not None:
+            if text is None and getattr(self, "_job", None) is not None:
+                text = f"Strain Morph: {self._job.status_line()}  (Esc to cancel)"
+            workspace.status_text_set(text)
+
+    def _cleanup(self, context):
+        if getattr(self, "_timer", None) is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        self._status(context, None)
+        if getattr(context, "workspace", None) is not None:
+            context.workspace.status_text_set(None)
+        _tag_redraw(context)
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == 'ESC' and event.value == 'PRESS':
+            job.cancel()
+            self._status(context)
+            return {'RUNNING_MODAL'}
+        if event.type != 'TIMER':
+            return {'PASS_THROUGH'}
+        if job_runner.job_for_uid(job.inputs.source_uid) is not job:
+            # stopped from outside (file closed, add-on disabled, cancel button after reload)
+            job.cancel()
+            self._cleanup(context)
+            return {'CANCELLED'}
+        state = job.poll()
+        if state == job_runner.RUNNING:
+            self._status(context)
+            _tag_redraw(context)
+            return {'PASS_THROUGH'}
+        self._cleanup(context)
+        result, _keys = job_runner.finish(job, self.report)
+        return result
+
+    def cancel(self, context):
+        job = getattr(self, "_job", None)
+        if job is not None:
+            job.cancel()
+            job_runner.forget(job)
+        self._cleanup(context)
+
+
+class STRAINMORPH_OT_cancel(bpy.types.Operator):
+    """Stop the running morph of the source object; nothing is baked"""
+
+    bl_idname = "strain_morph.cancel"
+    bl_label = "Cancel Morph"
+    bl_options = {'INTERNAL'}
+
+    @classmethod
+    def poll(cls, context):
+        if job_runner.job_for(context_source(context)) is None:
+            return _poll_fail(cls, "No morph is running for the source")
+        return True
+
+    def execute(self, context):
+        job_runner.job_for(context_source(context)).cancel()
+        return {'FINISHED'}
+
+
+# ---------------------------------------------------------------------------
+# Reference points
+
+def _source_or_fail(cls, context):
+    source = context_source(context)
+    if source is None or source.type != 'MESH':
+        return _poll_fail(cls, "Make the source mesh the active object")
+    return True
+
+
+def pick_arrays(context, obj):
+    """Arrays of ``obj``'s mesh as the user sees it, for :func:`picking.nearest_vertex_on_ray`.
+
+    Returns (arrays dict, matrix_world, exact) where ``exact`` is False when
+    modifiers change the vertex count, in which case the undeformed mesh is used
+    (evaluated vertex indices would not be the mesh's).
+    """
+    depsgraph = context.evaluated_depsgraph_get()
+    obj_eval = obj.evaluated_get(depsgraph)
+    mesh = obj_eval.to_mesh()
+    try:
+        exact = len(mesh.vertices) == len(obj.data.vertices)
+        if exact:
+            arrays = mesh_pick_arrays(mesh)
+    finally:
+        obj_eval.to_mesh_clear()
+    if not exact:
+        arrays = mesh_pick_arrays(obj.data)
+    return arrays, obj_eval.matrix_world.copy(), exact
+
+
+def mesh_pick_arrays(mesh):
+    """co, tris, tri_polygon, poly_loop_start, poly_loop_total, loop_vertex of ``mesh``."""
+    mesh.calc_loop_triangles()
+    nt = len(mesh.loop_triangles)
+    tris = np.empty(nt * 3, np.int32)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    tri_poly = np.empty(nt, np.int32)
+    mesh.loop_triangles.foreach_get("polygon_index", tri_poly)
+    starts = np.empty(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("loop_start", starts)
+    totals, loops = job_runner.polygon_layout(mesh)
+    return dict(co=job_runner.vertex_positions(mesh), tris=tris.reshape(-1, 3),
+                tri_polygon=tri_poly, poly_loop_start=starts, poly_loop_total=totals,
+                loop_vertex=loops)
+
+
+NAVIGATION_EVENTS = {
+    'MIDDLEMOUSE', 'WHEELUPMOUSE', 'WHEELDOWNMOUSE', 'WHEELINMOUSE', 'WHEELOUTMOUSE',
+    'MOUSEMOVE', 'INBETWEEN_MOUSEMOVE', 'TRACKPADPAN', 'TRACKPADZOOM', 'MOUSEROTATE',
+    'MOUSESMARTZOOM', 'NDOF_MOTION', 'NUMPAD_0', 'NUMPAD_1', 'NUMPAD_2', 'NUMPAD_3',
+    'NUMPAD_4', 'NUMPAD_5', 'NUMPAD_6', 'NUMPAD_7', 'NUMPAD_8', 'NUMPAD_9', 'NUMPAD_PERIOD',
+    'NUMPAD_PLUS', 'NUMPAD_MINUS', 'NUMPAD_SLASH', 'HOME',
+}
+
+
+class STRAINMORPH_OT_pick_anchors(bpy.types.Operator):
+    """Click A, B and C on the source mesh in the viewport (snaps to the nearest vertex of the
+    clicked face; Esc or right click keeps the previous points)"""
+
+    bl_idname = "strain_morph.pick_anchors"
+    bl_label = "Pick Reference Points"
+    bl_options = {'UNDO'}
+
+    first: IntProperty(
+        name="First", default=0, min=0, max=2,
+        description="Which point the first click sets (0 = A, 1 = B, 2 = C); later clicks set "
+                    "the following ones")
+    single: bpy.props.BoolProperty(
+        name="Single", default=False,
+        description="Set only the first point, then stop")
+
+    @classmethod
+    def poll(cls, context):
+        if context.area is None or context.area.type != 'VIEW_3D':
+            return _poll_fail(cls, "Use this in a 3D Viewport")
+        return _source_or_fail(cls, context)
+
+    def _header(self, context):
+        name = "ABC"[self._index]
+        context.area.header_text_set(
+            f"Strain Morph: click reference point {name} on '{self._obj.name}'   "
+            "(Esc / right click: keep previous points, middle mouse / wheel: navigate)")
+
+    def invoke(self, context, event):
+        self._obj = context_source(context)
+        self._previous = self._obj.strain_morph.anchors()
+        self._index = self.first
+        self._arrays, self._matrix, exact = pick_arrays(context, self._obj)
+        if not exact:
+            self.report({'WARNING'}, "Modifiers change the vertex count; picking on the mesh "
+                                     "without modifiers")
+        context.window_manager.modal_handler_add(self)
+        self._header(context)
+        return {'RUNNING_MODAL'}
+
+    def _finish(self, context):
+        context.area.header_text_set(None)
+        _tag_redraw(context)
+
+    def modal(self, context, event):
+        if event.type in NAVIGATION_EVENTS:
+            return {'PASS_THROUGH'}
+        if event.type in {'ESC', 'RIGHTMOUSE'} and event.value == 'PRESS':
+            self._obj.strain_morph.set_anchors(self._previous)
+            self._finish(context)
+            return {'CANCELLED'}
+        if event.type == 'LEFTMOUSE' and event.value == 'PRESS':
+            vertex = self._pick(context, event)
+            if vertex is None:
+                self.report({'INFO'}, "Missed the mesh; click on its surface")
+                return {'RUNNING_MODAL'}
+            values = list(self._obj.strain_morph.anchors())
+            values[self._index] = vertex
+            self._obj.strain_morph.set_anchors(values)
+            self._index += 1
+            _tag_redraw(context)
+            if self._index > 2 or self.single:
+                self._finish(context)
+                return {'FINISHED'}
+            self._header(context)
+        return {'RUNNING_MODAL'}
+
+    def _pick(self, context, event):
+        from bpy_extras import view3d_utils
+
+        region, rv3d = context.region, context.region_data
+        if rv3d is None:
+            return None
+        coord = (event.mouse_region_x, event.mouse_region_y)
+        direction = view3d_utils.region_2d_to_vector_3d(region, rv3d, coord)
+        origin = view3d_utils.region_2d_to_origin_3d(region, rv3d, coord)
+        inv = self._matrix.inverted()
+        o = inv @ origin
+        d = (inv @ (origin + direction)) - o
+        hit = picking.nearest_vertex_on_ray(tuple(o), tuple(d), **self._arrays)
+        return None if hit is None else hit[0]
+
+
+class STRAINMORPH_OT_anchors_from_selection(bpy.types.Operator):
+    """Use the three selected vertices, in the order they were clicked, as A, B, C"""
+
+    bl_idname = "strain_morph.anchors_from_selection"
+    bl_label = "From Selection"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.edit_object
+        if obj is None or obj.type != 'MESH':
+            return _poll_fail(cls, "In Edit Mode, click three vertices in the order A, B, C")
+        return True
+
+    def execute(self, context):
+        obj = context.edit_object
+        bm = bmesh.from_edit_mesh(obj.data)
+        bm.verts.index_update()
+        selected = obj.data.total_vert_sel
+        history = [e for e in bm.select_history if isinstance(e, bmesh.types.BMVert) and e.select]
+        if selected != 3:
+            self.report({'ERROR'}, f"Select exactly three vertices (A, then B, then C); "
+                                   f"{selected} are selected")
+            return {'CANCELLED'}
+        if len(history) != 3:
+            self.report({'ERROR'}, "The click order of the selection is unknown (box select "
+                                   "does not record it): shift-click A, B, C one after another")
+            return {'CANCELLED'}
+        obj.strain_morph.set_anchors([v.index for v in history])
+        _tag_redraw(context)
+        return {'FINISHED'}
+
+
+def auto_anchors(source):
+    """The engine's automatic choice of A, B, C on ``source``'s surface vertices."""
+    mesh = source.data
+    points = job_runner.vertex_positions(mesh)
+    faces = job_runner.triangles(mesh)
+    choose = getattr(core, "choose_surface_anchors", None)
+    if choose is None:
+        raise core.MorphError("The automatic choice of reference points is not available in "
+                              "this version of the engine")
+    return tuple(int(a) for a in choose(points, faces))
+
+
+class STRAINMORPH_OT_anchors_auto(bpy.types.Operator):
+    """Set A, B, C to the engine's automatic choice (A near the centre, B and C far along the
+    two main axes of the shape) so you can see and adjust them"""
+
+    bl_idname = "strain_morph.anchors_auto"
+    bl_label = "Auto"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        return _source_or_fail(cls, context)
+
+    def execute(self, context):
+        source = context_source(context)
+        if source.mode == 'EDIT':
+            source.update_from_editmode()
+        if len(source.data.vertices) < 3 or len(source.data.polygons) == 0:
+            self.report({'ERROR'}, f"'{source.name}' needs faces and at least three vertices")
+            return {'CANCELLED'}
+        try:
+            anchors = auto_anchors(source)
+        except core.MorphError as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        source.strain_morph.set_anchors(anchors)
+        _tag_redraw(context)
+        return {'FINISHED'}
+
+
+class STRAINMORPH_OT_anchors_clear(bpy.types.Operator):
+    """Unset A, B, C so the bake chooses them automatically"""
+
+    bl_idname = "strain_morph.anchors_clear"
+    bl_label = "Clear"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        return _source_or_fail(cls, context)
+
+    def execute(self, context):
+        context_source(context).strain_morph.set_anchors((-1, -1, -1))
+        _tag_redraw(context)
+        return {'FINISHED'}
+
+
+classes = (
+    STRAINMORPH_OT_bake,
+    STRAINMORPH_OT_cancel,
+    STRAINMORPH_OT_pick_anchors,
+    STRAINMORPH_OT_anchors_from_selection,
+    STRAINMORPH_OT_anchors_auto,
+    STRAINMORPH_OT_anchors_clear,
+)

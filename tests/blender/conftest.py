@@ -1,0 +1,194 @@
+"""Fixtures for tests inside real Blender (the ``bpy`` module).
+
+The add-on is registered once per session (and unregistered at its end); every
+test starts from an empty scene. Helpers build small procedural meshes and take
+snapshots of everything a bake could touch, to prove "the scene is unchanged".
+"""
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+import strain_morph  # noqa: E402
+from strain_morph import core  # noqa: E402
+from strain_morph.core.pipeline import MorphResult  # noqa: E402
+
+
+@pytest.fixture(scope="session", autouse=True)
+def addon():
+    strain_morph.register()
+    yield
+    strain_morph.unregister()
+
+
+@pytest.fixture(autouse=True)
+def empty_scene(addon):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    yield
+    from strain_morph.blender import job
+
+    job.stop_all()
+
+
+def bar_mesh(name, cuts=2, size=(1.0, 1.0, 3.0)):
+    """A closed box surface of quads, subdivided (``cuts`` per edge), scaled to ``size``."""
+    import bmesh
+
+    bm = bmesh.new()
+    bmesh.ops.create_cube(bm, size=1.0)
+    bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=cuts, use_grid_fill=True)
+    bmesh.ops.scale(bm, vec=size, verts=bm.verts)
+    mesh = bpy.data.meshes.new(name)
+    bm.to_mesh(mesh)
+    bm.free()
+    return mesh
+
+
+def link(name, mesh):
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def positions(mesh):
+    buf = np.empty(len(mesh.vertices) * 3, np.float32)
+    mesh.vertices.foreach_get("co", buf)
+    return buf.reshape(-1, 3).astype(np.float64)
+
+
+def set_positions(mesh, co):
+    mesh.vertices.foreach_set("co", np.asarray(co, np.float32).ravel())
+    mesh.update()
+
+
+def bend(co, angle):
+    """Bend a bar along z by ``angle`` radians in the x-z plane (arc of the same length)."""
+    co = np.array(co, float)
+    z0, z1 = co[:, 2].min(), co[:, 2].max()
+    length = z1 - z0
+    if abs(angle) < 1e-12:
+        return co
+    radius = length / angle
+    theta = (co[:, 2] - z0) / length * angle
+    r = radius - co[:, 0]
+    out = co.copy()
+    out[:, 0] = radius - r * np.cos(theta)
+    out[:, 2] = z0 + r * np.sin(theta)
+    return out
+
+
+@pytest.fixture
+def pair():
+    """(source, target) bar objects; the target is the source bent by 60 degrees, moved aside.
+
+    The source is active and both are selected, as in the artist's workflow.
+    """
+    src = link("Source", bar_mesh("SourceMesh"))
+    tgt_mesh = src.data.copy()
+    tgt_mesh.name = "TargetMesh"
+    set_positions(tgt_mesh, bend(positions(src.data), math.radians(60)))
+    tgt = link("Target", tgt_mesh)
+    tgt.location = (3.0, 0.0, 0.0)
+    select(src, tgt)
+    return src, tgt
+
+
+def select(active, *others):
+    view_layer = bpy.context.view_layer
+    for o in view_layer.objects:
+        o.select_set(False)
+    for o in (active,) + others:
+        o.select_set(True)
+    view_layer.objects.active = active
+
+
+def snapshot():
+    """Everything a bake may change: shape keys (names, values, data), actions, F-curves."""
+    out = {"objects": sorted(o.name for o in bpy.data.objects),
+           "actions": sorted(a.name for a in bpy.data.actions),
+           "keys": {}}
+    from strain_morph.blender.bake import fcurve_collection
+
+    for o in bpy.data.objects:
+        if o.type != 'MESH':
+            continue
+        key = o.data.shape_keys
+        if key is None:
+            out["keys"][o.name] = None
+            continue
+        blocks = []
+        for kb in key.key_blocks:
+            buf = np.empty(len(kb.data) * 3, np.float32)
+            kb.data.foreach_get("co", buf)
+            blocks.append((kb.name, round(kb.value, 6), kb.relative_key.name, buf.tobytes()))
+        fcs = fcurve_collection(key)
+        curves = []
+        if fcs is not None:
+            for fc in fcs:
+                pts = np.empty(len(fc.keyframe_points) * 2, np.float32)
+                fc.keyframe_points.foreach_get("co", pts)
+                curves.append((fc.data_path, pts.tobytes()))
+        out["keys"][o.name] = (blocks, sorted(curves))
+        out.setdefault("settings", {})[o.name] = (
+            tuple(o.strain_morph.anchors()), o.strain_morph.frames,
+            [k.name for k in o.strain_morph.baked_keys], o.strain_morph.bake_info)
+    return out
+
+
+def evaluated_positions(obj, frame, subframe=0.0):
+    scene = bpy.context.scene
+    scene.frame_set(frame, subframe=subframe)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    mesh = obj.evaluated_get(depsgraph).data
+    return positions(mesh)
+
+
+def fake_morph(delay=0.0, fail_at=None, steps_per_frame=4):
+    """A stand-in for ``core.morph_surface``: linear vertex blend with progress, cancel, sleeps.
+
+    For job-runner mechanics only (threads, polls, cancel, errors); bake
+    correctness tests use the real core.
+    """
+    calls = []
+
+    def morph(source, target, faces, times, *, anchors=None, interpolation="linear",
+              rigid="slerp", resolution=None, progress=None, cancel=None):
+        calls.append(dict(anchors=anchors, interpolation=interpolation, rigid=rigid,
+                          resolution=resolution, thread=threading.current_thread().name))
+        source, target = np.asarray(source, float), np.asarray(target, float)
+        frames = []
+        for i, t in enumerate(times):
+            for s in range(steps_per_frame):
+                if cancel is not None and cancel.is_set():
+                    raise core.Cancelled()
+                if fail_at is not None and i == fail_at:
+                    raise ZeroDivisionError("fake failure in the worker")
+                if delay:
+                    time.sleep(delay)
+                if progress is not None:
+                    progress((i + (s + 1) / steps_per_frame) / len(times), f"frame {i + 1}")
+            frames.append((1 - t) * source + t * target)
+        return MorphResult(times=np.asarray(times, float), frames=np.array(frames),
+                           stats=[{} for _ in times], warnings=[])
+
+    morph.calls = calls
+    return morph
+
+
+@pytest.fixture
+def helpers():
+    """Module-level helpers as one namespace (tests import nothing from conftest)."""
+
+    class H:
+        pass
+
+    h = H()
+    for f in (bar_mesh, link, positions, set_positions, bend, select, snapshot,
+              evaluated_positions, fake_morph):
+        setattr(h, f.__name__, staticmethod(f))
+    return h
