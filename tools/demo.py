@@ -197,17 +197,25 @@ def _bpy():
     return bpy
 
 
-def register_addon():
-    """Register the add-on from this checkout (idempotent)."""
+def _bake_registered():
     bpy = _bpy()
-    import strain_morph
-
-    if not hasattr(bpy.types, "STRAIN_MORPH_OT_bake") and not hasattr(bpy.ops.strain_morph, "bake"):
-        strain_morph.register()
     try:
         bpy.ops.strain_morph.bake.get_rna_type()
-    except (AttributeError, KeyError) as exc:
-        raise RuntimeError("the bake operator bpy.ops.strain_morph.bake is not available") from exc
+    except (AttributeError, KeyError):
+        return False
+    return True
+
+
+def register_addon():
+    """Register the add-on from this checkout unless it is already; True if we did."""
+    import strain_morph
+
+    if _bake_registered():
+        return False
+    strain_morph.register()
+    if not _bake_registered():
+        raise RuntimeError("registering strain_morph did not add bpy.ops.strain_morph.bake")
+    return True
 
 
 def mesh_object(name, points, faces, collection=None, color=None):
@@ -266,14 +274,13 @@ def bake_pair(source, target, faces, frames, out_blend, solver_resolution=None, 
     """
     bpy = _bpy()
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    register_addon()
     scene = bpy.context.scene
     src = mesh_object("Source", source, faces, color=ROW_COLORS["strain field"])
     tgt = mesh_object("Target", target, faces, color=(0.6, 0.6, 0.6, 1.0))
     for ob in (src, tgt):
         ob.select_set(True)
     bpy.context.view_layer.objects.active = src
-    kwargs = dict(target=tgt.name, frames=frames, start_frame=1)
+    kwargs = dict(source=src.name, target=tgt.name, frames=frames, start_frame=1)
     if solver_resolution is not None:
         kwargs["resolution"] = solver_resolution
     res = bpy.ops.strain_morph.bake(**kwargs)
@@ -407,7 +414,20 @@ def run(pair="trunk", out="out", resolution=1600, frames=21, solver_resolution=N
     frames : number of baked frames (4k + 1 so that t = 0.25, 0.5, 0.75 are
     frames); plot_frames : frames of the strain plot; grid : builder keyword
     arguments for the tet grid of the strain plot (coarser = faster).
+    The add-on is registered for the run (and unregistered after it, unless it
+    was registered already).
     """
+    registered = register_addon()
+    try:
+        return _run(pair, out, resolution, frames, solver_resolution, plot_frames, assets,
+                    grid, log)
+    finally:
+        if registered:
+            import strain_morph
+            strain_morph.unregister()
+
+
+def _run(pair, out, resolution, frames, solver_resolution, plot_frames, assets, grid, log):
     if (frames - 1) % 4:
         raise ValueError("frames must be 4k + 1 (e.g. 5, 9, 21, 41) so t = 0.25 ... are frames")
     out = Path(out)
@@ -492,8 +512,8 @@ def main(argv=None):
     ap.add_argument("--out", default="out")
     ap.add_argument("--resolution", type=int, default=1600, help="demo.png width in pixels")
     ap.add_argument("--frames", type=int, default=21, help="baked frames (4k + 1)")
-    ap.add_argument("--solver-resolution", type=float, default=None,
-                    help="passed to the bake operator's 'resolution' (default: its own)")
+    ap.add_argument("--solver-resolution", type=int, default=None,
+                    help="rough vertex count of the solver mesh (bake operator resolution; default automatic)")
     ap.add_argument("--plot-frames", type=int, default=21, help="frames of the strain plot")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
