@@ -39,8 +39,10 @@ def _channelbag(action, anim_data, ensure=False):
     if slot is None:
         return None
     if ensure:
-        return anim_utils.action_ensure_channelbag_for_slot(action, slot)
-    return anim_utils.action_get_channelbag_for_slot(action, slot)
+        bag = anim_utils.action_ensure_channelbag_for_slot(action, slot)
+    else:
+        bag = anim_utils.action_get_channelbag_for_slot(action, slot)
+    return None if bag is None else bag.fcurves
 
 
 def fcurve_collection(key, ensure=False):

@@ -35,9 +35,9 @@ SPACE_ITEMS = [
 
 ANCHOR_HELP = {
     "A": ("Reference vertex A, the origin of the morph's rigid frame (-1 = automatic); "
-          "pick a vertex near the centre of the shape, e.g. on the torso"),
+          "pick a vertex near the centre of the shape, such as on the torso"),
     "B": ("Reference vertex B, which sets the frame's first axis from A (-1 = automatic); "
-          "pick a vertex far from A along the shape's longest natural axis, e.g. the head or tail"),
+          "pick a vertex far from A along the shape's longest natural axis, such as the head or the tail"),
     "C": ("Reference vertex C, which sets the frame's second axis (-1 = automatic); "
           "pick a vertex far from A along the shape's second natural axis, well away from "
           "the line through A and B"),

@@ -1,0 +1,215 @@
+"""The background-thread job runner (strain_morph/blender/job.py) and the operator's plumbing.
+
+These tests replace ``core.morph_surface`` by a fake (linear blend, progress
+calls, cancel checks, sleeps): they test threads, polling, cancel and error
+reporting, not the morph. The real solver's responsiveness is tested in
+test_morph_bake.py.
+"""
+
+import time
+
+import bpy
+import numpy as np
+import pytest
+
+import strain_morph
+from strain_morph import core
+from strain_morph.blender import job, operators
+
+
+def _inputs(src, tgt, frames=6):
+    return job.gather(src, tgt, frames=frames, start_frame=1, anchors=None,
+                      interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
+
+
+def _drive(j, until=lambda j: False, timeout=20.0):
+    """Call poll() like the modal timer would; returns the longest gap between polls."""
+    last, longest = time.monotonic(), 0.0
+    deadline = last + timeout
+    while j.poll() == job.RUNNING and not until(j):
+        time.sleep(0.01)
+        now = time.monotonic()
+        longest = max(longest, now - last)
+        last = now
+        assert now < deadline, "job did not finish"
+    return longest
+
+
+class Reports(list):
+    def __call__(self, kind, message):
+        self.append((set(kind), message))
+
+    def of(self, kind):
+        return [m for k, m in self if kind in k]
+
+
+def test_worker_runs_off_the_main_thread_and_result_is_baked(pair, helpers, monkeypatch):
+    fake = helpers.fake_morph(delay=0.01)
+    monkeypatch.setattr(core, "morph_surface", fake)
+    src, tgt = pair
+    j = job.start(_inputs(src, tgt))
+    assert job.job_for(src) is j
+    assert src.strain_morph.job_status != ""
+    longest = _drive(j)
+    assert j.poll() == job.DONE
+    assert fake.calls[0]["thread"] == "strain-morph-solve"
+    assert longest < 0.1
+    reports = Reports()
+    result, keys = job.finish(j, reports)
+    assert result == {'FINISHED'} and len(keys) == 6
+    assert reports.of('ERROR') == [] and len(reports.of('INFO')) == 1
+    assert job.job_for(src) is None
+    np.testing.assert_allclose(helpers.evaluated_positions(src, 6), helpers.positions(tgt.data),
+                               atol=1e-6)
+
+
+def test_progress_is_visible_from_the_main_thread(pair, helpers, monkeypatch):
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.02))
+    src, tgt = pair
+    j = job.start(_inputs(src, tgt))
+    seen = []
+    _drive(j, until=lambda j: seen.append(src.strain_morph.job_progress) or False)
+    assert seen == sorted(seen) and seen[-1] > 0.5 and seen[0] < 0.5
+    job.finish(j, Reports())
+    assert src.strain_morph.job_progress == 0.0          # no job: nothing running
+
+
+def test_cancel_half_way_leaves_the_scene_unchanged(pair, helpers, monkeypatch):
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.02))
+    src, tgt = pair
+    src.shape_key_add(name="Basis", from_mix=False)
+    src.shape_key_add(name="Mine", from_mix=False).value = 0.25
+    before = helpers.snapshot()
+    j = job.start(_inputs(src, tgt))
+    _drive(j, until=lambda j: j.fraction >= 0.5)
+    assert j.poll() == job.RUNNING
+    j.cancel()
+    t0 = time.monotonic()
+    _drive(j)
+    assert time.monotonic() - t0 < 1.0
+    assert j.poll() == job.CANCELLED
+    reports = Reports()
+    assert job.finish(j, reports) == ({'CANCELLED'}, [])
+    assert reports.of('ERROR') == []
+    assert helpers.snapshot() == before
+
+
+@pytest.mark.parametrize("error, expected", [
+    (None, "ZeroDivisionError: fake failure in the worker"),
+    (core.MorphError("the target folds over itself; fix face 12"),
+     "the target folds over itself; fix face 12"),
+])
+def test_worker_exception_arrives_as_one_error_report(pair, helpers, monkeypatch, error,
+                                                      expected):
+    if error is None:
+        fake = helpers.fake_morph(fail_at=2)
+    else:
+        def fake(*a, **k):
+            raise error
+    monkeypatch.setattr(core, "morph_surface", fake)
+    src, tgt = pair
+    before = helpers.snapshot()
+    j = job.start(_inputs(src, tgt))
+    _drive(j)
+    assert j.poll() == job.ERROR
+    reports = Reports()
+    assert job.finish(j, reports) == ({'CANCELLED'}, [])
+    errors = reports.of('ERROR')
+    assert len(errors) == 1 and expected in errors[0]
+    assert helpers.snapshot() == before
+
+
+def test_one_job_per_source(pair, helpers, monkeypatch):
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.05))
+    src, tgt = pair
+    j = job.start(_inputs(src, tgt))
+    with pytest.raises(core.MorphError, match="already being morphed"):
+        job.start(_inputs(src, tgt))
+    assert "already being morphed" in operators.context_problem(bpy.context)
+    with pytest.raises(RuntimeError, match="already being morphed"):
+        bpy.ops.strain_morph.bake()
+    # another source may run at the same time
+    other = helpers.link("Other", src.data.copy())
+    j2 = job.start(_inputs(other, tgt))
+    j.cancel()
+    j2.cancel()
+    _drive(j)
+    _drive(j2)
+
+
+def test_cancel_operator(pair, helpers, monkeypatch):
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.05))
+    src, tgt = pair
+    assert not bpy.ops.strain_morph.cancel.poll()
+    j = job.start(_inputs(src, tgt))
+    assert bpy.ops.strain_morph.cancel() == {'FINISHED'}
+    _drive(j)
+    assert j.poll() == job.CANCELLED
+
+
+def test_closing_the_file_stops_the_worker(pair, helpers, monkeypatch):
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.05))
+    src, tgt = pair
+    j = job.start(_inputs(src, tgt, frames=50))
+    t0 = time.monotonic()
+    bpy.ops.wm.read_factory_settings(use_empty=True)         # runs the load_pre handlers
+    assert not j._thread.is_alive() and time.monotonic() - t0 < 1.5
+    assert j.poll() == job.CANCELLED and job._jobs == {}
+
+
+def test_unregister_stops_the_worker(pair, helpers, monkeypatch):
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.05))
+    src, tgt = pair
+    j = job.start(_inputs(src, tgt, frames=50))
+    strain_morph.unregister()
+    try:
+        assert not j._thread.is_alive() and j.poll() == job.CANCELLED
+    finally:
+        strain_morph.register()
+
+
+def test_background_operator_is_synchronous_and_prints_progress(pair, helpers, monkeypatch,
+                                                               capsys):
+    fake = helpers.fake_morph()
+    monkeypatch.setattr(core, "morph_surface", fake)
+    src, tgt = pair
+    assert bpy.ops.strain_morph.bake(frames=4) == {'FINISHED'}
+    out = capsys.readouterr().out
+    assert "Strain Morph:" in out and "100.0%" in out
+    assert fake.calls[0]["thread"] == "MainThread"
+    assert len(src.strain_morph.baked_keys) == 4
+
+
+def test_operator_falls_back_to_panel_settings(pair, helpers, monkeypatch):
+    fake = helpers.fake_morph()
+    monkeypatch.setattr(core, "morph_surface", fake)
+    src, tgt = pair
+    p = src.strain_morph
+    p.frames, p.start_frame, p.interpolation, p.rigid, p.resolution = 3, 7, "LENGTH", "PAPER", 300
+    p.set_anchors((0, 9, 20))
+    bpy.ops.strain_morph.bake()
+    assert fake.calls[-1] == dict(anchors=(0, 9, 20), interpolation="length", rigid="paper",
+                                  resolution=300, thread="MainThread")
+    assert [k.name for k in p.baked_keys] == ["SM_0001", "SM_0002", "SM_0003"]
+    assert src.data.shape_keys.key_blocks["SM_0001"].id_data.animation_data is not None
+    # explicit operator arguments win, and are stored for the next bake
+    bpy.ops.strain_morph.bake(frames=2, anchors=(1, 2, 30), interpolation="LINEAR")
+    assert fake.calls[-1]["anchors"] == (1, 2, 30) and fake.calls[-1]["rigid"] == "paper"
+    assert (p.frames, p.anchors(), p.interpolation) == (2, (1, 2, 30), "LINEAR")
+    assert [k.name for k in p.baked_keys] == ["SM_0001", "SM_0002"]
+
+
+def test_api_bake_returns_the_keys(pair, helpers, monkeypatch):
+    from strain_morph import api
+
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph())
+    src, tgt = pair
+    calls = []
+    keys = api.bake(src, tgt, frames=3, start_frame=5, interpolation="length",
+                    progress=lambda f, m: calls.append(f))
+    assert [k.name for k in keys] == ["SM_0001", "SM_0002", "SM_0003"]
+    assert calls and api.baked_keys(src) == keys
+    api.remove_bake(src)
+    assert api.baked_keys(src) == []
+    with pytest.raises(api.MorphError, match="same object"):
+        api.bake(src, src)

@@ -1,0 +1,65 @@
+"""register()/unregister() of the add-on, and what importing needs."""
+
+import subprocess
+import sys
+
+import bpy
+
+import strain_morph
+from strain_morph.blender import UI_MODULES
+
+
+def _classes():
+    return [cls for m in UI_MODULES for cls in m.classes]
+
+
+def _state():
+    return dict(
+        classes=[cls.is_registered for cls in _classes()],
+        object_prop=hasattr(bpy.types.Object, "strain_morph"),
+        scene_prop=hasattr(bpy.types.Scene, "strain_morph"),
+        handlers=len(bpy.app.handlers.load_pre),
+    )
+
+
+def test_register_unregister_twice_leaves_nothing_behind():
+    registered = _state()                      # the session fixture registered the add-on
+    assert all(registered["classes"]) and registered["object_prop"] and registered["scene_prop"]
+    strain_morph.unregister()
+    gone = _state()
+    assert not any(gone["classes"]) and not gone["object_prop"] and not gone["scene_prop"]
+    assert gone["handlers"] == registered["handlers"] - 1
+    strain_morph.register()
+    assert _state() == registered
+    strain_morph.unregister()
+    assert _state() == gone
+    strain_morph.register()
+    assert _state() == registered
+    assert bpy.ops.strain_morph.bake.get_rna_type().name == "Morph & Bake"
+
+
+def test_every_property_has_a_one_sentence_description():
+    from strain_morph.blender import operators, properties
+
+    checked = 0
+    for cls in properties.classes + operators.classes:
+        if hasattr(cls, "bl_idname") and "." in getattr(cls, "bl_idname", ""):
+            module, name = cls.bl_idname.split(".")
+            rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
+        else:
+            rna = cls.bl_rna
+        for identifier in cls.__annotations__:
+            prop = rna.properties[identifier]
+            assert prop.description, f"{cls.__name__}.{identifier} has no description"
+            assert not prop.description.endswith("."), prop.description
+            assert ". " not in prop.description, prop.description
+            checked += 1
+    assert checked >= 25
+
+
+def test_import_strain_morph_needs_no_bpy_but_the_api_does():
+    code = ("import sys; sys.modules['bpy'] = None\n"
+            "import strain_morph, strain_morph.core\n"
+            "try:\n    import strain_morph.api\nexcept ImportError:\n    print('api needs bpy')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "api needs bpy"
