@@ -1,8 +1,365 @@
-"""Placeholder: the surface pipeline (issue 3) replaces this module."""
+"""Morph frames of two consistent surface meshes (issue 3).
 
-from .errors import MorphError
+Pipeline::
+
+    separate touching parts   (contact vertices pulled in a little, for the tet mesh only)
+    tetrahedralize            (fTetWild at the solver's resolution, cached)        progress 0.00-0.30
+    embed the surface         (barycentric coordinates, reproduces the source exactly)
+    fit the target tet mesh   (volumetric ARAP, surface as soft constraints)      progress 0.30-0.45
+    morph_tets                (the strain-field engine)                           progress 0.45-0.98
+    map back                  (embedding + residual in the local frame of each tet)
+
+The residual ``target - fitted embedded surface`` is what the coarse tets cannot
+reproduce. It is stored in the local frame of each surface vertex's tetrahedron
+(the polar rotation of the tet's deformation gradient in the fitted target) and
+added at time t as ``t * Rot_t(tet) @ local``: zero at t = 0, exactly the target
+at t = 1, and it turns with the shape in between.
+
+Parts that touch in the source (a paw against the body) would be glued together
+by a tet mesh that bridges the gap. Such contacts are found as pairs of surface
+vertices that are close in space, face each other (opposite normals, each in
+front of the other) and are far apart along the surface (graph distance); the
+surface given to the tetrahedralization is pulled inwards there so that the gap
+is wider than fTetWild's envelope and the two parts get separate tetrahedra.
+The embedding then places each contact vertex in a tet of its own part.
+"""
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+
+from .anchors import choose_anchors
+from .embedding import apply_embedding, embed_points
+from .errors import Cancelled, MorphError
+from .pipeline import MorphResult, morph_tets
+from .target_fit import fit_target, tet_rotations
+from .tetrahedralize import DEFAULT_RESOLUTION, tetrahedralize
+
+#: Progress split: tetrahedralization, target fit, solve (the rest is mapping back).
+_STAGES = {"tet": (0.0, 0.30), "fit": (0.30, 0.45), "solve": (0.45, 0.98)}
+#: Two surface points closer than this (fraction of the tet edge length) may be a contact ...
+_CONTACT_RADIUS = 0.3
+#: ... if their surface graph distance exceeds this many times the tet edge length
+#: and _CONTACT_DETOUR times their distance in space.
+_CONTACT_GEODESIC = 1.0
+_CONTACT_DETOUR = 5.0
+#: Contact vertices are pulled inwards by this fraction of the tet edge length, with a
+#: smooth falloff over this many times that distance along the surface.
+_CONTACT_SHIFT = 0.25
+_CONTACT_FALLOFF = 3.0
 
 
 def morph_surface(source, target, faces, times, *, anchors=None, interpolation="linear",
-                  rigid="slerp", resolution=None, progress=None, cancel=None):
-    raise MorphError("morph_surface is not implemented yet")
+                  rigid="slerp", resolution=None, progress=None, cancel=None, in_process=False,
+                  cache_dir=None):
+    """Morph a triangle surface from ``source`` to ``target`` through a tet mesh.
+
+    source, target : (n, 3) float, the same surface (shared ``faces``) in two shapes;
+    faces : (f, 3) int; times : (k,) sorted floats (0 = source, 1 = target);
+    anchors : (a, b, c) surface vertex indices for the reference points A, B, C, or None
+    (automatic; the choice is returned in ``result.anchors``);
+    interpolation : "linear" | "length"; rigid : "slerp" | "paper" (see ``morph_tets``);
+    resolution : tet edges along the bounding-box diagonal (default 20);
+    progress(fraction, message) covers tetrahedralization, fitting and solving;
+    cancel : threading.Event, honoured in every phase (raises Cancelled);
+    in_process : run fTetWild in this process instead of a child process;
+    cache_dir : tetrahedralization cache directory.
+
+    Returns :class:`MorphResult`: frames (k, n, 3) float64; anchors (a, b, c) surface
+    indices; stats per frame (from ``morph_tets``); ``fit`` (dict, see ``fit_target``)
+    and ``tet_mesh`` (tet_points, tets, target_tet_points) as extra attributes.
+    Frames at t = 0 and t = 1 are the inputs.
+    """
+    source, target, faces, times = _check_input(source, target, faces, times)
+    n = len(source)
+    if anchors is not None:
+        anchors = _check_surface_anchors(anchors, n)
+    diag = float(np.linalg.norm(source.max(0) - source.min(0)))
+    res = DEFAULT_RESOLUTION if resolution is None else resolution
+
+    def stage(name):
+        lo, hi = _STAGES[name]
+        if progress is None:
+            return None
+        return lambda f, msg: progress(lo + (hi - lo) * min(max(float(f), 0.0), 1.0), msg)
+
+    _check_cancel(cancel)
+    edge = diag / float(res) if np.isfinite(float(res)) and float(res) > 0 else diag / DEFAULT_RESOLUTION
+    tet_input, moved = separate_contacts(source, faces, edge)
+    tet_points, tets = tetrahedralize(tet_input, faces, resolution=resolution, progress=stage("tet"),
+                                      cancel=cancel, in_process=in_process, cache_dir=cache_dir)
+    _check_cancel(cancel)
+    tet_index, bary = embed_points(source, tet_points, tets)
+    if np.any(moved):
+        # a contact vertex belongs to the tet its pulled-in copy lies in (its own part)
+        ti, _ = embed_points(tet_input[moved], tet_points, tets)
+        tet_index[moved] = ti
+        bary[moved] = barycentric(source[moved], tet_points[tets[ti]])
+    _check_cancel(cancel)
+
+    target_tets, fit = fit_target(tet_points, tets, tet_index, bary, target,
+                                  progress=stage("fit"), cancel=cancel)
+    warnings = []
+    if fit["inverted"]:
+        warnings.append(f"the fitted target tet mesh still has {fit['inverted']} inverted tetrahedra")
+
+    if anchors is None:
+        anchors = _automatic_anchors(tet_points, tets, tet_index, source)
+    tet_anchors = _tet_anchors(anchors, tet_index, bary, tets)
+
+    r = morph_tets(tet_points, tets, target_tets, times, anchors=tet_anchors,
+                   interpolation=interpolation, rigid=rigid, progress=stage("solve"), cancel=cancel)
+    _check_cancel(cancel)
+    if progress is not None:
+        progress(0.98, "mapping the surface back")
+
+    frames = apply_embedding(tet_index, bary, tets, r.frames)
+    # residual in the local frame of each surface vertex's tet, added as t * Rot_t @ local
+    residual = target - apply_embedding(tet_index, bary, tets, target_tets)
+    used = np.unique(tet_index)
+    pos = np.searchsorted(used, tet_index)
+    sub = tets[used]
+    R1 = tet_rotations(tet_points, sub, target_tets)[pos]            # (n, 3, 3)
+    local = np.einsum("nji,nj->ni", R1, residual)                   # R1^T r
+    Rt = tet_rotations(tet_points, sub, r.frames)[:, pos]            # (k, n, 3, 3)
+    frames += times[:, None, None] * np.einsum("knij,nj->kni", Rt, local)
+    frames[times == 0.0] = source
+    frames[times == 1.0] = target
+    if progress is not None:
+        progress(1.0, "done")
+
+    result = MorphResult(times=r.times, frames=frames, stats=r.stats,
+                         warnings=warnings + list(r.warnings), anchors=tuple(int(a) for a in anchors))
+    result.fit = fit
+    result.tet_mesh = (tet_points, tets, target_tets)
+    return result
+
+
+# ----------------------------------------------------------------------------------- input
+
+
+def _points(a, name):
+    try:
+        arr = np.asarray(a, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise MorphError(f"{name} must be an (n, 3) array of vertex positions") from exc
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise MorphError(f"{name} must have shape (n, 3), got {arr.shape}")
+    if len(arr) == 0:
+        raise MorphError(f"{name} has no vertices")
+    bad = ~np.all(np.isfinite(arr), axis=1)
+    if np.any(bad):
+        raise MorphError(f"{name} has NaN or infinite coordinates (first at vertex {int(np.argmax(bad))})")
+    return arr
+
+
+def _faces(f, n, name="faces"):
+    arr = np.asarray(f)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise MorphError(f"{name} must be an (f, 3) array of triangles, got shape {arr.shape}; "
+                         "triangulate the mesh first")
+    if len(arr) == 0:
+        raise MorphError(f"{name} is empty: the mesh has no triangles")
+    if not np.issubdtype(arr.dtype, np.integer):
+        if not np.issubdtype(arr.dtype, np.number) or not np.all(np.isfinite(arr)) \
+                or np.any(arr != np.round(arr)):
+            raise MorphError(f"{name} must hold integer vertex indices")
+    arr = arr.astype(np.int64)
+    out = (arr < 0) | (arr >= n)
+    if np.any(out):
+        i = int(np.argmax(np.any(out, axis=1)))
+        raise MorphError(f"face {i} {arr[i].tolist()} has a vertex index out of range 0..{n - 1}")
+    s = np.sort(arr, axis=1)
+    rep = np.any(s[:, 1:] == s[:, :-1], axis=1)
+    if np.any(rep):
+        i = int(np.argmax(rep))
+        raise MorphError(f"face {i} {arr[i].tolist()} repeats a vertex; remove degenerate faces")
+    return arr
+
+
+def _check_input(source, target, faces, times):
+    source = _points(source, "source")
+    target = _points(target, "target")
+    if len(source) != len(target):
+        raise MorphError(f"source and target have different vertex counts ({len(source)} != "
+                         f"{len(target)}); they must be the same mesh in two shapes")
+    if isinstance(faces, (tuple, list)) and len(faces) == 2 and all(
+            np.asarray(f).ndim == 2 for f in faces):
+        f0, f1 = (_faces(f, len(source), name) for f, name in zip(faces, ("source faces", "target faces")))
+        if f0.shape != f1.shape:
+            raise MorphError(f"source and target have different face counts ({len(f0)} != {len(f1)})")
+        diff = np.any(f0 != f1, axis=1)
+        if np.any(diff):
+            i = int(np.argmax(diff))
+            raise MorphError(f"source and target faces differ first at face {i}: {f0[i].tolist()} "
+                             f"!= {f1[i].tolist()}; they must share one connectivity")
+        faces = f0
+    else:
+        faces = _faces(faces, len(source))
+    for X, name in ((source, "source"), (target, "target")):
+        area = 0.5 * np.linalg.norm(np.cross(X[faces[:, 1]] - X[faces[:, 0]],
+                                             X[faces[:, 2]] - X[faces[:, 0]]), axis=1).sum()
+        d = np.linalg.norm(X.max(0) - X.min(0))
+        if not area > 1e-12 * max(d, 1e-300) ** 2 or d == 0:
+            raise MorphError(f"the {name} mesh has zero area (all its triangles are degenerate)")
+    try:
+        times = np.asarray(times, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise MorphError("times must be a sequence of numbers") from exc
+    if len(times) == 0:
+        raise MorphError("no times requested")
+    if not np.all(np.isfinite(times)):
+        raise MorphError("times must be finite numbers")
+    if np.any(np.diff(times) < 0):
+        raise MorphError("times must be sorted in increasing order")
+    return source, target, faces, times
+
+
+def _check_surface_anchors(anchors, n):
+    try:
+        a = np.asarray(anchors).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise MorphError("anchors must be three surface vertex indices (A, B, C)") from exc
+    if a.size != 3 or not np.issubdtype(a.dtype, np.number) or not np.all(a == np.round(a)):
+        raise MorphError("anchors must be three surface vertex indices (A, B, C)")
+    a = a.astype(np.int64)
+    if np.any((a < 0) | (a >= n)):
+        raise MorphError(f"anchor indices {a.tolist()} are out of range 0..{n - 1}")
+    if len(set(a.tolist())) < 3:
+        raise MorphError(f"anchors {a.tolist()} must be three different vertices")
+    return tuple(int(v) for v in a)
+
+
+def _check_cancel(cancel):
+    if cancel is not None and cancel.is_set():
+        raise Cancelled("cancelled")
+
+
+# ------------------------------------------------------------------------------- embedding
+
+
+def barycentric(points, corners):
+    """Barycentric coordinates of points in given tetrahedra (not clamped).
+
+    points : (n, 3); corners : (n, 4, 3). Returns (n, 4), rows sum to 1.
+    """
+    D = np.swapaxes(corners[:, 1:] - corners[:, :1], 1, 2)
+    lam = np.linalg.solve(D, (points - corners[:, 0])[:, :, None])[:, :, 0]
+    return np.concatenate([1.0 - lam.sum(axis=1, keepdims=True), lam], axis=1)
+
+
+def _tet_anchors(anchors, tet_index, bary, tets):
+    """Tet vertex of each surface anchor: the corner with the largest barycentric weight."""
+    a = np.asarray(anchors, dtype=np.int64)
+    corner = np.argmax(bary[a], axis=1)
+    tv = tets[tet_index[a], corner]
+    if len(set(tv.tolist())) < 3:
+        raise MorphError(f"anchors {a.tolist()} are too close together for the tet mesh (they map "
+                         "to the same tet vertex); pick vertices farther apart or raise the resolution")
+    return tuple(int(v) for v in tv)
+
+
+def _automatic_anchors(tet_points, tets, tet_index, source):
+    """Surface anchors from the engine's automatic choice on the largest piece of the tet mesh."""
+    p = len(tet_points)
+    g = coo_matrix((np.ones(3 * len(tets)), (np.repeat(tets[:, 0], 3), tets[:, 1:].ravel())), shape=(p, p))
+    from scipy.sparse.csgraph import connected_components
+    _, label = connected_components(g, directed=False)
+    tet_label = label[tets[:, 0]]
+    main = int(np.argmax(np.bincount(tet_label)))
+    abc = choose_anchors(tet_points, tets[tet_label == main])
+    on_main = np.flatnonzero(tet_label[tet_index] == main)
+    if len(on_main) < 3:
+        on_main = np.arange(len(source))
+    tree = cKDTree(source[on_main])
+    out = []
+    for v in abc:  # three look-ups
+        k = min(len(on_main), 8)
+        _, idx = tree.query(tet_points[v], k=k)
+        cand = [int(on_main[i]) for i in np.atleast_1d(idx) if int(on_main[i]) not in out]
+        out.append(cand[0])
+    return tuple(out)
+
+
+# ------------------------------------------------------------------------------ contacts
+
+
+def _vertex_normals(points, faces):
+    fn = np.cross(points[faces[:, 1]] - points[faces[:, 0]], points[faces[:, 2]] - points[faces[:, 0]])
+    vn = np.zeros_like(points)
+    for k in range(3):
+        np.add.at(vn, faces[:, k], fn)
+    ln = np.linalg.norm(vn, axis=1)
+    ok = ln > 0
+    vn[ok] /= ln[ok, None]
+    return vn, ok
+
+
+def _surface_graph(points, faces):
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    w = np.linalg.norm(points[e[:, 0]] - points[e[:, 1]], axis=1)
+    n = len(points)
+    g = coo_matrix((w + 1e-300, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    return g.maximum(g.T)
+
+
+def find_contacts(points, faces, edge):
+    """Surface vertices where two parts of the surface touch.
+
+    points : (n, 3); faces : (f, 3); edge : tet edge length. Returns (i, j) (c,) int arrays of
+    vertex pairs closer than ``_CONTACT_RADIUS * edge`` in space, facing each other across a
+    gap (normals opposite, each in front of the other), and farther apart along the surface
+    (edge graph) than ``_CONTACT_GEODESIC * edge`` and ``_CONTACT_DETOUR`` times their distance.
+    """
+    radius = _CONTACT_RADIUS * edge
+    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    normals, ok = _vertex_normals(points, faces)
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = points[j] - points[i]
+    ln = np.linalg.norm(d, axis=1)
+    a = np.einsum("ij,ij->i", normals[i], d) / np.maximum(ln, 1e-300)
+    b = -np.einsum("ij,ij->i", normals[j], d) / np.maximum(ln, 1e-300)
+    # opposite normals, and in front of each other (a thin sheet has both behind)
+    facing = ok[i] & ok[j] & (np.einsum("ij,ij->i", normals[i], normals[j]) < -0.3)
+    facing &= (a + b > 0.2) & (np.minimum(a, b) > -0.3)
+    i, j, ln = i[facing], j[facing], ln[facing]
+    if len(i) == 0:
+        return i, j
+    limit = max(_CONTACT_GEODESIC * edge, _CONTACT_DETOUR * radius) * 1.01
+    graph = _surface_graph(points, faces)
+    src, inv = np.unique(i, return_inverse=True)
+    far = np.zeros(len(i), bool)
+    chunk = max(1, int(2e7 // len(points)))
+    for s in range(0, len(src), chunk):  # bounded Dijkstra from the candidate vertices, in chunks
+        D = dijkstra(graph, indices=src[s:s + chunk], limit=limit)
+        sel = (inv >= s) & (inv < s + chunk)
+        far[sel] = D[inv[sel] - s, j[sel]] > np.maximum(_CONTACT_GEODESIC * edge, _CONTACT_DETOUR * ln[sel])
+    return i[far], j[far]
+
+
+def separate_contacts(points, faces, edge):
+    """Surface to tetrahedralize: ``points`` pulled inwards where parts touch.
+
+    Returns (shifted (n, 3), moved (n,) bool). Vertices in contact pairs move by
+    ``_CONTACT_SHIFT * edge`` against their normal, their surroundings by a smoothly
+    decreasing amount (zero at ``_CONTACT_FALLOFF`` times that distance along the surface).
+    """
+    i, j = find_contacts(points, faces, edge)
+    moved = np.zeros(len(points), bool)
+    if len(i) == 0:
+        return points, moved
+    contact = np.unique(np.concatenate([i, j]))
+    shift = _CONTACT_SHIFT * edge
+    reach = _CONTACT_FALLOFF * shift
+    dist = dijkstra(_surface_graph(points, faces), indices=contact, min_only=True, limit=reach)
+    w = np.clip(1.0 - dist / reach, 0.0, 1.0)
+    w = w * w * (3.0 - 2.0 * w)  # smoothstep falloff
+    moved = w > 0
+    normals, ok = _vertex_normals(points, faces)
+    moved &= ok
+    out = points.copy()
+    out[moved] -= (shift * w[moved])[:, None] * normals[moved]
+    return out, moved

@@ -1,0 +1,275 @@
+"""A consistent target tet mesh: volumetric as-rigid-as-possible fit to a target surface.
+
+The source tet mesh carries the source surface through an embedding (each surface
+vertex ``i`` is ``sum_k bary[i, k] * X[tets[tet_index[i], k]]``). We look for target
+positions ``Y`` of all tet vertices so that the embedded surface lands on the target
+surface while every tetrahedron moves as rigidly as possible::
+
+    E(Y, R) = sum_e vol_e |F_e(Y) - R_e|^2  +  sum_i w_i |(B Y)_i - target_i|^2
+
+``F_e = sum_k y_k grad N_k^T`` is the deformation gradient of tet ``e``, ``R_e`` a
+rotation, ``B`` the (n, p) embedding matrix. Local/global iterations (Sorkine and
+Alexa 2007, volumetric): rotations by batched SVD, positions by one sparse LU
+factor of ``L + B^T W B`` reused across iterations. The surface weights are soft
+(heavy): where the coarse tets cannot follow the target the fit leaves a residual,
+which ``surface`` carries in the local frame of each tet (``tet_rotations``).
+
+Inverted tetrahedra in the fit are counted; the surface weights near them are
+lowered step by step (the fit gets more rigid there, the residual takes over) until
+none is left.
+"""
+
+import numpy as np
+from scipy.sparse import coo_matrix, csr_matrix, diags
+from scipy.sparse.linalg import splu
+
+from .errors import Cancelled, MorphError
+from .strain import deformation_gradient, shape_gradients, signed_volumes
+
+#: Surface weight relative to the rigidity term, per unit of "one tet's worth" (see _base_weight).
+SURFACE_WEIGHT = 1.0e3
+#: Local/global iterations per round, and the relative energy change that ends a round.
+MAX_ITERATIONS = 60
+TOLERANCE = 1e-5
+#: Rounds of weight lowering near inverted tets; each divides the local weights by WEIGHT_DROP.
+MAX_ROUNDS = 8
+WEIGHT_DROP = 8.0
+#: A fitted tet counts as inverted when its volume ratio is below this.
+MIN_VOLUME_RATIO = 0.02
+
+
+def _cofactor(M):
+    """Cofactor matrices C (C = det(M) M^-T) of (k, 3, 3) matrices, and det(M) (k,)."""
+    a, b, c = M[:, 0, 0], M[:, 0, 1], M[:, 0, 2]
+    d, e, f = M[:, 1, 0], M[:, 1, 1], M[:, 1, 2]
+    g, h, i = M[:, 2, 0], M[:, 2, 1], M[:, 2, 2]
+    C = np.empty_like(M)
+    C[:, 0, 0] = e * i - f * h
+    C[:, 0, 1] = f * g - d * i
+    C[:, 0, 2] = d * h - e * g
+    C[:, 1, 0] = c * h - b * i
+    C[:, 1, 1] = a * i - c * g
+    C[:, 1, 2] = b * g - a * h
+    C[:, 2, 0] = b * f - c * e
+    C[:, 2, 1] = c * d - a * f
+    C[:, 2, 2] = a * e - b * d
+    det = a * C[:, 0, 0] + b * C[:, 0, 1] + c * C[:, 0, 2]
+    return C, det
+
+
+def closest_rotations(M):
+    """Closest rotation to each 3x3 matrix (polar factor with det +1).
+
+    M : (..., 3, 3). Returns (..., 3, 3) rotations R minimizing |M - R|_F.
+    Scaled Newton iteration on the polar decomposition (Higham) where det M > 0,
+    batched SVD for the rest (reflections, near-singular or unconverged matrices).
+    """
+    M = np.asarray(M, dtype=float)
+    shape = M.shape
+    M = M.reshape(-1, 3, 3)
+    R = np.empty_like(M)
+    _, det = _cofactor(M)
+    scale = np.abs(M).max(axis=(1, 2))
+    ok = det > 1e-6 * scale**3
+    X = M[ok] / scale[ok, None, None]
+    delta = np.zeros(len(X))
+    for _ in range(12):
+        C, d = _cofactor(X)
+        zeta = np.abs(d) ** (-1.0 / 3.0)
+        Xn = 0.5 * (zeta[:, None, None] * X + C / (zeta * d)[:, None, None])
+        delta = np.abs(Xn - X).max(axis=(1, 2))
+        X = Xn
+        if np.all(delta < 1e-12):
+            break
+    done = delta < 1e-10
+    Rok = X
+    idx = np.flatnonzero(ok)
+    R[idx[done]] = Rok[done]
+    rest = np.ones(len(M), bool)
+    rest[idx[done]] = False
+    if np.any(rest):
+        U, _, Vt = np.linalg.svd(M[rest])
+        s = np.sign(np.linalg.det(U @ Vt))
+        s[s == 0] = 1.0
+        U[:, :, 2] *= s[:, None]
+        R[rest] = U @ Vt
+    return R.reshape(shape)
+
+
+def tet_rotations(rest, tets, positions):
+    """Rotation part of each tet's deformation from ``rest`` to ``positions``.
+
+    rest : (p, 3); tets : (m, 4); positions : (p, 3) or (k, p, 3).
+    Returns (m, 3, 3) or (k, m, 3, 3): the polar rotation of F.
+    """
+    G = shape_gradients(rest, tets)
+    pos = np.asarray(positions, dtype=float)
+    if pos.ndim == 2:
+        return closest_rotations(deformation_gradient(G, pos[tets]))
+    F = np.einsum("tekj,ekl->tejl", pos[:, tets], G)
+    return closest_rotations(F)
+
+
+def embedding_matrix(tet_index, bary, tets, n_points):
+    """Sparse B (n, p) with (B @ X)[i] = sum_k bary[i, k] X[tets[tet_index[i], k]]."""
+    n = len(tet_index)
+    rows = np.repeat(np.arange(n), 4)
+    cols = tets[tet_index].ravel()
+    return csr_matrix((np.asarray(bary, float).ravel(), (rows, cols)), shape=(n, n_points))
+
+
+def _laplacian(G, vol, tets, p):
+    """Sum_e vol_e G_e G_e^T assembled into (p, p) (the rigidity term's quadratic form)."""
+    K = np.einsum("e,eai,ebi->eab", vol, G, G)  # (m, 4, 4)
+    rows = np.repeat(tets, 4, axis=1).ravel()
+    cols = np.tile(tets, (1, 4)).ravel()
+    return coo_matrix((K.ravel(), (rows, cols)), shape=(p, p)).tocsc()
+
+
+def _rhs_rigid(G, vol, R, tets, p):
+    """Sum_e vol_e G_e R_e^T scattered to vertices: (p, 3)."""
+    contrib = np.einsum("e,eki,eji->ekj", vol, G, R)  # (m, 4, 3)
+    out = np.zeros((p, 3))
+    for c in range(3):
+        out[:, c] = np.bincount(tets.ravel(), weights=contrib[:, :, c].ravel(), minlength=p)
+    return out
+
+
+def _tet_neighbourhood(tets, mask_tets, p, rings):
+    """Tets within ``rings`` vertex-rings of the tets in ``mask_tets`` (bool (m,))."""
+    m = len(tets)
+    inc = csr_matrix((np.ones(4 * m), (np.repeat(np.arange(m), 4), tets.ravel())), shape=(m, p))
+    sel = mask_tets.astype(float)
+    for _ in range(rings):
+        v = inc.T @ sel
+        sel = (inc @ (v > 0).astype(float)) > 0
+        sel = sel.astype(float)
+    return sel > 0
+
+
+def _initial_rotations(src, dst, tet_index, bary, tets, p, vertex_adj, smoothing=6):
+    """Per-tet rotation guesses by shape matching the surface points near each tet.
+
+    Sums of (1, s, y, s y^T) over the surface points are gathered at the tet vertices
+    (weighted by barycentric coordinates), diffused over the vertex graph so the
+    interior gets its neighbours' estimate, and turned into rotations (Kabsch).
+    """
+    n = len(src)
+    w = np.clip(np.asarray(bary, float), 0.0, None)
+    S = csr_matrix((w.ravel(), (tets[tet_index].ravel(), np.repeat(np.arange(n), 4))), shape=(p, n))
+    feats = np.concatenate([np.ones((n, 1)), src, dst, (src[:, :, None] * dst[:, None, :]).reshape(n, 9)], axis=1)
+    acc = S @ feats  # (p, 16)
+    deg = np.asarray(vertex_adj.sum(axis=1)).ravel()
+    Pm = diags(1.0 / np.maximum(deg, 1.0)) @ vertex_adj
+    for _ in range(smoothing):
+        acc = 0.5 * acc + 0.5 * (Pm @ acc)
+    T = acc[tets].sum(axis=1)  # (m, 16)
+    wsum = np.maximum(T[:, 0], 1e-300)
+    cs = T[:, 1:4] / wsum[:, None]
+    cy = T[:, 4:7] / wsum[:, None]
+    H = T[:, 7:].reshape(-1, 3, 3) - wsum[:, None, None] * cs[:, :, None] * cy[:, None, :]
+    # Kabsch: the rotation R maximizing tr(R^T H^T) i.e. closest rotation to H^T
+    R = closest_rotations(np.swapaxes(H, 1, 2))
+    R[T[:, 0] <= 0] = np.eye(3)
+    return R
+
+
+def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=None, cancel=None):
+    """Target positions of all tet vertices: the embedded surface on the target, interior ARAP.
+
+    tet_points : (p, 3) float, source tet vertices; tets : (m, 4) int;
+    tet_index : (n,) int and bary : (n, 4) float, the embedding of the n surface vertices
+    (it reproduces the source surface from tet_points); target_surface : (n, 3) float.
+    progress(fraction, message) is called once per iteration; cancel (threading.Event)
+    is checked once per iteration and raises Cancelled.
+
+    Returns (target_tet_points (p, 3), info) with info keys "iterations", "rounds",
+    "inverted" (tets with volume ratio <= 0 in the result), "inverted_initial" (after the
+    first round, before the weights were lowered), "min_volume_ratio",
+    "residual_max" / "residual_rms" (distance of the embedded surface to the target, in
+    units of the target's bounding-box diagonal), "relaxed_points" (surface points whose
+    weight was lowered).
+    """
+    X0 = np.asarray(tet_points, dtype=float)
+    tets = np.asarray(tets, dtype=np.int64)
+    tet_index = np.asarray(tet_index, dtype=np.int64)
+    bary = np.asarray(bary, dtype=float)
+    Y = np.asarray(target_surface, dtype=float)
+    p, m, n = len(X0), len(tets), len(Y)
+    if tet_index.shape != (n,) or bary.shape != (n, 4):
+        raise MorphError("the embedding does not match the target surface's vertex count")
+    if not np.all(np.isfinite(Y)):
+        raise MorphError("the target surface has NaN or infinite coordinates")
+
+    vol0 = signed_volumes(X0, tets)
+    sign = np.where(vol0 < 0, -1.0, 1.0)
+    avol = np.abs(vol0)
+    G = shape_gradients(X0, tets)
+    L = _laplacian(G, avol, tets, p)
+    B = embedding_matrix(tet_index, bary, tets, p)
+    src = B @ X0
+
+    edges = X0[tets[:, [1, 2, 3, 2, 3, 3]]] - X0[tets[:, [0, 0, 0, 1, 1, 2]]]
+    h = float(np.mean(np.linalg.norm(edges, axis=2)))
+    # one surface point "weighs" like SURFACE_WEIGHT tets of mean volume displaced by h
+    base = SURFACE_WEIGHT * avol.sum() / max(n, 1) / h**2
+    diag_len = float(np.linalg.norm(Y.max(0) - Y.min(0))) or 1.0
+
+    adj = coo_matrix((np.ones(12 * m), (np.repeat(tets, 3, axis=1).ravel(),
+                                        tets[:, [1, 2, 3, 0, 2, 3, 0, 1, 3, 0, 1, 2]].ravel())),
+                     shape=(p, p)).tocsr()
+    adj.data[:] = 1.0
+    # tiny pull to the start so pieces without surface points stay determined
+    reg = 1e-9 * avol.sum() / p / h**2
+
+    weights = np.full(n, base)
+    R = _initial_rotations(src, Y, tet_index, bary, tets, p, adj)
+    relaxed = np.zeros(n, bool)
+    total_iter = 0
+    inverted_initial = None
+    X = X0.copy()
+    for rnd in range(MAX_ROUNDS + 1):
+        A = (L + B.T @ diags(weights) @ B + reg * diags(np.ones(p))).tocsc()
+        lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                  options={"SymmetricMode": True})
+        rhs_c = B.T @ (weights[:, None] * Y)
+        prev = None
+        for it in range(MAX_ITERATIONS):
+            if cancel is not None and cancel.is_set():
+                raise Cancelled("cancelled while fitting the target tet mesh")
+            rhs = _rhs_rigid(G, avol, R, tets, p) + rhs_c + reg * X
+            X = lu.solve(rhs)
+            F = deformation_gradient(G, X[tets])
+            R = closest_rotations(F)
+            r = B @ X - Y
+            energy = float(np.einsum("e,eij->", avol, (F - R) ** 2) + np.sum(weights * np.sum(r * r, 1)))
+            total_iter += 1
+            if progress is not None:
+                progress(min(1.0, (rnd * MAX_ITERATIONS + it + 1) / (MAX_ITERATIONS * 2)),
+                         f"fitting target tet mesh (round {rnd + 1}, iteration {it + 1})")
+            if prev is not None and abs(prev - energy) <= TOLERANCE * max(energy, 1e-300):
+                break
+            prev = energy
+        ratio = signed_volumes(X, tets) * sign / avol
+        bad = ratio <= MIN_VOLUME_RATIO
+        if inverted_initial is None:
+            inverted_initial = int(np.sum(ratio <= 0))
+        if not np.any(bad) or rnd == MAX_ROUNDS:
+            break
+        near = _tet_neighbourhood(tets, bad, p, rings=2)
+        pts = near[tet_index]
+        relaxed |= pts
+        weights[pts] /= WEIGHT_DROP
+    ratio = signed_volumes(X, tets) * sign / avol
+    res = np.linalg.norm(B @ X - Y, axis=1) / diag_len
+    info = {
+        "iterations": total_iter,
+        "rounds": rnd + 1,
+        "inverted": int(np.sum(ratio <= 0)),
+        "inverted_initial": inverted_initial,
+        "min_volume_ratio": float(ratio.min()),
+        "residual_max": float(res.max()) if n else 0.0,
+        "residual_rms": float(np.sqrt(np.mean(res**2))) if n else 0.0,
+        "relaxed_points": int(relaxed.sum()),
+    }
+    return X, info
