@@ -146,32 +146,47 @@ def write_bake(obj, inputs, result):
         fc.extrapolation = 'CONSTANT'
         fc.update()
 
-    store_settings(obj, inputs, created)
+    used = getattr(result, "anchors", None)
+    used = tuple(int(a) for a in used) if used is not None and len(used) == 3 else None
+    store_settings(obj, inputs, created, used)
     obj.data.update()
     return created
 
 
-def store_settings(obj, inputs, created):
-    """Write the settings the bake used into ``obj.strain_morph`` (shown by the panel)."""
+def store_settings(obj, inputs, created, used_anchors=None):
+    """Write the settings the bake used into ``obj.strain_morph`` (shown by the panel).
+
+    ``used_anchors`` is the solver's choice when the bake chose A, B, C
+    automatically: it is stored so the panel shows it and a re-bake reproduces it.
+    """
     s = inputs.settings
     props = obj.strain_morph
     target = bpy.data.objects.get(s["target"])
     if target is not None and target != obj and target.type == 'MESH':
         props.target = target
-    props.set_anchors(s["anchors"])
+    if inputs.anchors is None and used_anchors is not None:
+        props.set_anchors(used_anchors)
+    else:
+        props.set_anchors(s["anchors"])
     props.frames = s["frames"]
     props.start_frame = s["start_frame"]
     props.interpolation = s["interpolation"]
     props.rigid = s["rigid"]
     props.space = s["space"]
-    props.resolution = s["resolution"]
-    props.bake_info = summary(inputs, created)
+    if s["resolution"]:
+        props.resolution = s["resolution"]
+    props.bake_info = summary(inputs, created, used_anchors)
 
 
-def summary(inputs, created):
+def summary(inputs, created, used_anchors=None):
     """One line describing a bake."""
     s = inputs.settings
-    anchors = "auto" if s["anchors"][0] < 0 else "/".join(str(a) for a in s["anchors"])
+    if s["anchors"][0] >= 0:
+        anchors = "/".join(str(a) for a in s["anchors"])
+    elif used_anchors is not None:
+        anchors = "auto " + "/".join(str(int(a)) for a in used_anchors)
+    else:
+        anchors = "auto"
     last = inputs.start_frame + len(created) - 1
     return (f"{len(created)} keys on frames {inputs.start_frame}-{last} from '{s['target']}' "
             f"({s['interpolation'].lower()}, {s['rigid'].lower()}, {s['space'].lower()}, "

@@ -28,6 +28,9 @@ DONE = "DONE"
 ERROR = "ERROR"
 CANCELLED = "CANCELLED"
 
+BAKE = "bake"          # solve and bake shape keys
+ANCHORS = "anchors"    # only find the engine's automatic A, B, C
+
 
 # ---------------------------------------------------------------------------
 # Reading meshes (main thread)
@@ -122,7 +125,7 @@ class MorphInputs:
     anchors: tuple | None
     interpolation: str
     rigid: str
-    resolution: int | None
+    resolution: float | None
     start_frame: int
     to_local: np.ndarray | None
     settings: dict = field(default_factory=dict)
@@ -155,7 +158,8 @@ def gather(source, target, *, frames, start_frame, anchors, interpolation, rigid
 
     anchors : (a, b, c) vertex indices or None (automatic); interpolation
     'LINEAR' | 'LENGTH'; rigid 'SLERP' | 'PAPER'; space 'LOCAL' | 'WORLD';
-    resolution : int, 0 or None for automatic. Raises :class:`core.MorphError`
+    resolution : solver mesh edges along the bounding-box diagonal, 0 or None
+    for the engine's default. Raises :class:`core.MorphError`
     with a message for the user; reads only, never writes.
     """
     problem = pair_problem(source, target)
@@ -216,16 +220,55 @@ def gather(source, target, *, frames, start_frame, anchors, interpolation, rigid
             for what, pts in (("source", src), ("target", tgt)):
                 check(*pts[list(anchors)], what=what)
 
-    res = int(resolution) if resolution else None
+    res = float(resolution) if resolution else None
     settings = dict(target=target.name, frames=frames, start_frame=int(start_frame),
                     anchors=anchors or (-1, -1, -1), interpolation=interpolation,
-                    rigid=rigid, space=space, resolution=res or 0)
+                    rigid=rigid, space=space, resolution=int(round(res)) if res else None)
     return MorphInputs(
         source_name=source.name, source_uid=source.session_uid, target_name=target.name,
         source=src, target=tgt, faces=triangles(source.data),
         times=np.linspace(0.0, 1.0, frames), anchors=anchors,
         interpolation=interpolation.lower(), rigid=rigid.lower(), resolution=res,
         start_frame=int(start_frame), to_local=to_local, settings=settings)
+
+
+def gather_for_anchors(source, *, resolution):
+    """Inputs for finding the engine's automatic A, B, C on ``source`` (a zero-time solve).
+
+    The choice depends on the solver's tet mesh, so it runs the surface pipeline
+    with the source as its own target at t = 0 (the tetrahedralization is cached
+    and reused by the bake). Raises :class:`core.MorphError`.
+    """
+    if source is None or source.type != 'MESH':
+        raise core.MorphError("Make the source mesh the active object")
+    if len(source.data.vertices) < 3 or len(source.data.polygons) == 0:
+        raise core.MorphError(f"'{source.name}' needs faces and at least three vertices")
+    src = vertex_positions(source.data)
+    if not np.isfinite(src).all():
+        raise core.MorphError(f"'{source.name}' has vertex coordinates that are not finite "
+                              "(NaN or infinity)")
+    res = float(resolution) if resolution else None
+    return MorphInputs(
+        source_name=source.name, source_uid=source.session_uid, target_name=source.name,
+        source=src, target=src, faces=triangles(source.data), times=np.zeros(1), anchors=None,
+        interpolation="linear", rigid="slerp", resolution=res, start_frame=0, to_local=None,
+        settings={})
+
+
+def chosen_anchors(result):
+    """The (a, b, c) surface anchors the solver used, from its result."""
+    anchors = getattr(result, "anchors", None)
+    if anchors is None or len(anchors) != 3:
+        raise core.MorphError("This version of the engine does not report its automatic "
+                              "reference points")
+    return tuple(int(a) for a in anchors)
+
+
+def solve_anchors_blocking(inputs):
+    """The engine's automatic A, B, C for ``inputs`` (from :func:`gather_for_anchors`)."""
+    result = core.morph_surface(inputs.source, inputs.target, inputs.faces, inputs.times,
+                                **inputs.solve_kwargs())
+    return chosen_anchors(result)
 
 
 # ---------------------------------------------------------------------------
@@ -262,8 +305,9 @@ def solve_blocking(inputs, *, out=None):
 class Job:
     """One solve in a worker thread. Only :meth:`poll` and :meth:`cancel` touch it from outside."""
 
-    def __init__(self, inputs):
+    def __init__(self, inputs, kind=BAKE):
         self.inputs = inputs
+        self.kind = kind
         self.fraction = 0.0
         self.message = "Starting"
         self.state = RUNNING
@@ -290,6 +334,8 @@ class Job:
                                         progress=self._progress, cancel=self._cancel,
                                         **inputs.solve_kwargs())
             result = check_result(inputs, result)
+            if self.kind == ANCHORS:
+                result = chosen_anchors(result)
         except core.Cancelled:
             outcome = (CANCELLED, None, None, None)
         except core.MorphError as e:
@@ -352,12 +398,12 @@ def job_for_uid(uid):
     return _jobs.get(uid)
 
 
-def start(inputs):
+def start(inputs, kind=BAKE):
     """Start a :class:`Job` for ``inputs``; MorphError if its source already has one."""
     job = _jobs.get(inputs.source_uid)
     if job is not None:
         raise core.MorphError(f"'{inputs.source_name}' is already being morphed; wait or cancel")
-    job = Job(inputs)
+    job = Job(inputs, kind)
     _jobs[inputs.source_uid] = job
     return job.start()
 
@@ -380,7 +426,7 @@ def stop_all(timeout=5.0):
     return len(jobs)
 
 
-def source_object(inputs):
+def source_object(inputs, need_object_mode=True):
     """The source object of ``inputs`` if it still exists unchanged enough to bake onto."""
     obj = bpy.data.objects.get(inputs.source_name)
     if obj is None or obj.session_uid != inputs.source_uid:
@@ -390,7 +436,7 @@ def source_object(inputs):
     if len(obj.data.vertices) != len(inputs.source):
         raise core.MorphError(f"'{obj.name}' changed its vertex count during the solve; "
                               "nothing baked")
-    if obj.mode != 'OBJECT':
+    if need_object_mode and obj.mode != 'OBJECT':
         raise core.MorphError(f"'{obj.name}' is in Edit Mode; nothing baked. Leave Edit Mode "
                               "and bake again")
     return obj
@@ -399,7 +445,7 @@ def source_object(inputs):
 def finish(job, report):
     """Conclude a job that is no longer RUNNING, on the main thread.
 
-    DONE: bake onto the source and report; ERROR: one ``report({'ERROR'}, ...)``;
+    DONE: bake onto the source (or, for an ANCHORS job, set its A, B, C) and report; ERROR: one ``report({'ERROR'}, ...)``;
     CANCELLED: nothing changes. Returns the operator result set
     ({'FINISHED'} or {'CANCELLED'}) and the list of created shape keys.
     """
@@ -417,12 +463,17 @@ def finish(job, report):
     if job.state != DONE:
         raise RuntimeError(f"finish() called on a job that is {job.state}")
     try:
-        obj = source_object(job.inputs)
+        obj = source_object(job.inputs, need_object_mode=job.kind == BAKE)
     except core.MorphError as e:
         report({'ERROR'}, str(e))
         return {'CANCELLED'}, []
+    if job.kind == ANCHORS:
+        obj.strain_morph.set_anchors(job.result)
+        report({'INFO'}, "Automatic reference points A, B, C: vertices "
+                         + ", ".join(str(a) for a in job.result))
+        return {'FINISHED'}, []
     keys = bake.write_bake(obj, job.inputs, job.result)
     for w in job.result.warnings:
         report({'WARNING'}, str(w))
-    report({'INFO'}, bake.summary(job.inputs, keys))
+    report({'INFO'}, "Baked " + obj.strain_morph.bake_info)
     return {'FINISHED'}, keys

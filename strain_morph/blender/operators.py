@@ -73,7 +73,66 @@ def _tag_redraw(context):
 # ---------------------------------------------------------------------------
 # Morph & Bake
 
-class STRAINMORPH_OT_bake(bpy.types.Operator):
+class _JobModal:
+    """Modal-timer plumbing shared by operators that run a :class:`job_runner.Job`."""
+
+    _job = None
+    _timer = None
+
+    def _start_modal(self, context, inputs, kind):
+        self._job = job_runner.start(inputs, kind)
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.05, window=context.window)
+        wm.modal_handler_add(self)
+        self._status(context)
+        return {'RUNNING_MODAL'}
+
+    def _status(self, context, text=None):
+        workspace = getattr(context, "workspace", None)
+        if workspace is None:
+            return
+        if text is None and self._job is not None:
+            text = f"Strain Morph: {self._job.status_line()}  (Esc to cancel)"
+        workspace.status_text_set(text)
+
+    def _cleanup(self, context):
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        workspace = getattr(context, "workspace", None)
+        if workspace is not None:
+            workspace.status_text_set(None)
+        _tag_redraw(context)
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == 'ESC' and event.value == 'PRESS':
+            job.cancel()
+            self._status(context)
+            return {'RUNNING_MODAL'}
+        if event.type != 'TIMER':
+            return {'PASS_THROUGH'}
+        if job_runner.job_for_uid(job.inputs.source_uid) is not job:
+            # stopped from outside (file closed, add-on disabled)
+            job.cancel()
+            self._cleanup(context)
+            return {'CANCELLED'}
+        if job.poll() == job_runner.RUNNING:
+            self._status(context)
+            _tag_redraw(context)
+            return {'PASS_THROUGH'}
+        self._cleanup(context)
+        result, _keys = job_runner.finish(job, self.report)
+        return result
+
+    def cancel(self, context):
+        if self._job is not None:
+            self._job.cancel()
+            job_runner.forget(self._job)
+        self._cleanup(context)
+
+
+class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
     """Morph the source into the target and bake the frames to shape keys on the timeline"""
 
     bl_idname = "strain_morph.bake"
@@ -108,8 +167,8 @@ class STRAINMORPH_OT_bake(bpy.types.Operator):
         name="Space", items=SPACE_ITEMS, default="LOCAL",
         description="Which coordinates are morphed")
     resolution: IntProperty(
-        name="Resolution", default=0, min=0,
-        description="Rough number of vertices of the solver's volume mesh (0 = automatic)")
+        name="Resolution", default=20, min=2, max=1000,
+        description="Solver mesh edges along the object's bounding-box diagonal")
 
     @classmethod
     def poll(cls, context):
@@ -161,10 +220,10 @@ class STRAINMORPH_OT_bake(bpy.types.Operator):
         except core.Cancelled:
             self.report({'WARNING'}, "Strain Morph cancelled; nothing was baked")
             return {'CANCELLED'}
-        keys = bake.write_bake(obj, inputs, result)
+        bake.write_bake(obj, inputs, result)
         for w in result.warnings:
             self.report({'WARNING'}, str(w))
-        self.report({'INFO'}, bake.summary(inputs, keys))
+        self.report({'INFO'}, "Baked " + obj.strain_morph.bake_info)
         return {'FINISHED'}
 
     # --- interactive ------------------------------------------------------
@@ -172,61 +231,10 @@ class STRAINMORPH_OT_bake(bpy.types.Operator):
         if bpy.app.background or context.window is None:
             return self.execute(context)
         try:
-            inputs = self._inputs(context)
-            self._job = job_runner.start(inputs)
+            return self._start_modal(context, self._inputs(context), job_runner.BAKE)
         except core.MorphError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.05, window=context.window)
-        wm.modal_handler_add(self)
-        self._status(context)
-        return {'RUNNING_MODAL'}
-
-    def _status(self, context, text=None):
-        workspace = getattr(context, "workspace", None)
-        if workspace is not None:
-            if text is None and getattr(self, "_job", None) is not None:
-                text = f"Strain Morph: {self._job.status_line()}  (Esc to cancel)"
-            workspace.status_text_set(text)
-
-    def _cleanup(self, context):
-        if getattr(self, "_timer", None) is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
-        self._status(context, None)
-        if getattr(context, "workspace", None) is not None:
-            context.workspace.status_text_set(None)
-        _tag_redraw(context)
-
-    def modal(self, context, event):
-        job = self._job
-        if event.type == 'ESC' and event.value == 'PRESS':
-            job.cancel()
-            self._status(context)
-            return {'RUNNING_MODAL'}
-        if event.type != 'TIMER':
-            return {'PASS_THROUGH'}
-        if job_runner.job_for_uid(job.inputs.source_uid) is not job:
-            # stopped from outside (file closed, add-on disabled, cancel button after reload)
-            job.cancel()
-            self._cleanup(context)
-            return {'CANCELLED'}
-        state = job.poll()
-        if state == job_runner.RUNNING:
-            self._status(context)
-            _tag_redraw(context)
-            return {'PASS_THROUGH'}
-        self._cleanup(context)
-        result, _keys = job_runner.finish(job, self.report)
-        return result
-
-    def cancel(self, context):
-        job = getattr(self, "_job", None)
-        if job is not None:
-            job.cancel()
-            job_runner.forget(job)
-        self._cleanup(context)
 
 
 class STRAINMORPH_OT_cancel(bpy.types.Operator):
@@ -419,45 +427,46 @@ class STRAINMORPH_OT_anchors_from_selection(bpy.types.Operator):
         return {'FINISHED'}
 
 
-def auto_anchors(source):
-    """The engine's automatic choice of A, B, C on ``source``'s surface vertices."""
-    mesh = source.data
-    points = job_runner.vertex_positions(mesh)
-    faces = job_runner.triangles(mesh)
-    choose = getattr(core, "choose_surface_anchors", None)
-    if choose is None:
-        raise core.MorphError("The automatic choice of reference points is not available in "
-                              "this version of the engine")
-    return tuple(int(a) for a in choose(points, faces))
-
-
-class STRAINMORPH_OT_anchors_auto(bpy.types.Operator):
+class STRAINMORPH_OT_anchors_auto(_JobModal, bpy.types.Operator):
     """Set A, B, C to the engine's automatic choice (A near the centre, B and C far along the
     two main axes of the shape) so you can see and adjust them"""
 
     bl_idname = "strain_morph.anchors_auto"
     bl_label = "Auto"
-    bl_options = {'REGISTER', 'UNDO'}
+    bl_options = {'UNDO'}
 
     @classmethod
     def poll(cls, context):
+        source = context_source(context)
+        if source is not None and job_runner.job_for(source) is not None:
+            return _poll_fail(cls, f"'{source.name}' is already being morphed")
         return _source_or_fail(cls, context)
 
-    def execute(self, context):
+    def _inputs(self, context):
         source = context_source(context)
         if source.mode == 'EDIT':
             source.update_from_editmode()
-        if len(source.data.vertices) < 3 or len(source.data.polygons) == 0:
-            self.report({'ERROR'}, f"'{source.name}' needs faces and at least three vertices")
-            return {'CANCELLED'}
+        return job_runner.gather_for_anchors(source, resolution=source.strain_morph.resolution)
+
+    def execute(self, context):
         try:
-            anchors = auto_anchors(source)
+            inputs = self._inputs(context)
+            anchors = job_runner.solve_anchors_blocking(inputs)
         except core.MorphError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
-        source.strain_morph.set_anchors(anchors)
+        context_source(context).strain_morph.set_anchors(anchors)
         _tag_redraw(context)
         return {'FINISHED'}
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            return self._start_modal(context, self._inputs(context), job_runner.ANCHORS)
+        except core.MorphError as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
 
 
 class STRAINMORPH_OT_anchors_clear(bpy.types.Operator):

@@ -89,9 +89,9 @@ class StrainMorphSettings(bpy.types.PropertyGroup):
         name="Space", items=SPACE_ITEMS, default="LOCAL",
         description="Which coordinates are morphed: each mesh's own, or with object transforms")
     resolution: IntProperty(
-        name="Resolution", default=0, min=0, soft_max=20000,
-        description="Rough number of vertices of the solver's volume mesh (0 = automatic); "
-                    "more follows thin parts better but solves slower")
+        name="Resolution", default=20, min=2, max=1000, soft_max=100,
+        description="Solver mesh edges along the object's bounding-box diagonal; higher "
+                    "follows thin parts better but solves slower")
     baked_keys: CollectionProperty(
         type=StrainMorphBakedKey, name="Baked Keys",
         description="Shape keys made by the last bake, replaced by the next bake")
