@@ -59,6 +59,10 @@ EXCLUDE_SUFFIXES = (".pyc", ".pyo", ".orig", ".rej", ".swp", "~")
 EXCLUDE_NAMES = {".DS_Store", "Makefile", "pyproject.toml", "setup.py", "setup.cfg", "conftest.py"}
 
 
+# The platform names Blender's extension system uses.
+BLENDER_PLATFORMS = {"windows-x64", "windows-arm64", "macos-x64", "macos-arm64", "linux-x64"}
+
+
 class BuildError(RuntimeError):
     pass
 
@@ -146,6 +150,17 @@ def consistency_errors(manifest: dict | None = None, lock: dict | None = None) -
     elif not tagline[-1].isalnum():
         errors.append(f"tagline must not end with punctuation: {tagline!r}")
 
+    # Blender's validator does not check these.
+    platforms = manifest.get("platforms", [])
+    unknown = sorted(set(platforms) - BLENDER_PLATFORMS)
+    if unknown or not platforms:
+        errors.append(f"platforms must be a non-empty subset of {sorted(BLENDER_PLATFORMS)}, found {platforms}")
+    if not all(isinstance(x, str) and x.startswith("SPDX:") for x in manifest.get("license", [])):
+        errors.append(f"license entries must be SPDX:<identifier>, found {manifest.get('license')}")
+    vmin = manifest.get("blender_version_min", "0.0.0")
+    if not re.fullmatch(r"\d+\.\d+\.\d+", vmin) or tuple(map(int, vmin.split("."))) < (4, 2, 0):
+        errors.append(f"blender_version_min must be 4.2.0 or later (extensions), found {vmin}")
+
     listed = manifest.get("wheels", [])
     if len(listed) != len(set(listed)):
         errors.append("blender_manifest.toml lists a wheel twice")
@@ -155,7 +170,6 @@ def consistency_errors(manifest: dict | None = None, lock: dict | None = None) -
         extra = sorted(set(listed) - set(locked))
         errors.append(f"manifest wheels differ from tools/wheels.lock: missing {missing}, not locked {extra}")
 
-    platforms = manifest.get("platforms", [])
     target_names = [t["name"] for t in lock["target"]]
     for target in lock["target"]:
         names = {w["name"] for w in lock["wheel"] if w["target"] == target["name"]}
@@ -177,9 +191,10 @@ def consistency_errors(manifest: dict | None = None, lock: dict | None = None) -
 # Staging
 
 
-def _package_files() -> list[Path]:
+def _package_files(package: Path = PACKAGE) -> list[Path]:
+    """The run-time files of the package: no tests, caches, byte code or dot-files."""
     files = []
-    for dirpath, dirnames, filenames in os.walk(PACKAGE):
+    for dirpath, dirnames, filenames in os.walk(package):
         dirnames[:] = sorted(d for d in dirnames if d not in EXCLUDE_DIRS and not d.startswith("."))
         for name in sorted(filenames):
             if name.startswith(".") or name in EXCLUDE_NAMES or name.endswith(EXCLUDE_SUFFIXES):
