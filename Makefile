@@ -41,3 +41,19 @@ wheels: $(STAMP)
 # Blender's own blender_ext.py (shipped in the bpy wheel); prints the zips and sizes.
 extension: wheels $(STAMP)
 	$(PY) tools/build_extension.py
+
+# ---- issue 4: the Blender tests against the oldest supported Blender (4.2 LTS) ----
+# A second virtual environment with bpy 4.2 (about 350 MB download); tests/blender only.
+.PHONY: test-blender42
+VENV42  ?= .venv42
+PY42    := $(VENV42)/bin/python
+STAMP42 := $(VENV42)/.installed
+
+$(STAMP42): pyproject.toml
+	$(PYTHON) -m venv $(VENV42)
+	$(PY42) -m pip install --upgrade --quiet pip
+	$(PY42) -m pip install --quiet -e ".[test]" "bpy==4.2.*"
+	touch $(STAMP42)
+
+test-blender42: $(STAMP42)
+	$(PY42) -m pytest tests/blender $(PYTEST_ARGS)
