@@ -1,5 +1,7 @@
 """Operators: Morph & Bake, cancel, and the three ways of setting A, B, C."""
 
+import traceback
+
 import bmesh
 import bpy
 import numpy as np
@@ -219,6 +221,10 @@ class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
             return {'CANCELLED'}
         except core.Cancelled:
             self.report({'WARNING'}, "Strain Morph cancelled; nothing was baked")
+            return {'CANCELLED'}
+        except Exception as e:  # a solver bug: one report, details on stderr
+            traceback.print_exc()
+            self.report({'ERROR'}, f"The solver failed unexpectedly: {type(e).__name__}: {e}")
             return {'CANCELLED'}
         bake.write_bake(obj, inputs, result)
         for w in result.warnings:

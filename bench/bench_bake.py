@@ -1,0 +1,68 @@
+"""Time baking 80 solved frames of a 22,000-vertex mesh to shape keys (issue 4: under 2 s).
+
+Run: .venv/bin/python bench/bench_bake.py [--frames 80] [--cuts 60]
+Only the Blender side is timed (reading the meshes, writing keys and keyframes,
+re-baking over a previous bake); the frames are made up, not solved.
+"""
+
+import argparse
+import time
+
+import bpy  # noqa: I001  (bpy first: it makes bmesh importable)
+import bmesh
+import numpy as np
+
+import strain_morph
+from strain_morph.blender import bake, job
+from strain_morph.core.pipeline import MorphResult
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=80)
+    ap.add_argument("--cuts", type=int, default=60, help="subdivisions per cube edge (60: 22,328 vertices)")
+    args = ap.parse_args()
+
+    strain_morph.register()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bm = bmesh.new()
+    bmesh.ops.create_cube(bm, size=2.0)
+    bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=args.cuts, use_grid_fill=True)
+    mesh = bpy.data.meshes.new("Big")
+    bm.to_mesh(mesh)
+    bm.free()
+    src = bpy.data.objects.new("Big", mesh)
+    tgt = bpy.data.objects.new("Big.target", mesh.copy())
+    for o in (src, tgt):
+        bpy.context.scene.collection.objects.link(o)
+    n = len(mesh.vertices)
+
+    t0 = time.perf_counter()
+    inputs = job.gather(src, tgt, frames=args.frames, start_frame=1, anchors=None,
+                        interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
+    t_gather = time.perf_counter() - t0
+    rng = np.random.default_rng(0)
+    frames = inputs.source[None] + rng.normal(scale=0.01, size=(args.frames, n, 3))
+    result = MorphResult(times=inputs.times, frames=frames, stats=[], warnings=[])
+
+    t0 = time.perf_counter()
+    bake.write_bake(src, inputs, result)
+    t_bake = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    bake.write_bake(src, inputs, result)
+    t_rebake = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    bpy.context.scene.frame_set(args.frames // 2)
+    bpy.context.evaluated_depsgraph_get()
+    t_eval = time.perf_counter() - t0
+
+    print(f"mesh: {n} vertices, {len(mesh.polygons)} faces; {args.frames} frames")
+    print(f"gather (copy out + checks):   {t_gather:7.3f} s")
+    print(f"bake (keys + keyframes):      {t_bake:7.3f} s   (target < 2 s)")
+    print(f"re-bake (replace previous):   {t_rebake:7.3f} s")
+    print(f"evaluate one frame:           {t_eval:7.3f} s")
+    strain_morph.unregister()
+
+
+if __name__ == "__main__":
+    main()

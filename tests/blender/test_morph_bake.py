@@ -1,0 +1,161 @@
+"""Morph & Bake end to end with the real solver (core.morph_surface), inside Blender."""
+
+import math
+import time
+
+import bpy
+import numpy as np
+import pytest
+
+from strain_morph import api, core
+from strain_morph.blender import job
+
+
+@pytest.fixture
+def recorder(monkeypatch):
+    """Wrap the real core.morph_surface and keep what it returned."""
+    real = core.morph_surface
+    results = []
+
+    def morph(*args, **kwargs):
+        r = real(*args, **kwargs)
+        results.append((args, kwargs, r))
+        return r
+
+    monkeypatch.setattr(core, "morph_surface", morph)
+    return results
+
+
+def _diag(co):
+    return float(np.linalg.norm(co.max(0) - co.min(0)))
+
+
+def test_operator_bake_equals_the_solved_frames(pair, helpers, recorder):
+    src, tgt = pair
+    assert bpy.ops.strain_morph.bake(frames=5, start_frame=3, interpolation="LENGTH") == \
+        {'FINISHED'}
+    (args, kwargs, r), = recorder
+    assert kwargs["interpolation"] == "length" and len(args[3]) == 5
+    keys = [kb.name for kb in src.data.shape_keys.key_blocks]
+    assert keys == ["Basis", "SM_0001", "SM_0002", "SM_0003", "SM_0004", "SM_0005"]
+    source, target = helpers.positions(src.data), helpers.positions(tgt.data)
+    tol = 1e-6 * _diag(source) + 1e-6          # float32 shape keys
+    for i in range(5):
+        got = helpers.evaluated_positions(src, 3 + i)
+        np.testing.assert_allclose(got, r.frames[i], atol=tol)
+    np.testing.assert_allclose(helpers.evaluated_positions(src, 3), source, atol=tol)
+    np.testing.assert_allclose(helpers.evaluated_positions(src, 7), target, atol=tol)
+    got = helpers.evaluated_positions(src, 5, subframe=0.5)
+    np.testing.assert_allclose(got, 0.5 * (r.frames[2] + r.frames[3]), atol=tol)
+    # the morph is not the straight blend (else this test could not tell them apart)
+    straight = 0.5 * (source + target)
+    assert np.abs(r.frames[2] - straight).max() > 100 * tol
+    # the anchors the solver chose are stored, so a re-bake reproduces them
+    assert src.strain_morph.anchors() == tuple(r.anchors)
+
+
+def test_api_bake_world_space_rigid_target_gives_rigid_frames(pair, helpers, recorder):
+    src, tgt = pair
+    tgt.data = src.data.copy()                       # same shape, only the object moves
+    tgt.location = (2.0, -1.0, 0.5)
+    tgt.rotation_euler = (math.radians(30), math.radians(-20), math.radians(75))
+    bpy.context.view_layer.update()
+    keys = api.bake(src, tgt, frames=4, space="WORLD")
+    assert [k.name for k in keys] == ["SM_0001", "SM_0002", "SM_0003", "SM_0004"]
+    rest = helpers.positions(src.data)
+    diag = _diag(rest)
+    m_src = np.array(src.matrix_world)
+    for i in range(4):
+        world = helpers.evaluated_positions(src, 1 + i) @ m_src[:3, :3].T + m_src[:3, 3]
+        # best rigid fit of the rest shape onto this frame (Kabsch): residual ~ 0
+        a, b = rest - rest.mean(0), world - world.mean(0)
+        u, _, vt = np.linalg.svd(a.T @ b)
+        d = np.sign(np.linalg.det(u @ vt))
+        R = u @ np.diag([1, 1, d]) @ vt
+        assert np.abs(a @ R - b).max() < 1e-4 * diag, f"frame {i} is not rigid"
+    m_tgt = np.array(tgt.matrix_world)
+    np.testing.assert_allclose(world, rest @ m_tgt[:3, :3].T + m_tgt[:3, 3], atol=1e-5 * diag)
+    # linear blending of the same pair would shrink the shape mid-way; the morph does not
+    mid = helpers.evaluated_positions(src, 2)
+    assert abs(_diag(mid) - diag) < 1e-4 * diag
+
+
+def _drive(j, until=lambda j: False, timeout=120.0):
+    last = time.monotonic()
+    longest, messages = 0.0, []
+    deadline = last + timeout
+    while j.poll() == job.RUNNING and not until(j):
+        time.sleep(0.01)
+        now = time.monotonic()
+        longest = max(longest, now - last)
+        last = now
+        messages.append(j.message)
+        assert now < deadline
+    return longest, messages
+
+
+def _inputs(src, tgt, frames=6):
+    return job.gather(src, tgt, frames=frames, start_frame=1, anchors=None,
+                      interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
+
+
+def test_polls_stay_responsive_with_the_real_solver(pair, helpers, monkeypatch, tmp_path):
+    """The longest gap between two polls stays under 0.1 s, tetrahedralization included."""
+    monkeypatch.setenv("STRAIN_MORPH_CACHE", str(tmp_path))          # no cached tet mesh
+    src, tgt = pair
+    j = job.start(_inputs(src, tgt))
+    longest, messages = _drive(j)
+    assert j.poll() == job.DONE, j.error
+    assert any("tetra" in m.lower() for m in messages), sorted(set(messages))[:5]
+    assert longest < 0.1, f"main thread starved for {longest:.3f} s"
+    result, keys = job.finish(j, lambda kind, msg: None)
+    assert result == {'FINISHED'} and len(keys) == 6
+
+
+def test_cancel_during_tetrahedralization(pair, helpers, monkeypatch, tmp_path):
+    monkeypatch.setenv("STRAIN_MORPH_CACHE", str(tmp_path))
+    src, tgt = pair
+    before = helpers.snapshot()
+    j = job.start(_inputs(src, tgt))
+    _drive(j, until=lambda j: "tetra" in j.message.lower())
+    assert j.poll() == job.RUNNING
+    j.cancel()
+    t0 = time.monotonic()
+    _drive(j)
+    assert j.poll() == job.CANCELLED and time.monotonic() - t0 < 1.0
+    assert job.finish(j, lambda kind, msg: None) == ({'CANCELLED'}, [])
+    assert helpers.snapshot() == before
+
+
+def test_auto_button_shows_the_solvers_choice(pair, helpers):
+    src, tgt = pair
+    assert src.strain_morph.anchors() == (-1, -1, -1)
+    assert bpy.ops.strain_morph.anchors_auto() == {'FINISHED'}
+    chosen = src.strain_morph.anchors()
+    assert len(set(chosen)) == 3 and all(0 <= a < len(src.data.vertices) for a in chosen)
+    # a bake with automatic anchors uses the same three
+    src.strain_morph.set_anchors((-1, -1, -1))
+    bpy.ops.strain_morph.bake(frames=3)
+    assert src.strain_morph.anchors() == chosen
+    assert "auto " + "/".join(map(str, chosen)) in src.strain_morph.bake_info
+
+
+def test_core_error_arrives_as_one_report(helpers):
+    """A flat sheet passes the Blender-side checks but has no volume to tetrahedralize."""
+    verts = [(x, y, 0.0) for y in range(4) for x in range(4)]
+    faces = [(i + 4 * j, i + 1 + 4 * j, i + 5 + 4 * j, i + 4 + 4 * j)
+             for j in range(3) for i in range(3)]
+    ma = bpy.data.meshes.new("Sheet")
+    ma.from_pydata(verts, [], faces)
+    mb = ma.copy()
+    co = helpers.positions(mb)
+    co[:, 2] = 0.3 * co[:, 0] ** 2
+    helpers.set_positions(mb, co)
+    a, b = helpers.link("Sheet", ma), helpers.link("Sheet.bent", mb)
+    helpers.select(a, b)
+    before = helpers.snapshot()
+    with pytest.raises(RuntimeError) as info:
+        bpy.ops.strain_morph.bake(frames=3)
+    assert str(info.value).count("Error:") == 1, str(info.value)
+    assert "unexpectedly" not in str(info.value)
+    assert helpers.snapshot() == before
