@@ -33,6 +33,7 @@ from .anchors import choose_anchors
 from .embedding import apply_embedding, embed_points
 from .errors import Cancelled, MorphError
 from .pipeline import MorphResult, morph_tets
+from .strain import signed_volumes
 from .target_fit import fit_target, tet_rotations
 from .tetrahedralize import DEFAULT_RESOLUTION, tetrahedralize
 
@@ -101,14 +102,18 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     target_tets, fit = fit_target(tet_points, tets, tet_index, bary, target,
                                   progress=stage("fit"), cancel=cancel)
     warnings = []
-    if fit["inverted"]:
-        warnings.append(f"the fitted target tet mesh still has {fit['inverted']} inverted tetrahedra")
+    keep = signed_volumes(target_tets, tets) * np.sign(signed_volumes(tet_points, tets)) > 0
+    if not np.all(keep):
+        # last resort: leave the few tets the fit could not untangle out of the solve (their
+        # vertices still move with the rest of the mesh)
+        warnings.append(f"{int(np.sum(~keep))} tetrahedra of the fitted target tet mesh were inverted "
+                        "and left out of the solve; a higher resolution may avoid this")
 
     if anchors is None:
         anchors = _automatic_anchors(tet_points, tets, tet_index, source)
     tet_anchors = _tet_anchors(anchors, tet_index, bary, tets)
 
-    r = morph_tets(tet_points, tets, target_tets, times, anchors=tet_anchors,
+    r = morph_tets(tet_points, tets[keep], target_tets, times, anchors=tet_anchors,
                    interpolation=interpolation, rigid=rigid, progress=stage("solve"), cancel=cancel)
     _check_cancel(cancel)
     if progress is not None:

@@ -30,6 +30,7 @@ from .strain import deformation_gradient, shape_gradients, signed_volumes
 SURFACE_WEIGHT = 1.0e3
 #: Local/global iterations per round, and the relative energy change that ends a round.
 MAX_ITERATIONS = 60
+MIN_ITERATIONS = 8
 TOLERANCE = 1e-5
 #: Rounds of weight lowering near inverted tets; each divides the local weights by WEIGHT_DROP.
 MAX_ROUNDS = 8
@@ -205,7 +206,6 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
     sign = np.where(vol0 < 0, -1.0, 1.0)
     avol = np.abs(vol0)
     G = shape_gradients(X0, tets)
-    L = _laplacian(G, avol, tets, p)
     B = embedding_matrix(tet_index, bary, tets, p)
     src = B @ X0
 
@@ -223,13 +223,15 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
     reg = 1e-9 * avol.sum() / p / h**2
 
     weights = np.full(n, base)
+    scale_energy = avol.sum()
     R = _initial_rotations(src, Y, tet_index, bary, tets, p, adj)
     relaxed = np.zeros(n, bool)
     total_iter = 0
     inverted_initial = None
     X = X0.copy()
     for rnd in range(MAX_ROUNDS + 1):
-        A = (L + B.T @ diags(weights) @ B + reg * diags(np.ones(p))).tocsc()
+        tw = avol
+        A = (_laplacian(G, tw, tets, p) + B.T @ diags(weights) @ B + reg * diags(np.ones(p))).tocsc()
         lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
         rhs_c = B.T @ (weights[:, None] * Y)
@@ -237,17 +239,18 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
         for it in range(MAX_ITERATIONS):
             if cancel is not None and cancel.is_set():
                 raise Cancelled("cancelled while fitting the target tet mesh")
-            rhs = _rhs_rigid(G, avol, R, tets, p) + rhs_c + reg * X
+            rhs = _rhs_rigid(G, tw, R, tets, p) + rhs_c + reg * X
             X = lu.solve(rhs)
             F = deformation_gradient(G, X[tets])
             R = closest_rotations(F)
             r = B @ X - Y
-            energy = float(np.einsum("e,eij->", avol, (F - R) ** 2) + np.sum(weights * np.sum(r * r, 1)))
+            energy = float(np.einsum("e,eij->", tw, (F - R) ** 2) + np.sum(weights * np.sum(r * r, 1)))
             total_iter += 1
             if progress is not None:
                 progress(min(1.0, (rnd * MAX_ITERATIONS + it + 1) / (MAX_ITERATIONS * 2)),
                          f"fitting target tet mesh (round {rnd + 1}, iteration {it + 1})")
-            if prev is not None and abs(prev - energy) <= TOLERANCE * max(energy, 1e-300):
+            if it + 1 >= MIN_ITERATIONS and prev is not None and \
+                    abs(prev - energy) <= TOLERANCE * energy + 1e-14 * scale_energy:
                 break
             prev = energy
         ratio = signed_volumes(X, tets) * sign / avol
@@ -256,7 +259,7 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
             inverted_initial = int(np.sum(ratio <= 0))
         if not np.any(bad) or rnd == MAX_ROUNDS:
             break
-        near = _tet_neighbourhood(tets, bad, p, rings=2)
+        near = _tet_neighbourhood(tets, bad, p, rings=1 + rnd // 2)
         pts = near[tet_index]
         relaxed |= pts
         weights[pts] /= WEIGHT_DROP

@@ -1,0 +1,155 @@
+"""Volumetric ARAP fit of a target tet mesh to a target surface (strain_morph/core/target_fit.py)."""
+
+import threading
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from strain_morph.core import Cancelled
+from strain_morph.core.strain import signed_volumes
+from strain_morph.core.target_fit import closest_rotations, fit_target, tet_rotations
+
+_KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7],
+                  [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
+
+
+def grid(shape, size):
+    """Structured tet mesh of the box [0, size] (Kuhn subdivision): points (p, 3), tets (m, 4)."""
+    nx, ny, nz = shape
+    g = np.stack(np.meshgrid(*(np.linspace(0, s, k + 1) for s, k in zip(size, shape)),
+                             indexing="ij"), axis=-1)
+    pts = g.reshape(-1, 3)
+    vid = np.arange(len(pts)).reshape(nx + 1, ny + 1, nz + 1)
+    corners = np.stack([vid[i:i + nx, j:j + ny, k:k + nz].ravel()
+                        for i in (0, 1) for j in (0, 1) for k in (0, 1)], axis=1)
+    return pts, corners[:, _KUHN].reshape(-1, 4)
+
+
+def random_embedding(tet_points, tets, n, rng):
+    """n points at random barycentric positions in random tets (all inside)."""
+    ti = rng.integers(0, len(tets), n)
+    b = rng.dirichlet(np.ones(4), n)
+    pts = np.einsum("nk,nkj->nj", b, tet_points[tets[ti]])
+    return ti, b, pts
+
+
+def embedded(ti, b, tets, X):
+    return np.einsum("nk,nkj->nj", b, X[tets[ti]])
+
+
+def volume_ratios(X0, X, tets):
+    return signed_volumes(X, tets) / signed_volumes(X0, tets)
+
+
+def test_closest_rotations_match_svd_polar_factor():
+    rng = np.random.default_rng(1)
+    M = rng.normal(size=(500, 3, 3))
+    M[:50] = np.eye(3) + 1e-3 * rng.normal(size=(50, 3, 3))
+    M[50:60] *= 1e-9  # tiny scale: handled by scaling
+    M[60:70, 2] = M[60:70, 1]  # singular
+    R = closest_rotations(M)
+    assert np.allclose(np.einsum("kji,kjl->kil", R, R), np.eye(3), atol=1e-10)
+    assert np.allclose(np.linalg.det(R), 1.0, atol=1e-10)
+    U, _, Vt = np.linalg.svd(M)
+    s = np.sign(np.linalg.det(U @ Vt))
+    U[:, :, 2] *= s[:, None]
+    ref = U @ Vt
+    ok = slice(0, 60)  # singular matrices have no unique polar factor
+    assert np.abs(R[ok] - ref[ok]).max() < 1e-9
+
+
+def test_tet_rotations_of_a_rigid_motion_are_that_rotation():
+    X0, tets = grid((2, 2, 2), (1.0, 1.0, 1.0))
+    Q = Rotation.from_rotvec([0.4, -1.1, 0.7]).as_matrix()
+    X = X0 @ Q.T + [3.0, -2.0, 1.0]
+    R = tet_rotations(X0, tets, X)
+    assert np.abs(R - Q).max() < 1e-12
+    Rk = tet_rotations(X0, tets, np.stack([X0, X]))
+    assert Rk.shape == (2, len(tets), 3, 3)
+    assert np.abs(Rk[0] - np.eye(3)).max() < 1e-12 and np.abs(Rk[1] - Q).max() < 1e-12
+
+
+def test_rigid_target_gives_the_rigid_motion_of_every_tet_vertex():
+    rng = np.random.default_rng(2)
+    X0, tets = grid((4, 2, 2), (2.0, 1.0, 1.0))
+    ti, b, src = random_embedding(X0, tets, 300, rng)
+    Q = Rotation.from_rotvec([2.0, 0.5, -0.3]).as_matrix()
+    d = np.array([0.5, 4.0, -1.0])
+    X, info = fit_target(X0, tets, ti, b, src @ Q.T + d)
+    assert np.abs(X - (X0 @ Q.T + d)).max() < 1e-9
+    assert info["inverted"] == 0 and info["residual_max"] < 1e-9
+
+
+def test_bent_bar_is_followed_closely_without_inversions():
+    rng = np.random.default_rng(3)
+    X0, tets = grid((10, 2, 2), (5.0, 1.0, 1.0))
+    ti, b, src = random_embedding(X0, tets, 2000, rng)
+
+    def bend(p, angle=np.pi / 2):  # circular arc of the centre line, lengths kept
+        r = 5.0 / angle
+        a = p[:, 0] / r
+        rad = r - (p[:, 1] - 0.5)
+        return np.stack([rad * np.sin(a), r - rad * np.cos(a) + 0.5, p[:, 2]], axis=1)
+
+    X, info = fit_target(X0, tets, ti, b, bend(src))
+    assert info["inverted"] == 0
+    ratio = volume_ratios(X0, X, tets)
+    assert ratio.min() > 0.5
+    # the tets are linear: a 90 degree bend over 10 cells leaves a small residual only
+    assert info["residual_max"] < 0.01
+    # interior vertices follow the bend too (ARAP, not just the constrained points)
+    assert np.abs(X - bend(X0)).max() < 0.02 * 5.0
+
+
+def test_inversions_forced_by_the_surface_are_relaxed_away():
+    # corner point of the box dragged through the box: pinning it would invert its tets
+    X0, tets = grid((3, 3, 3), (1.0, 1.0, 1.0))
+    p = len(X0)
+    # embed every tet vertex exactly (as a corner of one of its tets)
+    first = np.full(p, -1)
+    first[tets[:, 0]] = np.arange(len(tets))
+    for k in range(1, 4):  # fill vertices that are never corner 0 (three small passes)
+        miss = first < 0
+        cand = np.full(p, -1)
+        cand[tets[:, k]] = np.arange(len(tets))
+        first[miss] = cand[miss]
+    corner = np.argmax(tets[first] == np.arange(p)[:, None], axis=1)
+    ti = first
+    b = np.zeros((p, 4))
+    b[np.arange(p), corner] = 1.0
+    target = X0.copy()
+    c = int(np.argmin(np.linalg.norm(X0, axis=1)))  # the (0, 0, 0) corner
+    target[c] = [0.6, 0.6, 0.6]
+    X, info = fit_target(X0, tets, ti, b, target)
+    assert info["inverted_initial"] > 0
+    assert info["inverted"] == 0
+    assert volume_ratios(X0, X, tets).min() > 0
+    assert info["relaxed_points"] > 0
+    # points far from the corner are still on target
+    far = np.linalg.norm(X0, axis=1) > 1.2
+    assert np.abs(embedded(ti, b, tets, X)[far] - target[far]).max() < 0.05
+
+
+def test_cancel_and_progress():
+    rng = np.random.default_rng(4)
+    X0, tets = grid((3, 2, 2), (3.0, 1.0, 1.0))
+    ti, b, src = random_embedding(X0, tets, 100, rng)
+    calls = []
+    fit_target(X0, tets, ti, b, src * 1.1, progress=lambda f, m: calls.append((f, m)))
+    assert calls and all(0.0 <= f <= 1.0 for f, _ in calls)
+    ev = threading.Event()
+    ev.set()
+    with pytest.raises(Cancelled):
+        fit_target(X0, tets, ti, b, src * 1.1, cancel=ev)
+    ev2 = threading.Event()
+
+    def cancel_on_second(f, m):
+        if len(calls) == 1:  # during the second iteration
+            ev2.set()
+        calls.append(f)
+
+    calls.clear()
+    with pytest.raises(Cancelled):
+        fit_target(X0, tets, ti, b, src * 1.1, progress=cancel_on_second, cancel=ev2)
+    assert len(calls) == 2  # stopped at the next iteration
