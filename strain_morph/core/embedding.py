@@ -24,8 +24,9 @@ from .errors import MorphError
 
 __all__ = ["embed_points", "apply_embedding"]
 
-_FIRST_ROUND = 8          # candidate tets per point in the first round (x4 each further round)
-_MAX_PAIRS = 2_000_000    # point-tet pairs tested at once (bounds memory)
+_FIRST_ROUND = 8          # nearest candidates tried first
+_MAX_PAIRS = 200_000      # point-candidate pairs tested at once (bounds memory)
+_TIE = 0.5                # outside points: boundary triangles within (1 + _TIE) x the nearest
 _INSIDE_TOL = 1e-12
 
 
@@ -68,41 +69,13 @@ def embed_points(points, tet_points, tets):
         return np.zeros(0, dtype=np.int64), np.zeros((0, 4))
 
     x = tet_points[tets]                                  # (m, 4, 3)
-    centroids = x.mean(axis=1)
-    r_max = float(np.sqrt(((x - centroids[:, None]) ** 2).sum(-1)).max())
     inverse, singular = _inverse_edge_matrices(x)
-    tree = cKDTree(centroids)
-
-    best_tet = np.full(n, -1, dtype=np.int64)
-    best_dist = np.full(n, np.inf)
-    todo = np.arange(n)
-    m = len(tets)
-    k = _FIRST_ROUND
-    while len(todo):
-        k = min(k, m)
-        chunk = max(1, _MAX_PAIRS // k)
-        settled = np.zeros(len(todo), dtype=bool)
-        for s in range(0, len(todo), chunk):
-            idx = todo[s:s + chunk]
-            if k == m:
-                cand = np.broadcast_to(np.arange(m), (len(idx), m))
-                radius = np.full(len(idx), np.inf)
-            else:
-                dist_c, cand = tree.query(points[idx], k=k)
-                cand = cand.reshape(len(idx), k)
-                radius = dist_c.reshape(len(idx), k)[:, -1]
-            d = _distance_to_tets(points[idx], cand, x, inverse, singular)
-            j = np.argmin(d, axis=1)
-            rows = np.arange(len(idx))
-            best_dist[idx] = d[rows, j]
-            best_tet[idx] = cand[rows, j]
-            # settled: no tet beyond the k-th centroid can be nearer than the best one found
-            settled[s:s + chunk] = best_dist[idx] + r_max <= radius
-        todo = todo[~settled]
-        k *= 4
-
-    bary = _barycentric(points, best_tet, x, inverse, singular)
-    return best_tet, bary
+    tet_index = _containing_tets(points, x, inverse, singular)
+    outside = np.flatnonzero(tet_index < 0)
+    if len(outside):
+        tet_index[outside] = _nearest_tets(points[outside], tets, x, inverse, singular)
+    bary = _barycentric(points, tet_index, x, inverse, singular)
+    return tet_index, bary
 
 
 def apply_embedding(tet_index, bary, tets, positions):
@@ -131,24 +104,137 @@ def _inverse_edge_matrices(x):
     return rows / safe[:, None, None], singular
 
 
-def _distance_to_tets(p, cand, x, inverse, singular):
-    """Distance from p (q, 3) to each candidate tet cand (q, k): 0 inside. Returns (q, k)."""
-    q, k = cand.shape
-    pp = np.broadcast_to(p[:, None, :], (q, k, 3))
-    xc = x[cand]                                           # (q, k, 4, 3)
-    lam = np.einsum("qkij,qkj->qki", inverse[cand], pp - xc[:, :, 0])
-    l0 = 1.0 - lam.sum(-1)
-    inside = (np.minimum(l0, lam.min(-1)) >= -_INSIDE_TOL) & ~singular[cand]
-    dist = np.zeros((q, k))
-    out = ~inside
-    if out.any():
-        po = pp[out]
-        xo = xc[out]                                       # (o, 4, 3)
-        d2 = np.full(len(po), np.inf)
-        for f in ((1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2)):
-            d2 = np.minimum(d2, _point_triangle_dist2(po, xo[:, f[0]], xo[:, f[1]], xo[:, f[2]]))
-        dist[out] = np.sqrt(d2)
-    return dist
+def _containing_tets(points, x, inverse, singular):
+    """Index of a tet containing each point, -1 where none does. (n,) int64.
+
+    A tet contains p only if p lies in its bounding sphere (centroid c_j, radius r_j = largest
+    centroid-to-corner distance). First the ``_FIRST_ROUND`` nearest centroids are tested;
+    the remaining points test every tet whose bounding sphere holds them (found through the k-d
+    tree within r_max = max r_j, then filtered by r_j).
+    """
+    n, m = len(points), len(x)
+    centroids = x.mean(axis=1)
+    radii = np.sqrt(((x - centroids[:, None]) ** 2).sum(-1)).max(axis=1)
+    r_max = float(radii.max())
+    tree = cKDTree(centroids)
+    found = np.full(n, -1, dtype=np.int64)
+
+    k = min(_FIRST_ROUND, m)
+    dist_c, cand = tree.query(points, k=k)
+    cand = cand.reshape(n, k)
+    hit_rows, hit_tets = _first_containing(points, np.arange(n), cand,
+                                           dist_c.reshape(n, k) <= radii[cand],
+                                           x, inverse, singular)
+    found[hit_rows] = hit_tets
+    todo = np.flatnonzero(found < 0)
+    if len(todo) == 0 or k == m:
+        return found
+    count = tree.query_ball_point(points[todo], r_max * (1 + 1e-12), return_length=True)
+    for idx, kk in _buckets(todo, count, m):
+        dist_c, cand = tree.query(points[idx], k=kk, distance_upper_bound=r_max * (1 + 1e-12))
+        cand = cand.reshape(len(idx), kk)
+        valid = cand < m
+        cand = np.where(valid, cand, 0)
+        near = valid & (dist_c.reshape(len(idx), kk) <= radii[cand])
+        hit_rows, hit_tets = _first_containing(points, idx, cand, near, x, inverse, singular)
+        found[hit_rows] = hit_tets
+    return found
+
+
+def _buckets(idx, count, limit):
+    """Split points idx by their candidate count into groups of similar size (bounded memory).
+
+    Yields (indices, k) with k >= every count in the group (k <= limit)."""
+    count = np.maximum(np.asarray(count, dtype=np.int64), 1)
+    level = np.ceil(np.log2(count)).astype(np.int64)
+    for lv in np.unique(level):
+        sel = idx[level == lv]
+        kk = int(min(2 ** lv, limit))
+        chunk = max(1, _MAX_PAIRS // kk)
+        for s in range(0, len(sel), chunk):
+            yield sel[s:s + chunk], kk
+
+
+def _first_containing(points, idx, cand, mask, x, inverse, singular):
+    """For points idx and candidates cand (q, k) where mask: rows with a containing tet.
+
+    Returns (point indices, tet indices)."""
+    r, c = np.nonzero(mask & ~singular[cand])
+    if len(r) == 0:
+        return idx[:0], idx[:0]
+    t = cand[r, c]
+    p = points[idx[r]]
+    lam = np.einsum("qij,qj->qi", inverse[t], p - x[t, 0])
+    inside = np.minimum(1.0 - lam.sum(-1), lam.min(-1)) >= -_INSIDE_TOL
+    r, t = r[inside], t[inside]
+    rows, first = np.unique(r, return_index=True)
+    return idx[rows], t[first]
+
+
+_LOCAL_FACES = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])
+
+
+def _boundary_faces(tets):
+    """Faces used by exactly one tet: (b,) owning tet and (b,) local face number (0..3)."""
+    faces = np.sort(tets[:, _LOCAL_FACES].reshape(-1, 3), axis=1)
+    _, inverse, counts = np.unique(faces, axis=0, return_inverse=True, return_counts=True)
+    once = np.flatnonzero(counts[inverse.ravel()] == 1)
+    return once // 4, once % 4
+
+
+def _nearest_tets(points, tets, x, inverse, singular):
+    """Nearest tet to each point lying outside all tets. (q,) int64.
+
+    Outside the tet mesh, the nearest point of the union of tets lies on its boundary surface,
+    so the nearest tet owns the nearest boundary triangle. An upper bound u on that distance
+    comes from the ``_FIRST_ROUND`` nearest triangle centroids; then every boundary triangle
+    whose bounding sphere comes within (1 + _TIE) u is measured exactly. Among the triangles
+    within (1 + _TIE) of the nearest distance (several tets share an edge or a vertex, and the
+    nearest may be a sliver) the owning tet needing the least extrapolation (largest minimum
+    barycentric coordinate) is taken: it reproduces the point with the smallest weights.
+    """
+    owner, face = _boundary_faces(tets)
+    tri = x[owner[:, None], _LOCAL_FACES[face]]            # (b, 3, 3)
+    b = len(tri)
+    cent = tri.mean(axis=1)
+    radii = np.sqrt(((tri - cent[:, None]) ** 2).sum(-1)).max(axis=1)
+    r_max = float(radii.max())
+    tree = cKDTree(cent)
+    q = len(points)
+
+    k = min(_FIRST_ROUND, b)
+    _, cand = tree.query(points, k=k)
+    cand = cand.reshape(q, k)
+    t = tri[cand.ravel()]
+    d = np.sqrt(_point_triangle_dist2(np.repeat(points, k, axis=0), t[:, 0], t[:, 1], t[:, 2]))
+    bound = d.reshape(q, k).min(axis=1) * (1.0 + _TIE) * (1 + 1e-12) + 1e-300
+
+    result = np.full(q, -1, dtype=np.int64)
+    count = tree.query_ball_point(points, bound + r_max, return_length=True)
+    for idx, kk in _buckets(np.arange(q), count, b):
+        dist_c, cand = tree.query(points[idx], k=kk,
+                                  distance_upper_bound=float((bound[idx] + r_max).max()))
+        cand = cand.reshape(len(idx), kk)
+        valid = cand < b
+        cand = np.where(valid, cand, 0)
+        near = valid & (dist_c.reshape(len(idx), kk) - radii[cand] <= bound[idx, None])
+        r, c = np.nonzero(near)
+        tr = tri[cand[r, c]]
+        d = np.full(near.shape, np.inf)
+        d[r, c] = np.sqrt(_point_triangle_dist2(points[idx[r]], tr[:, 0], tr[:, 1], tr[:, 2]))
+        best = d.min(axis=1)
+        close = near & (d <= best[:, None] * (1.0 + _TIE) + 1e-300)
+        # tie-break: the owning tet with the largest minimum barycentric coordinate
+        r, c = np.nonzero(close)
+        tt = owner[cand[r, c]]
+        lam = np.einsum("qij,qj->qi", inverse[tt], points[idx[r]] - x[tt, 0])
+        score = np.full(near.shape, -np.inf)
+        score[r, c] = np.where(singular[tt], -np.inf, np.minimum(1.0 - lam.sum(-1), lam.min(-1)))
+        j = np.argmax(score, axis=1)
+        rows = np.arange(len(idx))
+        j = np.where(np.isfinite(score[rows, j]), j, np.argmin(d, axis=1))
+        result[idx] = owner[cand[rows, j]]
+    return result
 
 
 def _barycentric(p, tet_index, x, inverse, singular):

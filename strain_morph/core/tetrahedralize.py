@@ -236,8 +236,9 @@ def _cluster_vertices(points, faces, cell):
 
     Vertices are grouped by the grid cell of size ``cell`` they fall in and by the dominant
     signed axis of their area-weighted normal (6 bins), so that the two sides of a thin part,
-    or two parts that touch, keep separate vertices. Each cluster is replaced by the mean of its
-    vertices; collapsed and duplicate triangles are removed. Returns (q, 3) float64, (g, 3) int64.
+    or two parts that touch, keep separate vertices. Each cluster is replaced by one point
+    (``_cluster_positions``: quadric-error optimal, which keeps the surface where it was instead
+    of shrinking it like the mean would); collapsed and duplicate triangles are removed. Returns (q, 3) float64, (g, 3) int64.
     """
     fn = np.cross(points[faces[:, 1]] - points[faces[:, 0]],
                   points[faces[:, 2]] - points[faces[:, 0]])
@@ -251,9 +252,7 @@ def _cluster_vertices(points, faces, cell):
     key = np.column_stack([cells, axis * 2 + sign])
     _, inverse = np.unique(key, axis=0, return_inverse=True)
     inverse = inverse.ravel()
-    count = np.bincount(inverse)
-    q = np.column_stack([np.bincount(inverse, weights=points[:, d]) for d in range(3)])
-    q /= count[:, None]
+    q = _cluster_positions(points, faces, fn, inverse, cell)
     g = inverse[faces]
     keep = (g[:, 0] != g[:, 1]) & (g[:, 1] != g[:, 2]) & (g[:, 0] != g[:, 2])
     g = g[keep]
@@ -263,6 +262,47 @@ def _cluster_vertices(points, faces, cell):
     remap = np.full(len(q), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return q[used], remap[g]
+
+
+def _cluster_positions(points, faces, fn, inverse, cell):
+    """Position of each cluster minimizing the summed squared distance to the planes of its
+    vertices' triangles (quadric error, Lindstrom 2000), in the subspace the quadric constrains
+    (other directions: the mean of the cluster's vertices), kept within one cell of that mean.
+    """
+    c = int(inverse.max()) + 1
+    count = np.bincount(inverse, minlength=c)
+    mean = np.column_stack([np.bincount(inverse, weights=points[:, d], minlength=c)
+                            for d in range(3)]) / count[:, None]
+    area2 = np.linalg.norm(fn, axis=1)
+    ok = area2 > 0
+    n = np.zeros_like(fn)
+    n[ok] = fn[ok] / area2[ok, None]
+    off = -np.einsum("ij,ij->i", n, points[faces[:, 0]])
+    w = 0.5 * area2
+    # per-face quadric terms A = w n n^T (6 unique entries), b = w d n
+    pairs = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+    fa = np.column_stack([w * n[:, i] * n[:, j] for i, j in pairs])
+    fb = (w * off)[:, None] * n
+    terms = np.hstack([fa, fb])                            # (f, 9)
+    acc = np.zeros((c, 9))
+    for k in range(3):
+        cl = inverse[faces[:, k]]
+        for j in range(9):
+            acc[:, j] += np.bincount(cl, weights=terms[:, j], minlength=c)
+    a = np.empty((c, 3, 3))
+    for col, (i, j) in enumerate(pairs):
+        a[:, i, j] = a[:, j, i] = acc[:, col]
+    b = acc[:, 6:]
+    evals, evecs = np.linalg.eigh(a)
+    keep = evals > 1e-3 * evals[:, -1:].clip(min=1e-300)
+    rhs = -b - np.einsum("cij,cj->ci", a, mean)
+    coef = np.einsum("cji,cj->ci", evecs, rhs)
+    coef = np.where(keep, coef / np.where(keep, evals, 1.0), 0.0)
+    step = np.einsum("cij,cj->ci", evecs, coef)
+    length = np.linalg.norm(step, axis=1)
+    too_far = length > cell
+    step[too_far] *= (cell / length[too_far])[:, None]
+    return mean + step
 
 
 # --------------------------------------------------------------------------------------------
