@@ -36,8 +36,9 @@ def panel_open(area):
         return False
     for region in area.regions:
         if region.type == 'UI':
-            category = getattr(region, "active_panel_category", CATEGORY)
-            return category in (CATEGORY, None)
+            # None / 'UNSUPPORTED' / '': the region has not drawn its tabs yet
+            category = getattr(region, "active_panel_category", None)
+            return category in (CATEGORY, None, "", "UNSUPPORTED")
     return False
 
 

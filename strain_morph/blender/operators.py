@@ -345,7 +345,8 @@ class STRAINMORPH_OT_pick_anchors(bpy.types.Operator):
             f"Strain Morph: click reference point {name} on '{self._obj.name}'   "
             "(Esc / right click: keep previous points, middle mouse / wheel: navigate)")
 
-    def invoke(self, context, event):
+    def begin(self, context):
+        """Remember the current points and copy the mesh as the user sees it (modifiers)."""
         self._obj = context_source(context)
         self._previous = self._obj.strain_morph.anchors()
         self._index = self.first
@@ -353,8 +354,11 @@ class STRAINMORPH_OT_pick_anchors(bpy.types.Operator):
         if not exact:
             self.report({'WARNING'}, "Modifiers change the vertex count; picking on the mesh "
                                      "without modifiers")
-        context.window_manager.modal_handler_add(self)
         self._header(context)
+
+    def invoke(self, context, event):
+        self.begin(context)
+        context.window_manager.modal_handler_add(self)
         return {'RUNNING_MODAL'}
 
     def _finish(self, context):

@@ -1,0 +1,234 @@
+"""The interactive pieces, driven without a window: pick operator events, panel drawing, markers.
+
+Background Blender has a screen with a real 3D View region (size and view matrices), so
+mouse positions are projected exactly as in the UI; only the event loop is missing, so
+the operator's methods are called with stand-in events.
+"""
+
+import math
+import types
+
+import bpy
+import numpy as np
+import pytest
+from bpy_extras import view3d_utils
+from mathutils import Vector
+
+from strain_morph.blender import draw, job, operators, panel
+
+
+def view3d():
+    area = next(a for a in bpy.context.screen.areas if a.type == 'VIEW_3D')
+    region = next(r for r in area.regions if r.type == 'WINDOW')
+    return area, region
+
+
+class Event:
+    def __init__(self, type, value='PRESS', x=0, y=0):
+        self.type, self.value = type, value
+        self.mouse_region_x, self.mouse_region_y = int(round(x)), int(round(y))
+
+
+def make_picker(context, first=0, single=False):
+    """The pick operator's methods bound to a stand-in instance."""
+    cls = operators.STRAINMORPH_OT_pick_anchors
+    op = types.SimpleNamespace(first=first, single=single, reports=[])
+    op.report = lambda kind, msg: op.reports.append((kind, msg))
+    for name in ("begin", "modal", "_pick", "_header", "_finish"):
+        setattr(op, name, getattr(cls, name).__get__(op))
+    op.begin(context)
+    return op
+
+
+@pytest.fixture
+def picking_scene(helpers):
+    obj = helpers.link("Bar", helpers.bar_mesh("BarMesh", cuts=2, size=(1.0, 1.0, 1.0)))
+    obj.location = (0.3, -0.2, 0.1)
+    obj.rotation_euler = (0.0, 0.0, math.radians(20))
+    helpers.select(obj)
+    area, region = view3d()
+    rv3d = area.spaces.active.region_3d
+    rv3d.view_location = obj.location
+    rv3d.view_distance = 6.0
+    bpy.context.view_layer.update()
+    return obj, area, region, rv3d
+
+
+def _screen(region, rv3d, obj, i):
+    return view3d_utils.location_3d_to_region_2d(region, rv3d,
+                                                 obj.matrix_world @ obj.data.vertices[i].co)
+
+
+def _front_vertices(obj, rv3d, k=3):
+    """The k vertices nearest the viewer (visible on this convex box), far apart from each other."""
+    eye = rv3d.view_matrix.inverted().translation
+    co = np.array([tuple(obj.matrix_world @ v.co) for v in obj.data.vertices])
+    order = np.argsort(np.linalg.norm(co - np.array(eye), axis=1))
+    picked = [int(order[0])]
+    for i in order[1:]:
+        if all(np.linalg.norm(co[i] - co[j]) > 0.3 for j in picked):
+            picked.append(int(i))
+        if len(picked) == k:
+            break
+    return picked
+
+
+def test_clicks_set_a_b_c_in_turn(picking_scene):
+    obj, area, region, rv3d = picking_scene
+    targets = _front_vertices(obj, rv3d)
+    with bpy.context.temp_override(area=area, region=region):
+        ctx = bpy.context
+        op = make_picker(ctx)
+        for n, v in enumerate(targets):
+            xy = _screen(region, rv3d, obj, v)
+            # click a little off the vertex: still snaps to it (nearest vertex of the hit face)
+            result = op.modal(ctx, Event('LEFTMOUSE', x=xy.x + 1, y=xy.y - 1))
+            assert result == ({'FINISHED'} if n == 2 else {'RUNNING_MODAL'})
+        assert obj.strain_morph.anchors() == tuple(targets)
+
+
+def test_navigation_passes_through_and_misses_change_nothing(picking_scene):
+    obj, area, region, rv3d = picking_scene
+    with bpy.context.temp_override(area=area, region=region):
+        ctx = bpy.context
+        op = make_picker(ctx)
+        for kind in ('MIDDLEMOUSE', 'WHEELUPMOUSE', 'WHEELDOWNMOUSE', 'MOUSEMOVE'):
+            assert op.modal(ctx, Event(kind)) == {'PASS_THROUGH'}
+        assert op.modal(ctx, Event('LEFTMOUSE', x=2, y=2)) == {'RUNNING_MODAL'}   # empty corner
+        assert obj.strain_morph.anchors() == (-1, -1, -1)
+        assert op.reports and "Missed" in op.reports[-1][1]
+
+
+@pytest.mark.parametrize("key", ['ESC', 'RIGHTMOUSE'])
+def test_cancel_keeps_the_previous_points(picking_scene, key):
+    obj, area, region, rv3d = picking_scene
+    obj.strain_morph.set_anchors((1, 2, 3))
+    v = _front_vertices(obj, rv3d, 1)[0]
+    with bpy.context.temp_override(area=area, region=region):
+        ctx = bpy.context
+        op = make_picker(ctx)
+        xy = _screen(region, rv3d, obj, v)
+        assert op.modal(ctx, Event('LEFTMOUSE', x=xy.x, y=xy.y)) == {'RUNNING_MODAL'}
+        assert obj.strain_morph.anchors() == (v, 2, 3)
+        assert op.modal(ctx, Event(key)) == {'CANCELLED'}
+    assert obj.strain_morph.anchors() == (1, 2, 3)
+
+
+def test_single_point_pick(picking_scene):
+    obj, area, region, rv3d = picking_scene
+    obj.strain_morph.set_anchors((1, 2, 3))
+    v = _front_vertices(obj, rv3d, 1)[0]
+    with bpy.context.temp_override(area=area, region=region):
+        ctx = bpy.context
+        op = make_picker(ctx, first=2, single=True)
+        xy = _screen(region, rv3d, obj, v)
+        assert op.modal(ctx, Event('LEFTMOUSE', x=xy.x, y=xy.y)) == {'FINISHED'}
+    assert obj.strain_morph.anchors() == (1, 2, v)
+
+
+def test_pick_poll_needs_a_3d_view(picking_scene):
+    assert not bpy.ops.strain_morph.pick_anchors.poll()     # no area in a script context
+    area, region = view3d()
+    with bpy.context.temp_override(area=area, region=region):
+        assert bpy.ops.strain_morph.pick_anchors.poll()
+
+
+# --- markers -----------------------------------------------------------------------
+
+def test_markers_follow_the_mesh_as_seen(helpers):
+    obj = helpers.link("Bar", helpers.bar_mesh("BarMesh"))
+    obj.location = (1, 2, 3)
+    bpy.context.view_layer.update()
+    obj.strain_morph.set_anchors((0, 5, -1))
+    pts = draw.marker_points(obj)
+    assert [label for label, _ in pts] == ["A", "B"]
+    assert (pts[0][1] - (obj.data.vertices[0].co + Vector((1, 2, 3)))).length < 1e-6
+    obj.shape_key_add(name="Basis", from_mix=False)
+    up = obj.shape_key_add(name="Up", from_mix=False)
+    co = helpers.positions(obj.data)
+    co[:, 2] += 1.0
+    up.data.foreach_set("co", co.astype(np.float32).ravel())
+    up.value = 1.0
+    bpy.context.view_layer.update()
+    seen = draw.marker_points(obj, bpy.context.evaluated_depsgraph_get())
+    assert abs((seen[0][1] - pts[0][1]).z - 1.0) < 1e-5
+
+
+def test_markers_only_while_the_sidebar_is_open():
+    area, _ = view3d()
+    area.spaces.active.show_region_ui = False
+    assert not draw.panel_open(area)
+    area.spaces.active.show_region_ui = True
+    assert draw.panel_open(area)
+
+
+# --- panel drawing ------------------------------------------------------------------
+
+class FakeLayout:
+    """Records what a panel draws (labels, props, operators) into one shared list."""
+
+    def __init__(self, log):
+        self.log = log
+
+    def __getattr__(self, name):
+        if name in ("row", "column", "box", "split", "column_flow", "grid_flow"):
+            return lambda *a, **k: FakeLayout(self.log)
+        if name == "operator":
+            def operator(idname, **k):
+                self.log.append(("operator", idname, k.get("text")))
+                return types.SimpleNamespace()
+            return operator
+        if name in ("label", "prop", "progress"):
+            return lambda *a, **k: self.log.append((name, a[1] if name == "prop" else None,
+                                                    k.get("text")))
+        raise AttributeError(name)
+
+    def __setattr__(self, name, value):
+        object.__setattr__(self, name, value)
+
+
+def draw_panel():
+    log = []
+    fake = types.SimpleNamespace(layout=FakeLayout(log))
+    panel.STRAINMORPH_PT_main.draw(fake, bpy.context)
+    return log
+
+
+def test_panel_shows_pair_settings_and_bake(pair):
+    log = draw_panel()
+    props = [e[1] for e in log if e[0] == "prop"]
+    for name in ("source", "target", "anchor_a", "anchor_b", "anchor_c", "start_frame", "frames",
+                 "interpolation", "rigid", "space", "resolution"):
+        assert name in props
+    ops = [e[1] for e in log if e[0] == "operator"]
+    assert "strain_morph.bake" in ops and ops.count("strain_morph.pick_anchors") == 4
+    assert "strain_morph.anchors_from_selection" in ops and "strain_morph.anchors_auto" in ops
+    assert "Selected: Target" in [e[2] for e in log if e[0] == "label"]
+
+
+def test_panel_says_why_in_one_line(pair, helpers):
+    src, _ = pair
+    other = helpers.link("Other", helpers.bar_mesh("OtherMesh", cuts=3))
+    src.strain_morph.target = other
+    labels = [e[2] for e in draw_panel() if e[0] == "label"]
+    reason = [t for t in labels if "vertices" in t]
+    assert len(reason) == 1
+    # ... and the bake button's poll carries the same reason in the UI (not in background)
+    assert operators.context_problem(bpy.context) == reason[0]
+
+
+def test_panel_shows_progress_while_running(pair, helpers, monkeypatch):
+    from strain_morph import core
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.05))
+    src, tgt = pair
+    j = job.start(job.gather(src, tgt, frames=20, start_frame=1, anchors=None,
+                             interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0))
+    try:
+        log = draw_panel()
+        kinds = [e[0] for e in log]
+        assert "progress" in kinds or any("%" in (e[2] or "") for e in log if e[0] == "label")
+        ops = [e[1] for e in log if e[0] == "operator"]
+        assert "strain_morph.cancel" in ops and "strain_morph.bake" not in ops
+    finally:
+        j.cancel()
+        j.join(2)
