@@ -46,6 +46,10 @@ def main():
     result = MorphResult(times=inputs.times, frames=frames, stats=[], warnings=[])
 
     t0 = time.perf_counter()
+    for _ in range(10):
+        job.pair_problem(src, tgt)
+    t_check = (time.perf_counter() - t0) / 10
+    t0 = time.perf_counter()
     bake.write_bake(src, inputs, result)
     t_bake = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -58,6 +62,7 @@ def main():
 
     print(f"mesh: {n} vertices, {len(mesh.polygons)} faces; {args.frames} frames")
     print(f"gather (copy out + checks):   {t_gather:7.3f} s")
+    print(f"consistency check (per panel redraw): {1000 * t_check:5.1f} ms")
     print(f"bake (keys + keyframes):      {t_bake:7.3f} s   (target < 2 s)")
     print(f"re-bake (replace previous):   {t_rebake:7.3f} s")
     print(f"evaluate one frame:           {t_eval:7.3f} s")

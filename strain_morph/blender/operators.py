@@ -142,34 +142,34 @@ class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
     bl_options = {'UNDO'}
 
     source: StringProperty(
-        name="Source", default="",
+        name="Source", options={'SKIP_SAVE'}, default="",
         description="Name of the mesh object that morphs; empty uses the panel's source "
                     "(the active object)")
     target: StringProperty(
-        name="Target", default="",
+        name="Target", options={'SKIP_SAVE'}, default="",
         description="Name of the mesh object to morph into; empty uses the panel's target "
                     "(the other selected mesh)")
     frames: IntProperty(
-        name="Frames", default=30, min=2,
+        name="Frames", options={'SKIP_SAVE'}, default=30, min=2,
         description="Number of baked frames, counting the source and the target")
     start_frame: IntProperty(
-        name="Start Frame", default=1,
+        name="Start Frame", options={'SKIP_SAVE'}, default=1,
         description="Timeline frame of the first baked shape key")
     anchors: IntVectorProperty(
-        name="Anchors", size=3, default=(-1, -1, -1), min=-1,
+        name="Anchors", options={'SKIP_SAVE'}, size=3, default=(-1, -1, -1), min=-1,
         description="Vertex indices of reference points A, B, C; -1s use the panel's points "
                     "(or the automatic choice)")
     interpolation: EnumProperty(
-        name="Interpolation", items=INTERPOLATION_ITEMS, default="LINEAR",
+        name="Interpolation", options={'SKIP_SAVE'}, items=INTERPOLATION_ITEMS, default="LINEAR",
         description="How the strain is blended over time")
     rigid: EnumProperty(
-        name="Rigid Motion", items=RIGID_ITEMS, default="SLERP",
+        name="Rigid Motion", options={'SKIP_SAVE'}, items=RIGID_ITEMS, default="SLERP",
         description="How the overall rotation and translation are blended over time")
     space: EnumProperty(
-        name="Space", items=SPACE_ITEMS, default="LOCAL",
+        name="Space", options={'SKIP_SAVE'}, items=SPACE_ITEMS, default="LOCAL",
         description="Which coordinates are morphed")
     resolution: IntProperty(
-        name="Resolution", default=20, min=2, max=1000,
+        name="Resolution", options={'SKIP_SAVE'}, default=20, min=2, max=1000,
         description="Solver mesh edges along the object's bounding-box diagonal")
 
     @classmethod
@@ -326,11 +326,11 @@ class STRAINMORPH_OT_pick_anchors(bpy.types.Operator):
     bl_options = {'UNDO'}
 
     first: IntProperty(
-        name="First", default=0, min=0, max=2,
+        name="First", default=0, min=0, max=2, options={'SKIP_SAVE'},
         description="Which point the first click sets (0 = A, 1 = B, 2 = C); later clicks set "
                     "the following ones")
     single: bpy.props.BoolProperty(
-        name="Single", default=False,
+        name="Single", default=False, options={'SKIP_SAVE'},
         description="Set only the first point, then stop")
 
     @classmethod

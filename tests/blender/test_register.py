@@ -63,3 +63,14 @@ def test_import_strain_morph_needs_no_bpy_but_the_api_does():
             "try:\n    import strain_morph.api\nexcept ImportError:\n    print('api needs bpy')\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "api needs bpy"
+
+
+def test_bake_is_one_undo_step_and_does_not_remember_script_arguments():
+    """Undo cannot run in background Blender; check the flags that give one undo step and
+    keep a script's arguments from leaking into the next panel bake."""
+    from strain_morph.blender.operators import STRAINMORPH_OT_bake
+
+    assert 'UNDO' in STRAINMORPH_OT_bake.bl_options
+    rna = bpy.ops.strain_morph.bake.get_rna_type()
+    for identifier in STRAINMORPH_OT_bake.__annotations__:
+        assert rna.properties[identifier].is_skip_save, identifier
