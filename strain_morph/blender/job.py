@@ -102,6 +102,29 @@ def pair_problem(source, target):
             f"'{target.name}': the meshes must share their faces")
 
 
+_pair_cache = {}
+
+
+def pair_problem_cached(source, target, max_age=1.0):
+    """:func:`pair_problem` for panel redraws and polls: reused for ``max_age`` seconds.
+
+    Keyed by both meshes and their element counts, so adding or removing elements is
+    seen at once; the bake itself always runs the full check (:func:`gather`).
+    """
+    if source is None or target is None or source.type != 'MESH' or target.type != 'MESH':
+        return pair_problem(source, target)
+    key = tuple((o.session_uid, o.data.session_uid, len(o.data.vertices), len(o.data.polygons),
+                 len(o.data.loops)) for o in (source, target))
+    now = time.monotonic()
+    hit = _pair_cache.get(key)
+    if hit is not None and now - hit[0] < max_age:
+        return hit[1]
+    problem = pair_problem(source, target)
+    _pair_cache.clear()
+    _pair_cache[key] = (now, problem)
+    return problem
+
+
 # ---------------------------------------------------------------------------
 # What the worker gets
 

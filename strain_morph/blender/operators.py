@@ -54,7 +54,7 @@ def context_problem(context, *, check_pair=True):
                   if o != source and o.type == 'MESH']
         if len(others) > 1:
             return "Select only the source and one target mesh, or set the Target field"
-    return job_runner.pair_problem(source, target)
+    return job_runner.pair_problem_cached(source, target)
 
 
 def _poll_fail(cls, message):
