@@ -93,10 +93,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     _check_cancel(cancel)
     tet_index, bary = embed_points(source, tet_points, tets)
     if np.any(moved):
-        # a contact vertex belongs to the tet its pulled-in copy lies in (its own part)
-        ti, _ = embed_points(tet_input[moved], tet_points, tets)
-        tet_index[moved] = ti
-        bary[moved] = barycentric(source[moved], tet_points[tets[ti]])
+        tet_index[moved], bary[moved] = _embed_moved(source[moved], tet_input[moved], tet_points, tets)
     _check_cancel(cancel)
 
     target_tets, fit = fit_target(tet_points, tets, tet_index, bary, target,
@@ -254,6 +251,29 @@ def barycentric(points, corners):
     return np.concatenate([1.0 - lam.sum(axis=1, keepdims=True), lam], axis=1)
 
 
+def _embed_moved(points, pulled, tet_points, tets, k=16):
+    """Embedding of contact vertices: in a tet of their own part (near their pulled-in copy).
+
+    Among the tets around the pulled-in position that (nearly) contain it, the one that needs
+    the least extrapolation for the real position. Returns (tet_index (c,), bary (c, 4)).
+    """
+    ti0, _ = embed_points(pulled, tet_points, tets)
+    cent = tet_points[tets].mean(axis=1)
+    _, cand = cKDTree(cent).query(pulled, k=min(k, len(tets)))
+    cand = np.concatenate([ti0[:, None], np.atleast_2d(cand.T).T], axis=1)  # (c, k + 1)
+    corners = tet_points[tets[cand]]                                      # (c, k + 1, 4, 3)
+    c, kk = cand.shape
+    flat = corners.reshape(c * kk, 4, 3)
+    bp = barycentric(np.repeat(pulled, kk, axis=0), flat).reshape(c, kk, 4)
+    bo = barycentric(np.repeat(points, kk, axis=0), flat).reshape(c, kk, 4)
+    ok = bp.min(axis=2) >= min(-1e-9, 0.0) - 0.05
+    ok[:, 0] = True
+    score = np.where(ok, bo.min(axis=2), -np.inf)
+    best = np.argmax(score, axis=1)
+    rows = np.arange(c)
+    return cand[rows, best], bo[rows, best]
+
+
 def _tet_anchors(anchors, tet_index, bary, tets):
     """Tet vertex of each surface anchor: the corner with the largest barycentric weight."""
     a = np.asarray(anchors, dtype=np.int64)
@@ -314,7 +334,7 @@ def find_contacts(points, faces, edge):
 
     points : (n, 3); faces : (f, 3); edge : tet edge length. Returns (i, j) (c,) int arrays of
     vertex pairs closer than ``_CONTACT_RADIUS * edge`` in space, facing each other across a
-    gap (normals opposite, each in front of the other), and farther apart along the surface
+    gap (each in front of the other, as seen along its normal), and farther apart along the surface
     (edge graph) than ``_CONTACT_GEODESIC * edge`` and ``_CONTACT_DETOUR`` times their distance.
     """
     radius = _CONTACT_RADIUS * edge
@@ -327,9 +347,8 @@ def find_contacts(points, faces, edge):
     ln = np.linalg.norm(d, axis=1)
     a = np.einsum("ij,ij->i", normals[i], d) / np.maximum(ln, 1e-300)
     b = -np.einsum("ij,ij->i", normals[j], d) / np.maximum(ln, 1e-300)
-    # opposite normals, and in front of each other (a thin sheet has both behind)
-    facing = ok[i] & ok[j] & (np.einsum("ij,ij->i", normals[i], normals[j]) < -0.3)
-    facing &= (a + b > 0.2) & (np.minimum(a, b) > -0.3)
+    # in front of each other (the two sides of a thin sheet are behind each other)
+    facing = ok[i] & ok[j] & (a + b > 0.5) & (np.minimum(a, b) > -0.2)
     i, j, ln = i[facing], j[facing], ln[facing]
     if len(i) == 0:
         return i, j
@@ -349,8 +368,9 @@ def separate_contacts(points, faces, edge):
     """Surface to tetrahedralize: ``points`` pulled inwards where parts touch.
 
     Returns (shifted (n, 3), moved (n,) bool). Vertices in contact pairs move by
-    ``_CONTACT_SHIFT * edge`` against their normal, their surroundings by a smoothly
-    decreasing amount (zero at ``_CONTACT_FALLOFF`` times that distance along the surface).
+    ``_CONTACT_SHIFT * edge`` against their normal, their surroundings (up to
+    ``_CONTACT_FALLOFF`` times that distance along the surface) the same way as their nearest
+    contact vertex, by a smoothly decreasing amount.
     """
     i, j = find_contacts(points, faces, edge)
     moved = np.zeros(len(points), bool)
@@ -359,12 +379,13 @@ def separate_contacts(points, faces, edge):
     contact = np.unique(np.concatenate([i, j]))
     shift = _CONTACT_SHIFT * edge
     reach = _CONTACT_FALLOFF * shift
-    dist = dijkstra(_surface_graph(points, faces), indices=contact, min_only=True, limit=reach)
+    dist, _, nearest = dijkstra(_surface_graph(points, faces), indices=contact, min_only=True,
+                                limit=reach, return_predecessors=True)
     w = np.clip(1.0 - dist / reach, 0.0, 1.0)
     w = w * w * (3.0 - 2.0 * w)  # smoothstep falloff
     moved = w > 0
-    normals, ok = _vertex_normals(points, faces)
-    moved &= ok
+    normals, _ = _vertex_normals(points, faces)
+    # every moved vertex goes the way its nearest contact vertex goes (against that one's normal)
     out = points.copy()
-    out[moved] -= (shift * w[moved])[:, None] * normals[moved]
+    out[moved] -= (shift * w[moved])[:, None] * normals[nearest[moved]]
     return out, moved

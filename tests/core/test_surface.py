@@ -1,0 +1,336 @@
+"""Surface morphs through a tet mesh: core.morph_surface (strain_morph/core/surface.py)."""
+
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from strain_morph import core
+from strain_morph.core import Cancelled, MorphError
+from strain_morph.core import surface as S
+
+RES = 10  # coarse tets keep fTetWild fast
+
+
+# ------------------------------------------------------------------------- procedural meshes
+
+
+def icosphere(level=2):
+    t = (1 + 5 ** 0.5) / 2
+    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
+                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
+    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
+                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
+                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
+    for _ in range(level):
+        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        ue, inv = np.unique(e, axis=0, return_inverse=True)
+        mid = len(v) + inv.reshape(3, -1).T
+        v = np.concatenate([v, 0.5 * (v[ue[:, 0]] + v[ue[:, 1]])])
+        a, b, c = f.T
+        ab, bc, ca = mid.T
+        f = np.concatenate([np.stack(x, 1) for x in ([a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca])])
+    return v / np.linalg.norm(v, axis=1, keepdims=True), f
+
+
+def box_surface(lo, hi, cells):
+    """Closed, outward-oriented triangulated surface of a box with a grid on every side."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    g = np.stack(np.meshgrid(*(np.linspace(lo[k], hi[k], cells[k] + 1) for k in range(3)),
+                             indexing="ij"), -1)
+    idx = np.arange(g[..., 0].size).reshape(g.shape[:3])
+    faces = []
+    for ax in range(3):
+        o = [k for k in range(3) if k != ax]
+        right_handed = (o[0], o[1]) in ((0, 1), (1, 2), (2, 0))
+        for side in (0, -1):
+            sl = [slice(None)] * 3
+            sl[ax] = side
+            q = idx[tuple(sl)]
+            a, b, c, d = q[:-1, :-1], q[1:, :-1], q[1:, 1:], q[:-1, 1:]
+            tri = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                                  np.stack([a, c, d], -1).reshape(-1, 3)])
+            if (side == 0) == right_handed:
+                tri = tri[:, ::-1]
+            faces.append(tri)
+    faces = np.concatenate(faces)
+    used, inv = np.unique(faces, return_inverse=True)
+    return g.reshape(-1, 3)[used], inv.reshape(-1, 3)
+
+
+def merge(*meshes):
+    pts, fs, off = [], [], 0
+    for p, f in meshes:
+        pts.append(p)
+        fs.append(f + off)
+        off += len(p)
+    return np.concatenate(pts), np.concatenate(fs)
+
+
+def enclosed_volume(P, F):
+    return np.einsum("ij,ij->i", P[F[:, 0]], np.cross(P[F[:, 1]], P[F[:, 2]])).sum() / 6.0
+
+
+def edge_lengths(P, F):
+    e = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+    return np.linalg.norm(P[..., e[:, 0], :] - P[..., e[:, 1], :], axis=-1)
+
+
+def ellipsoid():
+    v, f = icosphere(2)
+    return v * [1.0, 0.6, 0.4], f
+
+
+def bent(P, angle=np.pi / 3):
+    """Bend along x in the x-y plane (arc of the centre line, lengths kept)."""
+    L = P[:, 0].max() - P[:, 0].min()
+    r = L / angle
+    a = (P[:, 0] - P[:, 0].min()) / r - angle / 2
+    rad = r - P[:, 1]
+    return np.stack([rad * np.sin(a), r - rad * np.cos(a), P[:, 2]], axis=1)
+
+
+def fingers(gap=0.002, spread=0.15):
+    """A palm and two fingers whose facing sides are ``gap`` apart (0.14% of the diagonal);
+    in the target the fingers bend apart (lateral offset spread * x^2: tips 0.3 apart)."""
+    palm = box_surface([-0.4, 0, 0], [0.0, 0.4 + gap, 0.2], (4, 4, 2))
+    fa = box_surface([-0.05, 0, 0], [1.0, 0.2, 0.2], (20, 4, 4))
+    fb = box_surface([-0.05, 0.2 + gap, 0], [1.0, 0.4 + gap, 0.2], (20, 4, 4))
+    P, F = merge(palm, fa, fb)
+    Q = P.copy()
+    x = np.clip(P[:, 0], 0.0, None)
+    a = slice(len(palm[0]), len(palm[0]) + len(fa[0]))
+    b = slice(len(P) - len(fb[0]), len(P))
+    Q[a, 1] -= spread * x[a] ** 2
+    Q[b, 1] += spread * x[b] ** 2
+    return P, Q, F, np.arange(len(palm[0]), len(P))
+
+
+def diagonal(P):
+    return float(np.linalg.norm(P.max(0) - P.min(0)))
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("tets")
+
+
+# ------------------------------------------------------------------------------- errors
+
+
+def _bad_inputs():
+    P, F = icosphere(1)
+    Q = P * 1.1
+    nan = P.copy()
+    nan[5, 1] = np.nan
+    inf = P.copy()
+    inf[7, 2] = np.inf
+    F2 = F.copy()
+    F2[3] = F2[3, ::-1]
+    oob = F.copy()
+    oob[4, 1] = len(P)
+    neg = F.copy()
+    neg[2, 0] = -1
+    rep = F.copy()
+    rep[6, 2] = rep[6, 0]
+    flat = P.copy()
+    flat[:, 2] = 0.0
+    line = np.zeros_like(P)
+    line[:, 0] = np.arange(len(P))
+    return [
+        ((P, Q[:-1], F), "different vertex counts"),
+        ((P, Q, (F, F2)), "faces differ first at face 3"),
+        ((P, Q, (F, F2[:-1])), "different face counts"),
+        ((np.zeros((0, 3)), np.zeros((0, 3)), F), "no vertices"),
+        ((P, Q, np.zeros((0, 3), int)), "no triangles"),
+        ((P, Q, F[:, :2]), "(f, 3)"),
+        ((P[:, :2], Q[:, :2], F), "shape (n, 3)"),
+        ((nan, Q, F), "NaN or infinite coordinates (first at vertex 5)"),
+        ((P, inf, F), "NaN or infinite coordinates (first at vertex 7)"),
+        ((P, Q, oob), "face 4"),
+        ((P, Q, neg), "face 2"),
+        ((P, Q, rep), "face 6"),
+        ((line, Q, F), "source mesh has zero area"),
+        ((P, line, F), "target mesh has zero area"),
+        ((P, Q, F.astype(float) + 0.5), "integer"),
+    ]
+
+
+@pytest.mark.parametrize("args,message", _bad_inputs())
+def test_bad_input_raises_morph_error_naming_the_problem(args, message):
+    with pytest.raises(MorphError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        core.morph_surface(*args, [0.0, 0.5, 1.0])
+
+
+@pytest.mark.parametrize("anchors,message", [((0, 1), "three"), ((0, 1, 10**6), "out of range"),
+                                              ((3, 3, 4), "different"), ((0.5, 1, 2), "three")])
+def test_bad_anchors(anchors, message):
+    P, F = icosphere(1)
+    with pytest.raises(MorphError, match=message):
+        core.morph_surface(P, P * 1.1, F, [0.0, 1.0], anchors=anchors)
+
+
+@pytest.mark.parametrize("times,message", [([], "no times"), ([0.0, np.nan], "finite"),
+                                            ([0.5, 0.2], "sorted")])
+def test_bad_times(times, message):
+    P, F = icosphere(1)
+    with pytest.raises(MorphError, match=message):
+        core.morph_surface(P, P * 1.1, F, times)
+
+
+# ---------------------------------------------------------------------------- morphing
+
+
+def test_closed_mesh_endpoints_progress_and_anchors(cache):
+    P, F = ellipsoid()
+    Q = bent(P)
+    d = diagonal(P)
+    times = np.array([0.0, 0.25, 0.5, 1.0 - 1e-9, 1.0])
+    calls = []
+    r = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache,
+                           progress=lambda f, m: calls.append((f, m)))
+    assert r.frames.shape == (5, len(P), 3)
+    assert np.abs(r.frames[0] - P).max() <= 1e-6 * d
+    assert np.abs(r.frames[-1] - Q).max() <= 1e-6 * d
+    # not substituted: the residual carried in the local frames brings t -> 1 onto the target
+    assert r.fit["residual_max"] > 1e-3  # coarse tets cannot follow the target exactly ...
+    assert np.abs(r.frames[3] - Q).max() <= 1e-4 * d  # ... the residual makes up for it
+    assert r.fit["inverted"] == 0
+    # the bend keeps lengths: the morph keeps the volume (linear blending would lose some)
+    v0 = enclosed_volume(P, F)
+    lin = 0.5 * (P + Q)
+    assert abs(enclosed_volume(r.frames[2], F) / v0 - 1) < 0.5 * abs(enclosed_volume(lin, F) / v0 - 1)
+    # progress covers tetrahedralization, fit and solve, in order, within [0, 1]
+    fr = [f for f, _ in calls]
+    assert fr == sorted(fr) and fr[0] >= 0.0 and fr[-1] == 1.0
+    text = " ".join(m for _, m in calls)
+    assert "tetrahedralization" in text and "fitting" in text and "frame" in text
+    # automatic anchors are surface vertices, and passing them back gives the same morph
+    assert len(r.anchors) == 3 and len(set(r.anchors)) == 3
+    assert all(0 <= a < len(P) for a in r.anchors)
+    r2 = core.morph_surface(P, Q, F, times, anchors=r.anchors, resolution=RES, cache_dir=cache)
+    assert np.abs(r2.frames - r.frames).max() <= 1e-9 * d
+    # user anchors are kept
+    a = (int(np.argmin(P[:, 0])), int(np.argmax(P[:, 0])), int(np.argmax(P[:, 1])))
+    r3 = core.morph_surface(P, Q, F, [0.0, 0.5, 1.0], anchors=a, resolution=RES, cache_dir=cache)
+    assert r3.anchors == a
+
+
+def test_rigid_target_gives_rigid_frames(cache):
+    P, F = ellipsoid()
+    Rm = Rotation.from_rotvec([0.4, 1.3, -0.6]).as_matrix()
+    Q = P @ Rm.T + [2.0, -1.0, 0.5]
+    times = np.linspace(0.0, 1.0, 5)
+    r = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache)
+    l0 = edge_lengths(P, F)
+    for X in r.frames:
+        assert np.abs(edge_lengths(X, F) / l0 - 1).max() < 1e-6
+    # linear blending shrinks it half-way; the morph does not
+    assert np.abs(edge_lengths(0.5 * (P + Q), F) / l0 - 1).max() > 0.1
+
+
+def test_open_mesh(cache):
+    P, F = ellipsoid()
+    keep = P[F].mean(axis=1)[:, 0] < 0.7  # cut a cap off: a hole at +x
+    used, inv = np.unique(F[keep], return_inverse=True)
+    P, F = P[used], inv.reshape(-1, 3)
+    Q = bent(P, np.pi / 4)
+    d = diagonal(P)
+    r = core.morph_surface(P, Q, F, [0.0, 0.5, 1.0 - 1e-9, 1.0], resolution=RES, cache_dir=cache)
+    assert np.abs(r.frames[2] - Q).max() <= 1e-4 * d
+    assert np.abs(r.frames[-1] - Q).max() <= 1e-6 * d
+    mid = r.frames[1]
+    assert np.abs(edge_lengths(mid, F) / edge_lengths(P, F) - 1).max() < 0.5
+    assert r.fit["inverted"] == 0
+
+
+def test_two_separate_pieces_move_rigidly_each(cache):
+    a = ellipsoid()
+    b = (a[0] * 0.7 + [3.0, 0.0, 0.0], a[1])
+    P, F = merge(a, b)
+    n = len(a[0])
+    Q = P.copy()
+    R1 = Rotation.from_rotvec([0.0, 0.0, 1.2]).as_matrix()
+    R2 = Rotation.from_rotvec([0.9, 0.3, 0.0]).as_matrix()
+    Q[:n] = P[:n] @ R1.T + [0.0, 1.0, 0.0]
+    Q[n:] = (P[n:] - [3.0, 0, 0]) @ R2.T + [3.5, -0.5, 1.0]
+    r = core.morph_surface(P, Q, F, np.linspace(0, 1, 5), resolution=RES, cache_dir=cache)
+    l0 = edge_lengths(P, F)
+    for X in r.frames:
+        assert np.abs(edge_lengths(X, F) / l0 - 1).max() < 1e-6
+    assert np.abs(r.frames[-1] - Q).max() <= 1e-6 * diagonal(P)
+
+
+def test_touching_fingers_are_separated(cache, monkeypatch):
+    P, Q, F, fing = fingers()
+    d = diagonal(P)
+    edge = d / 12
+    i, j = S.find_contacts(P, F, edge)
+    assert len(i) > 0
+    y = np.concatenate([P[i, 1], P[j, 1]])  # contacts are on the two facing sides only
+    assert np.all(np.abs(y - 0.201) < 0.0011)
+    r = core.morph_surface(P, Q, F, [0.0, 0.5, 1.0], resolution=12, cache_dir=cache)
+    assert r.fit["inverted_initial"] == 0 and r.fit["inverted"] == 0
+    assert r.fit["residual_max"] < 0.005
+    assert not r.warnings
+    # the fingers do not pass through each other half-way
+    mid = r.frames[1]
+    na = (len(P) - len(fing)) // 2
+    a_top = mid[fing[:na]][:, 1].max(axis=0)
+    b_bottom = mid[fing[na:]][:, 1].min(axis=0)
+    assert b_bottom > a_top - 1e-3
+    # without the separation the tet mesh glues them: inverted tets and large residuals
+    monkeypatch.setattr(S, "_CONTACT_RADIUS", 0.0)
+    glued = core.morph_surface(P, Q, F, [0.0, 1.0], resolution=12, cache_dir=cache)
+    assert glued.fit["inverted_initial"] > 0 or glued.fit["residual_max"] > 10 * r.fit["residual_max"]
+
+
+@pytest.mark.parametrize("phase", ["tet", "fit", "solve"])
+def test_cancel_in_each_phase(cache, tmp_path, phase):
+    P, F = ellipsoid()
+    Q = bent(P)
+    ev = threading.Event()
+    lo, hi = S._STAGES[phase]
+    seen = []
+
+    def progress(f, m):
+        seen.append(f)
+        if lo < f < hi or (phase == "tet" and f <= hi):
+            ev.set()
+
+    cache_dir = tmp_path if phase == "tet" else cache  # uncached: the child process is killed
+    with pytest.raises(Cancelled):
+        core.morph_surface(P, Q, F, np.linspace(0, 1, 6), resolution=RES, cache_dir=cache_dir,
+                           progress=progress, cancel=ev)
+    assert max(seen) < hi + 1e-9
+
+
+def test_in_process_tetrahedralization(tmp_path):
+    P, F = icosphere(1)
+    Q = P * [1.2, 1.0, 0.9]
+    r = core.morph_surface(P, Q, F, [0.0, 0.5, 1.0], resolution=6, in_process=True, cache_dir=tmp_path)
+    assert np.abs(r.frames[-1] - Q).max() <= 1e-6 * diagonal(P)
+    assert np.all(np.isfinite(r.frames))
+
+
+DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
+
+
+@pytest.mark.slow
+@pytest.mark.data
+@pytest.mark.skipif(not (DATA / "camel").is_dir(), reason="needs ../shared/data")
+def test_dirty_camel_morphs(cache):
+    def read_off(path):
+        tok = Path(path).read_text().split()
+        nv, nf = int(tok[1]), int(tok[2])
+        pts = np.array(tok[4:4 + 3 * nv], float).reshape(nv, 3)
+        return pts, np.array(tok[4 + 3 * nv:4 + 3 * nv + 4 * nf], np.int64).reshape(nf, 4)[:, 1:]
+
+    P, F = read_off(DATA / "camel" / "camel-01.off")
+    Q, _ = read_off(DATA / "camel" / "camel-05.off")
+    r = core.morph_surface(P, Q, F, [0.0, 0.5, 1.0], resolution=12, cache_dir=cache)
+    assert np.all(np.isfinite(r.frames))
+    assert np.abs(r.frames[-1] - Q).max() <= 1e-6 * diagonal(P)
+    assert r.fit["inverted"] == 0
