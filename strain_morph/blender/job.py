@@ -209,6 +209,9 @@ def gather(source, target, *, frames, start_frame, anchors, interpolation, rigid
     tgt = vertex_positions(target.data)
     to_local = None
     if space == "WORLD":
+        view_layer = getattr(bpy.context, "view_layer", None)
+        if view_layer is not None:
+            view_layer.update()  # matrix_world after a script moved the objects
         src_world = _matrix(source.matrix_world)
         if abs(np.linalg.det(src_world[:3, :3])) < 1e-12:
             raise core.MorphError(f"'{source.name}' has a zero scale; fix its transform or use "

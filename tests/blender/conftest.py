@@ -148,7 +148,7 @@ def evaluated_positions(obj, frame, subframe=0.0):
     return positions(mesh)
 
 
-def fake_morph(delay=0.0, fail_at=None, steps_per_frame=4):
+def fake_morph(delay=0.0, fail_at=None, steps_per_frame=4, chosen=(0, 1, 2)):
     """A stand-in for ``core.morph_surface``: linear vertex blend with progress, cancel, sleeps.
 
     For job-runner mechanics only (threads, polls, cancel, errors); bake
@@ -174,7 +174,8 @@ def fake_morph(delay=0.0, fail_at=None, steps_per_frame=4):
                     progress((i + (s + 1) / steps_per_frame) / len(times), f"frame {i + 1}")
             frames.append((1 - t) * source + t * target)
         return MorphResult(times=np.asarray(times, float), frames=np.array(frames),
-                           stats=[{} for _ in times], warnings=[])
+                           stats=[{} for _ in times], warnings=[],
+                           anchors=tuple(anchors) if anchors is not None else chosen)
 
     morph.calls = calls
     return morph

@@ -213,3 +213,29 @@ def test_api_bake_returns_the_keys(pair, helpers, monkeypatch):
     assert api.baked_keys(src) == []
     with pytest.raises(api.MorphError, match="same object"):
         api.bake(src, src)
+
+
+def test_auto_anchor_job_sets_the_engines_choice(pair, helpers, monkeypatch):
+    fake = helpers.fake_morph(delay=0.01, chosen=(4, 8, 15))
+    monkeypatch.setattr(core, "morph_surface", fake)
+    src, _ = pair
+    j = job.start(job.gather_for_anchors(src, resolution=20), job.ANCHORS)
+    assert _drive(j) < 0.1 and j.poll() == job.DONE
+    reports = Reports()
+    assert job.finish(j, reports) == ({'FINISHED'}, [])
+    assert src.strain_morph.anchors() == (4, 8, 15)
+    assert "4, 8, 15" in reports.of('INFO')[0]
+    assert src.data.shape_keys is None                      # nothing baked
+    # the background operator does the same synchronously
+    src.strain_morph.set_anchors((-1, -1, -1))
+    assert bpy.ops.strain_morph.anchors_auto() == {'FINISHED'}
+    assert src.strain_morph.anchors() == (4, 8, 15)
+    assert fake.calls[-1]["anchors"] is None and fake.calls[-1]["resolution"] == 20
+
+
+def test_auto_anchor_job_without_a_choice_reports_an_error(pair, helpers, monkeypatch):
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(chosen=()))
+    src, _ = pair
+    with pytest.raises(RuntimeError, match="does not report"):
+        bpy.ops.strain_morph.anchors_auto()
+    assert src.strain_morph.anchors() == (-1, -1, -1)
