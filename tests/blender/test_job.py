@@ -239,3 +239,62 @@ def test_auto_anchor_job_without_a_choice_reports_an_error(pair, helpers, monkey
     with pytest.raises(RuntimeError, match="does not report"):
         bpy.ops.strain_morph.anchors_auto()
     assert src.strain_morph.anchors() == (-1, -1, -1)
+
+
+def _modal_op(j):
+    """The bake operator's modal methods bound to a stand-in instance already running ``j``."""
+    import types
+
+    cls = operators.STRAINMORPH_OT_bake
+    op = types.SimpleNamespace(_job=j, _timer=None, reports=Reports())
+    op.report = op.reports
+    for name in ("modal", "cancel", "_status", "_cleanup"):
+        setattr(op, name, getattr(cls, name).__get__(op))
+    return op
+
+
+class _Event:
+    def __init__(self, type, value='NOTHING'):
+        self.type, self.value = type, value
+
+
+def test_modal_timer_drives_the_job_to_a_bake(pair, helpers, monkeypatch):
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.01))
+    src, tgt = pair
+    op = _modal_op(job.start(_inputs(src, tgt)))
+    assert op.modal(bpy.context, _Event('MOUSEMOVE')) == {'PASS_THROUGH'}
+    result, t0 = {'PASS_THROUGH'}, time.monotonic()
+    while result == {'PASS_THROUGH'}:
+        time.sleep(0.02)
+        result = op.modal(bpy.context, _Event('TIMER'))
+        assert time.monotonic() - t0 < 20
+    assert result == {'FINISHED'}
+    assert len(src.strain_morph.baked_keys) == 6 and op.reports.of('ERROR') == []
+    assert job.job_for(src) is None
+
+
+def test_modal_escape_cancels_and_bakes_nothing(pair, helpers, monkeypatch):
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.02))
+    src, tgt = pair
+    before = helpers.snapshot()
+    j = job.start(_inputs(src, tgt))
+    op = _modal_op(j)
+    time.sleep(0.1)
+    assert op.modal(bpy.context, _Event('ESC', 'PRESS')) == {'RUNNING_MODAL'}
+    t0 = time.monotonic()
+    result = {'PASS_THROUGH'}
+    while result == {'PASS_THROUGH'}:
+        time.sleep(0.02)
+        result = op.modal(bpy.context, _Event('TIMER'))
+    assert result == {'CANCELLED'} and time.monotonic() - t0 < 1.0
+    assert helpers.snapshot() == before and job.job_for(src) is None
+
+
+def test_modal_notices_a_job_stopped_from_outside(pair, helpers, monkeypatch):
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.05))
+    src, tgt = pair
+    j = job.start(_inputs(src, tgt, frames=30))
+    op = _modal_op(j)
+    job.stop_all()                                   # what closing the file does
+    assert op.modal(bpy.context, _Event('TIMER')) == {'CANCELLED'}
+    assert not j._thread.is_alive()
