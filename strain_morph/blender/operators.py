@@ -80,6 +80,17 @@ class _JobModal:
 
     _job = None
     _timer = None
+    job_kind = job_runner.BAKE
+
+    def invoke(self, context, event):
+        """In the UI: start the job and poll it with a modal timer; in background: execute()."""
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            return self._start_modal(context, self._inputs(context), self.job_kind)
+        except core.MorphError as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
 
     def _start_modal(self, context, inputs, kind):
         self._job = job_runner.start(inputs, kind)
@@ -232,15 +243,6 @@ class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
         self.report({'INFO'}, "Baked " + obj.strain_morph.bake_info)
         return {'FINISHED'}
 
-    # --- interactive ------------------------------------------------------
-    def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
-            return self.execute(context)
-        try:
-            return self._start_modal(context, self._inputs(context), job_runner.BAKE)
-        except core.MorphError as e:
-            self.report({'ERROR'}, str(e))
-            return {'CANCELLED'}
 
 
 class STRAINMORPH_OT_cancel(bpy.types.Operator):
@@ -444,6 +446,7 @@ class STRAINMORPH_OT_anchors_auto(_JobModal, bpy.types.Operator):
     bl_idname = "strain_morph.anchors_auto"
     bl_label = "Auto"
     bl_options = {'UNDO'}
+    job_kind = job_runner.ANCHORS
 
     @classmethod
     def poll(cls, context):
@@ -468,15 +471,6 @@ class STRAINMORPH_OT_anchors_auto(_JobModal, bpy.types.Operator):
         context_source(context).strain_morph.set_anchors(anchors)
         _tag_redraw(context)
         return {'FINISHED'}
-
-    def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
-            return self.execute(context)
-        try:
-            return self._start_modal(context, self._inputs(context), job_runner.ANCHORS)
-        except core.MorphError as e:
-            self.report({'ERROR'}, str(e))
-            return {'CANCELLED'}
 
 
 class STRAINMORPH_OT_anchors_clear(bpy.types.Operator):

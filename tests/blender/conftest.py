@@ -181,6 +181,26 @@ def fake_morph(delay=0.0, fail_at=None, steps_per_frame=4, chosen=(0, 1, 2)):
     return morph
 
 
+def drive(j, until=lambda j: False, timeout=120.0):
+    """Call ``j.poll()`` as the modal timer would, every 10 ms, until it is done or ``until(j)``.
+
+    Returns (longest gap between two polls in seconds, the progress messages seen).
+    """
+    from strain_morph.blender import job
+
+    last = time.monotonic()
+    longest, messages = 0.0, []
+    deadline = last + timeout
+    while j.poll() == job.RUNNING and not until(j):
+        time.sleep(0.01)
+        now = time.monotonic()
+        longest = max(longest, now - last)
+        last = now
+        messages.append(j.message)
+        assert now < deadline, "the job did not finish in time"
+    return longest, messages
+
+
 @pytest.fixture
 def helpers():
     """Module-level helpers as one namespace (tests import nothing from conftest)."""
@@ -190,6 +210,6 @@ def helpers():
 
     h = H()
     for f in (bar_mesh, link, positions, set_positions, bend, select, snapshot,
-              evaluated_positions, fake_morph):
+              evaluated_positions, fake_morph, drive):
         setattr(h, f.__name__, staticmethod(f))
     return h

@@ -22,19 +22,6 @@ def _inputs(src, tgt, frames=6):
                       interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
 
 
-def _drive(j, until=lambda j: False, timeout=20.0):
-    """Call poll() like the modal timer would; returns the longest gap between polls."""
-    last, longest = time.monotonic(), 0.0
-    deadline = last + timeout
-    while j.poll() == job.RUNNING and not until(j):
-        time.sleep(0.01)
-        now = time.monotonic()
-        longest = max(longest, now - last)
-        last = now
-        assert now < deadline, "job did not finish"
-    return longest
-
-
 class Reports(list):
     def __call__(self, kind, message):
         self.append((set(kind), message))
@@ -50,7 +37,7 @@ def test_worker_runs_off_the_main_thread_and_result_is_baked(pair, helpers, monk
     j = job.start(_inputs(src, tgt))
     assert job.job_for(src) is j
     assert src.strain_morph.job_status != ""
-    longest = _drive(j)
+    longest, _ = helpers.drive(j)
     assert j.poll() == job.DONE
     assert fake.calls[0]["thread"] == "strain-morph-solve"
     assert longest < 0.1
@@ -68,7 +55,7 @@ def test_progress_is_visible_from_the_main_thread(pair, helpers, monkeypatch):
     src, tgt = pair
     j = job.start(_inputs(src, tgt))
     seen = []
-    _drive(j, until=lambda j: seen.append(src.strain_morph.job_progress) or False)
+    helpers.drive(j, until=lambda j: seen.append(src.strain_morph.job_progress) or False)
     assert seen == sorted(seen) and seen[-1] > 0.5 and seen[0] < 0.5
     job.finish(j, Reports())
     assert src.strain_morph.job_progress == 0.0          # no job: nothing running
@@ -81,11 +68,11 @@ def test_cancel_half_way_leaves_the_scene_unchanged(pair, helpers, monkeypatch):
     src.shape_key_add(name="Mine", from_mix=False).value = 0.25
     before = helpers.snapshot()
     j = job.start(_inputs(src, tgt))
-    _drive(j, until=lambda j: j.fraction >= 0.5)
+    helpers.drive(j, until=lambda j: j.fraction >= 0.5)
     assert j.poll() == job.RUNNING
     j.cancel()
     t0 = time.monotonic()
-    _drive(j)
+    helpers.drive(j)
     assert time.monotonic() - t0 < 1.0
     assert j.poll() == job.CANCELLED
     reports = Reports()
@@ -110,7 +97,7 @@ def test_worker_exception_arrives_as_one_error_report(pair, helpers, monkeypatch
     src, tgt = pair
     before = helpers.snapshot()
     j = job.start(_inputs(src, tgt))
-    _drive(j)
+    helpers.drive(j)
     assert j.poll() == job.ERROR
     reports = Reports()
     assert job.finish(j, reports) == ({'CANCELLED'}, [])
@@ -133,8 +120,8 @@ def test_one_job_per_source(pair, helpers, monkeypatch):
     j2 = job.start(_inputs(other, tgt))
     j.cancel()
     j2.cancel()
-    _drive(j)
-    _drive(j2)
+    helpers.drive(j)
+    helpers.drive(j2)
 
 
 def test_cancel_operator(pair, helpers, monkeypatch):
@@ -143,7 +130,7 @@ def test_cancel_operator(pair, helpers, monkeypatch):
     assert not bpy.ops.strain_morph.cancel.poll()
     j = job.start(_inputs(src, tgt))
     assert bpy.ops.strain_morph.cancel() == {'FINISHED'}
-    _drive(j)
+    helpers.drive(j)
     assert j.poll() == job.CANCELLED
 
 
@@ -220,7 +207,7 @@ def test_auto_anchor_job_sets_the_engines_choice(pair, helpers, monkeypatch):
     monkeypatch.setattr(core, "morph_surface", fake)
     src, _ = pair
     j = job.start(job.gather_for_anchors(src, resolution=20), job.ANCHORS)
-    assert _drive(j) < 0.1 and j.poll() == job.DONE
+    assert helpers.drive(j)[0] < 0.1 and j.poll() == job.DONE
     reports = Reports()
     assert job.finish(j, reports) == ({'FINISHED'}, [])
     assert src.strain_morph.anchors() == (4, 8, 15)

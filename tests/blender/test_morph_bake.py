@@ -80,20 +80,6 @@ def test_api_bake_world_space_rigid_target_gives_rigid_frames(pair, helpers, rec
     assert abs(_diag(mid) - diag) < 1e-4 * diag
 
 
-def _drive(j, until=lambda j: False, timeout=120.0):
-    last = time.monotonic()
-    longest, messages = 0.0, []
-    deadline = last + timeout
-    while j.poll() == job.RUNNING and not until(j):
-        time.sleep(0.01)
-        now = time.monotonic()
-        longest = max(longest, now - last)
-        last = now
-        messages.append(j.message)
-        assert now < deadline
-    return longest, messages
-
-
 def _inputs(src, tgt, frames=6):
     return job.gather(src, tgt, frames=frames, start_frame=1, anchors=None,
                       interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
@@ -104,7 +90,7 @@ def test_polls_stay_responsive_with_the_real_solver(pair, helpers, monkeypatch, 
     monkeypatch.setenv("STRAIN_MORPH_CACHE", str(tmp_path))          # no cached tet mesh
     src, tgt = pair
     j = job.start(_inputs(src, tgt))
-    longest, messages = _drive(j)
+    longest, messages = helpers.drive(j)
     assert j.poll() == job.DONE, j.error
     assert any("tetra" in m.lower() for m in messages), sorted(set(messages))[:5]
     assert longest < 0.1, f"main thread starved for {longest:.3f} s"
@@ -117,11 +103,11 @@ def test_cancel_during_tetrahedralization(pair, helpers, monkeypatch, tmp_path):
     src, tgt = pair
     before = helpers.snapshot()
     j = job.start(_inputs(src, tgt))
-    _drive(j, until=lambda j: "tetra" in j.message.lower())
+    helpers.drive(j, until=lambda j: "tetra" in j.message.lower())
     assert j.poll() == job.RUNNING
     j.cancel()
     t0 = time.monotonic()
-    _drive(j)
+    helpers.drive(j)
     assert j.poll() == job.CANCELLED and time.monotonic() - t0 < 1.0
     assert job.finish(j, lambda kind, msg: None) == ({'CANCELLED'}, [])
     assert helpers.snapshot() == before
