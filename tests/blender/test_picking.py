@@ -1,6 +1,5 @@
 """Ray to nearest vertex of the hit face (strain_morph/blender/picking.py), and edit-mode order."""
 
-import math
 
 import bmesh
 import bpy
