@@ -3,7 +3,8 @@
 Reading goes through meshio (OBJ, PLY, OFF, STL and the other formats it knows; install it with
 ``pip install meshio`` or the ``cli`` extra). Polygons are fan-triangulated. meshio's OFF reader
 only accepts triangles: OFF files with quads or larger polygons, which it rejects, are read by a
-minimal OFF reader here. Vertex order is kept as in the file, so two consistent meshes stay
+minimal OFF reader here. For OBJ, normals and texture coordinates are dropped before meshio
+parses the file (its reader rejects files with per-corner normals, as Blender writes them). Vertex order is kept as in the file, so two consistent meshes stay
 consistent.
 
 Writing: Wavefront OBJ (``write_obj``) and the PC2 point cache that Blender's Mesh Cache
@@ -44,7 +45,7 @@ def read_mesh(path):
     except ImportError:
         raise MorphError("reading mesh files needs meshio: pip install meshio") from None
     try:
-        mesh = meshio.read(str(path))
+        mesh = _meshio_read(meshio, path)
     except meshio.ReadError as exc:
         if path.suffix.lower() == ".off":
             points, polygons = _read_off_polygons(path)
@@ -71,6 +72,29 @@ def read_mesh(path):
     if faces.min() < 0 or faces.max() >= len(points):
         raise MorphError(f"{path}: a face refers to a vertex that does not exist")
     return points, faces
+
+
+def _meshio_read(meshio, path):
+    """meshio.read, without its habit of printing and calling sys.exit on a file it cannot
+    parse: the formats used here are passed as open buffers, which meshio reads without that.
+    meshio's OBJ reader also rejects files whose normal or texture-coordinate count differs from
+    the vertex count, which is what Blender and most tools write (one per face corner); only
+    positions and faces are needed, so the vn/vt/vp lines are dropped first."""
+    suffix = path.suffix.lower()
+    if suffix == ".obj":
+        with open(path, "r", encoding="utf-8", errors="replace") as fh:
+            kept = [ln for ln in fh if not ln.lstrip().startswith(("vn", "vt", "vp"))]
+        return meshio.read(io.StringIO("".join(kept)), file_format="obj")
+    if suffix == ".off":
+        with open(path, "r", encoding="utf-8", errors="replace") as fh:
+            return meshio.read(fh, file_format="off")
+    if suffix == ".ply":
+        with open(path, "rb") as fh:
+            return meshio.read(fh, file_format=suffix[1:])
+    try:
+        return meshio.read(str(path))
+    except SystemExit:
+        raise meshio.ReadError("meshio cannot read this file") from None
 
 
 def _fan_triangulate(polygons):
