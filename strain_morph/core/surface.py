@@ -24,6 +24,8 @@ is wider than fTetWild's envelope and the two parts get separate tetrahedra.
 The embedding then places each contact vertex in a tet of its own part.
 """
 
+import time
+
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
@@ -69,7 +71,8 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
 
     Returns :class:`MorphResult`: frames (k, n, 3) float64; anchors (a, b, c) surface
     indices; stats per frame (from ``morph_tets``); ``fit`` (dict, see ``fit_target``)
-    and ``tet_mesh`` (tet_points, tets, target_tet_points) as extra attributes.
+    ``tet_mesh`` (tet_points, tets, target_tet_points) and ``timings`` (seconds per phase:
+    contacts, tetrahedralize, embed, fit, solve, map_back) as extra attributes.
     Frames at t = 0 and t = 1 are the inputs.
     """
     source, target, faces, times = _check_input(source, target, faces, times)
@@ -85,19 +88,24 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
             return None
         return lambda f, msg: progress(lo + (hi - lo) * min(max(float(f), 0.0), 1.0), msg)
 
+    clock = _Clock()
     _check_cancel(cancel)
     edge = diag / float(res) if np.isfinite(float(res)) and float(res) > 0 else diag / DEFAULT_RESOLUTION
     tet_input, moved = separate_contacts(source, faces, edge)
+    clock.lap("contacts")
     tet_points, tets = tetrahedralize(tet_input, faces, resolution=resolution, progress=stage("tet"),
                                       cancel=cancel, in_process=in_process, cache_dir=cache_dir)
+    clock.lap("tetrahedralize")
     _check_cancel(cancel)
     tet_index, bary = embed_points(source, tet_points, tets)
     if np.any(moved):
         tet_index[moved], bary[moved] = _embed_moved(source[moved], tet_input[moved], tet_points, tets)
+    clock.lap("embed")
     _check_cancel(cancel)
 
     target_tets, fit = fit_target(tet_points, tets, tet_index, bary, target,
                                   progress=stage("fit"), cancel=cancel)
+    clock.lap("fit")
     warnings = []
     keep = signed_volumes(target_tets, tets) * np.sign(signed_volumes(tet_points, tets)) > 0
     if not np.all(keep):
@@ -112,6 +120,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
 
     r = morph_tets(tet_points, tets[keep], target_tets, times, anchors=tet_anchors,
                    interpolation=interpolation, rigid=rigid, progress=stage("solve"), cancel=cancel)
+    clock.lap("solve")
     _check_cancel(cancel)
     if progress is not None:
         progress(0.98, "mapping the surface back")
@@ -128,6 +137,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     frames += times[:, None, None] * np.einsum("knij,nj->kni", Rt, local)
     frames[times == 0.0] = source
     frames[times == 1.0] = target
+    clock.lap("map_back")
     if progress is not None:
         progress(1.0, "done")
 
@@ -135,10 +145,23 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
                          warnings=warnings + list(r.warnings), anchors=tuple(int(a) for a in anchors))
     result.fit = fit
     result.tet_mesh = (tet_points, tets, target_tets)
+    result.timings = clock.laps
     return result
 
 
 # ----------------------------------------------------------------------------------- input
+
+
+class _Clock:
+    def __init__(self):
+        self.laps = {}
+        self._t = time.perf_counter()
+
+    def lap(self, name):
+        now = time.perf_counter()
+        self.laps[name] = now - self._t
+        self._t = now
+
 
 
 def _points(a, name):
@@ -335,14 +358,23 @@ def find_contacts(points, faces, edge):
     points : (n, 3); faces : (f, 3); edge : tet edge length. Returns (i, j) (c,) int arrays of
     vertex pairs closer than ``_CONTACT_RADIUS * edge`` in space, facing each other across a
     gap (each in front of the other, as seen along its normal), and farther apart along the surface
-    (edge graph) than ``_CONTACT_GEODESIC * edge`` and ``_CONTACT_DETOUR`` times their distance.
+    (edge graph of normal-aware vertex clusters) than ``_CONTACT_GEODESIC * edge`` and
+    ``_CONTACT_DETOUR`` times their distance.
     """
     radius = _CONTACT_RADIUS * edge
-    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
-    if len(pairs) == 0:
+    if radius <= 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     normals, ok = _vertex_normals(points, faces)
-    i, j = pairs[:, 0], pairs[:, 1]
+    # candidates in front of each vertex: a ball of radius ~r/2 centred r/2 along its normal
+    # holds the other sheet's vertices (also touching ones) but only a small part of its own
+    # flat neighbourhood (cheap on dense meshes)
+    centres = points[ok] + 0.5 * radius * normals[ok]
+    pairs = cKDTree(centres).sparse_distance_matrix(cKDTree(points), 0.55 * radius,
+                                                    output_type="ndarray")
+    if len(pairs) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    i = np.flatnonzero(ok)[pairs["i"]]
+    j = pairs["j"].astype(np.int64)
     d = points[j] - points[i]
     ln = np.linalg.norm(d, axis=1)
     a = np.einsum("ij,ij->i", normals[i], d) / np.maximum(ln, 1e-300)
@@ -352,15 +384,32 @@ def find_contacts(points, faces, edge):
     i, j, ln = i[facing], j[facing], ln[facing]
     if len(i) == 0:
         return i, j
-    limit = max(_CONTACT_GEODESIC * edge, _CONTACT_DETOUR * radius) * 1.01
-    graph = _surface_graph(points, faces)
-    src, inv = np.unique(i, return_inverse=True)
+    # surface distance on a coarse graph: vertices clustered by (cell of size r/2, normal octant),
+    # so facing sheets never share a cluster; error about one cell
+    limit = max(_CONTACT_GEODESIC * edge, _CONTACT_DETOUR * radius) * 1.01 + radius
+    cell = 0.5 * radius
+    key = np.concatenate([np.floor((points - points.min(0)) / cell).astype(np.int64),
+                          (normals > 0).astype(np.int64)], axis=1)
+    _, cl = np.unique(key, axis=0, return_inverse=True)
+    cl = cl.ravel()
+    nc = int(cl.max()) + 1
+    cnt = np.bincount(cl, minlength=nc)
+    centre = np.stack([np.bincount(cl, points[:, k], nc) for k in range(3)], axis=1) / cnt[:, None]
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    ce = np.sort(cl[e], axis=1)
+    ce = np.unique(ce[ce[:, 0] != ce[:, 1]], axis=0)
+    w = np.linalg.norm(centre[ce[:, 0]] - centre[ce[:, 1]], axis=1) + 1e-300
+    graph = coo_matrix((np.r_[w, w], (np.r_[ce[:, 0], ce[:, 1]], np.r_[ce[:, 1], ce[:, 0]])),
+                       shape=(nc, nc)).tocsr()
+    ci, cj = cl[i], cl[j]
+    src, inv = np.unique(ci, return_inverse=True)
     far = np.zeros(len(i), bool)
-    chunk = max(1, int(2e7 // len(points)))
-    for s in range(0, len(src), chunk):  # bounded Dijkstra from the candidate vertices, in chunks
+    chunk = max(1, int(2e6 // nc))
+    for s in range(0, len(src), chunk):  # bounded Dijkstra from the candidate clusters, in chunks
         D = dijkstra(graph, indices=src[s:s + chunk], limit=limit)
         sel = (inv >= s) & (inv < s + chunk)
-        far[sel] = D[inv[sel] - s, j[sel]] > np.maximum(_CONTACT_GEODESIC * edge, _CONTACT_DETOUR * ln[sel])
+        far[sel] = D[inv[sel] - s, cj[sel]] > np.maximum(_CONTACT_GEODESIC * edge,
+                                                         _CONTACT_DETOUR * ln[sel]) + cell
     return i[far], j[far]
 
 

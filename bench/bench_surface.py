@@ -1,0 +1,61 @@
+"""Speed of core.morph_surface on the camel pair (issue 3 performance target).
+
+camel-01 -> camel-05 (21,887 vertices, 43,814 faces, open and dirty), 30 frames, default
+settings; once with an empty tetrahedralization cache and once cached. Prints the breakdown
+(contacts, tetrahedralize, embed, fit target, solve, map back). Targets: < 40 s uncached,
+< 10 s cached, on 2 cores.
+
+Usage: python bench/bench_surface.py [--frames 30] [--resolution R] [--pair cat]
+"""
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+DATA = ROOT / ".." / "shared" / "data"
+
+from strain_morph import core  # noqa: E402
+from bench_quality import read_off  # noqa: E402
+
+PAIRS = {"camel": ("camel/camel-01.off", "camel/camel-05.off"), "cat": ("cat/cat-5.off", "cat/cat-0.off")}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--resolution", type=float, default=None)
+    ap.add_argument("--pair", choices=sorted(PAIRS), default="camel")
+    a = ap.parse_args(argv)
+    if not DATA.is_dir():
+        print(f"no data at {DATA}: nothing to measure")
+        return
+    src, faces = read_off(DATA / PAIRS[a.pair][0])
+    dst, _ = read_off(DATA / PAIRS[a.pair][1])
+    times = np.linspace(0.0, 1.0, a.frames)
+    print(f"{a.pair}: {len(src)} vertices, {len(faces)} faces, {a.frames} frames, "
+          f"resolution {a.resolution or 'default'}")
+    with tempfile.TemporaryDirectory() as cache:
+        for label in ("uncached", "cached"):
+            t0 = time.perf_counter()
+            r = core.morph_surface(src, dst, faces, times, resolution=a.resolution, cache_dir=cache)
+            total = time.perf_counter() - t0
+            parts = "  ".join(f"{k} {v:.2f}" for k, v in r.timings.items())
+            print(f"{label:9s} total {total:6.2f} s   {parts}")
+        its = [s["iterations"] for s in r.stats]
+        print(f"tet mesh: {len(r.tet_mesh[0])} vertices, {len(r.tet_mesh[1])} tets; fit: "
+              f"{r.fit['iterations']} iterations, {r.fit['inverted_initial']} -> {r.fit['inverted']} "
+              f"inverted, residual max {100 * r.fit['residual_max']:.2f}% rms "
+              f"{100 * r.fit['residual_rms']:.3f}%; solve: {sum(its)} Newton iterations")
+        for w in r.warnings:
+            print("warning:", w)
+
+
+if __name__ == "__main__":
+    main()
