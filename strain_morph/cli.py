@@ -149,6 +149,13 @@ def run(args, stderr=None):
         raise core.MorphError(f"--frames must be at least 2 (source and target), got "
                               f"{args.frames}")
     fmt = args.format or ("pc2" if args.out.lower().endswith(".pc2") else "obj")
+    # check where the output goes before the (long) work
+    written = [Path(args.out)] if fmt == "pc2" else obj_sequence_paths(args.out, args.frames)
+    parent = written[0].parent
+    if fmt == "obj" and str(args.out).endswith(("/", "\\")):
+        parent.mkdir(parents=True, exist_ok=True)
+    if not parent.is_dir():
+        raise FileNotFoundError(f"{parent}: no such directory for the output")
     source, faces = mesh_io.read_mesh(args.source)
     target, target_faces = mesh_io.read_mesh(args.target)
     if len(source) != len(target):
@@ -177,19 +184,9 @@ def run(args, stderr=None):
     frames = np.asarray(result.frames)
     for w in getattr(result, "warnings", None) or []:
         stderr.write(f"{PROG}: warning: {w}\n")
-    out = Path(args.out)
     if fmt == "pc2":
-        if out.parent and not out.parent.exists():
-            raise FileNotFoundError(f"{out.parent}: no such directory")
-        mesh_io.write_pc2(out, frames)
-        written = [out]
+        mesh_io.write_pc2(written[0], frames)
     else:
-        written = obj_sequence_paths(args.out, len(frames))
-        parent = written[0].parent
-        if str(args.out).endswith(("/", "\\")):
-            parent.mkdir(parents=True, exist_ok=True)
-        if not parent.exists():
-            raise FileNotFoundError(f"{parent}: no such directory")
         for path, frame in zip(written, frames):
             mesh_io.write_obj(path, frame, faces)
     return written
