@@ -35,6 +35,9 @@ TOLERANCE = 1e-5
 #: Rounds of weight lowering near inverted tets; each divides the local weights by WEIGHT_DROP.
 MAX_ROUNDS = 8
 WEIGHT_DROP = 8.0
+#: Surface weights ramp up over these stages (fractions of the full weight) before the
+#: inversion check: the fit first follows the target loosely and rigidly, then closer.
+RAMP = (1.0,)
 #: A fitted tet counts as inverted when its volume ratio is below this.
 MIN_VOLUME_RATIO = 0.02
 
@@ -175,6 +178,26 @@ def _initial_rotations(src, dst, tet_index, bary, tets, p, vertex_adj, smoothing
     return R
 
 
+def _unfold_rotations(R, F, sign, inc):
+    """Local step for inverted tets: the rotation of their non-inverted neighbours.
+
+    The closest rotation to an inverted F keeps a fold in place (a local minimum of ARAP);
+    the neighbours' rotation pulls the tet back to the right orientation.
+    """
+    det = np.linalg.det(F) * sign
+    bad = det <= 0
+    if not np.any(bad):
+        return R
+    good = (~bad).astype(float)
+    per_vertex = inc.T @ (R.reshape(-1, 9) * good[:, None])       # (p, 9)
+    near = (inc @ per_vertex)[bad]                                 # sum over tets sharing a vertex
+    ok = np.abs(near).sum(axis=1) > 0
+    R = R.copy()
+    idx = np.flatnonzero(bad)[ok]
+    R[idx] = closest_rotations(near[ok].reshape(-1, 3, 3))
+    return R
+
+
 def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=None, cancel=None):
     """Target positions of all tet vertices: the embedded surface on the target, interior ARAP.
 
@@ -186,7 +209,7 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
 
     Returns (target_tet_points (p, 3), info) with info keys "iterations", "rounds",
     "inverted" (tets with volume ratio <= 0 in the result), "inverted_initial" (after the
-    first round, before the weights were lowered), "min_volume_ratio",
+    weight ramp, before any weight was lowered), "min_volume_ratio",
     "residual_max" / "residual_rms" (distance of the embedded surface to the target, in
     units of the target's bounding-box diagonal), "relaxed_points" (surface points whose
     weight was lowered).
@@ -222,6 +245,7 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
     # tiny pull to the start so pieces without surface points stay determined
     reg = 1e-9 * avol.sum() / p / h**2
 
+    inc = csr_matrix((np.ones(4 * m), (np.repeat(np.arange(m), 4), tets.ravel())), shape=(m, p))
     weights = np.full(n, base)
     scale_energy = avol.sum()
     R = _initial_rotations(src, Y, tet_index, bary, tets, p, adj)
@@ -229,12 +253,17 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
     total_iter = 0
     inverted_initial = None
     X = X0.copy()
-    for rnd in range(MAX_ROUNDS + 1):
-        tw = avol
-        A = (_laplacian(G, tw, tets, p) + B.T @ diags(weights) @ B + reg * diags(np.ones(p))).tocsc()
+    n_rounds = len(RAMP) + MAX_ROUNDS
+    # rigidity weight per tet: the volume of a regular tet of its mean edge length, so that
+    # slivers (tiny volume, normal size) resist being flipped as much as their neighbours
+    tw = np.linalg.norm(edges, axis=2).mean(axis=1) ** 3 / (6.0 * np.sqrt(2.0))
+    tw *= avol.sum() / tw.sum()
+    for rnd in range(n_rounds):
+        w_now = weights * (RAMP[rnd] if rnd < len(RAMP) else 1.0)
+        A = (_laplacian(G, tw, tets, p) + B.T @ diags(w_now) @ B + reg * diags(np.ones(p))).tocsc()
         lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
-        rhs_c = B.T @ (weights[:, None] * Y)
+        rhs_c = B.T @ (w_now[:, None] * Y)
         prev = None
         for it in range(MAX_ITERATIONS):
             if cancel is not None and cancel.is_set():
@@ -243,11 +272,12 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
             X = lu.solve(rhs)
             F = deformation_gradient(G, X[tets])
             R = closest_rotations(F)
+            R = _unfold_rotations(R, F, sign, inc)
             r = B @ X - Y
-            energy = float(np.einsum("e,eij->", tw, (F - R) ** 2) + np.sum(weights * np.sum(r * r, 1)))
+            energy = float(np.einsum("e,eij->", tw, (F - R) ** 2) + np.sum(w_now * np.sum(r * r, 1)))
             total_iter += 1
             if progress is not None:
-                progress(min(1.0, (rnd * MAX_ITERATIONS + it + 1) / (MAX_ITERATIONS * 2)),
+                progress(min(1.0, (rnd + min(1.0, (it + 1) / MIN_ITERATIONS)) / (len(RAMP) + 2)),
                          f"fitting target tet mesh (round {rnd + 1}, iteration {it + 1})")
             if it + 1 >= MIN_ITERATIONS and prev is not None and \
                     abs(prev - energy) <= TOLERANCE * energy + 1e-14 * scale_energy:
@@ -255,11 +285,14 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
             prev = energy
         ratio = signed_volumes(X, tets) * sign / avol
         bad = ratio <= MIN_VOLUME_RATIO
+        if rnd < len(RAMP) - 1:
+            continue
         if inverted_initial is None:
             inverted_initial = int(np.sum(ratio <= 0))
-        if not np.any(bad) or rnd == MAX_ROUNDS:
+        if not np.any(bad) or rnd == n_rounds - 1:
             break
-        near = _tet_neighbourhood(tets, bad, p, rings=1 + rnd // 2)
+        k = rnd - len(RAMP) + 1
+        near = _tet_neighbourhood(tets, bad, p, rings=1 + k // 2)
         pts = near[tet_index]
         relaxed |= pts
         weights[pts] /= WEIGHT_DROP
