@@ -105,7 +105,8 @@ def target(lock) -> dict:
 @pytest.fixture(scope="module")
 def linux_zip(target, tmp_path_factory) -> Path:
     """Download the locked wheels (if needed) and build the linux-x64 zip for ``target``."""
-    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "fetch_wheels.py")],
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "fetch_wheels.py"),
+                           "--platform", PLATFORM, "--target", target["name"]],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     out = tmp_path_factory.mktemp("dist")

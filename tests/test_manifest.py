@@ -257,3 +257,11 @@ def test_staging_skips_tests_caches_and_dev_files(tmp_path):
         (pkg / rel).write_text("x")
     got = sorted(p.relative_to(pkg).as_posix() for p in build_extension._package_files(pkg))
     assert got == ["__init__.py", "blender/icons/arrow.png", "core/a.py"]
+
+
+def test_lock_selection_by_platform_and_target(lock):
+    sel = fetch_wheels.select(lock, platforms=["linux-x64"], targets=["blender4.2-5.0"])
+    assert [t["name"] for t in sel["target"]] == ["blender4.2-5.0"]
+    assert sorted(w["name"] for w in sel["wheel"]) == ["pytetwild", "scipy"]
+    with pytest.raises(fetch_wheels.WheelError, match="unknown platform"):
+        fetch_wheels.select(lock, platforms=["linux-arm64"])

@@ -145,6 +145,21 @@ def write_lock(targets: list[dict], wheels: list[dict], path: Path = LOCK) -> No
     path.write_text("\n".join(lines), encoding="utf-8")
 
 
+def select(lock: dict, *, platforms=None, targets=None) -> dict:
+    """The lock restricted to some platforms and/or targets (None = all)."""
+    known_p = {w["platform"] for w in lock["wheel"]}
+    known_t = {t["name"] for t in lock["target"]}
+    for given, known, what in ((platforms, known_p, "platform"), (targets, known_t, "target")):
+        unknown = sorted(set(given or ()) - known)
+        if unknown:
+            raise WheelError(f"unknown {what} {unknown}; the lock has {sorted(known)}")
+    return {
+        "target": [t for t in lock["target"] if not targets or t["name"] in targets],
+        "wheel": [w for w in lock["wheel"]
+                  if (not platforms or w["platform"] in platforms) and (not targets or w["target"] in targets)],
+    }
+
+
 # ---------------------------------------------------------------------------
 # Wheel inspection
 
@@ -277,12 +292,15 @@ def fetch(lock: dict, wheels_dir: Path = WHEELS, *, verbose: bool = True) -> lis
             check_wheel(got, entry, target)
             shutil.move(str(got), path)
         paths.append(path)
+    return paths
+
+
+def note_unlocked(lock: dict, wheels_dir: Path = WHEELS) -> None:
+    """Say which files in ``wheels_dir`` the lock does not name (they are never bundled)."""
     locked = {e["filename"] for e in lock["wheel"]}
     for stale in sorted(wheels_dir.glob("*.whl")):
         if stale.name not in locked:
-            print(f"note: {stale.relative_to(ROOT) if stale.is_relative_to(ROOT) else stale} "
-                  "is not in the lock and will not be bundled", flush=True)
-    return paths
+            print(f"note: {stale.name} is not in the lock and will not be bundled", flush=True)
 
 
 def verify(lock: dict, wheels_dir: Path = WHEELS) -> list[Path]:
@@ -371,6 +389,10 @@ def main(argv=None) -> int:
                        help="resolve the pins again, rewrite tools/wheels.lock and the manifest's wheels")
     group.add_argument("--verify", action="store_true", help="only check ./wheels/ against the lock")
     parser.add_argument("--wheels-dir", type=Path, default=WHEELS)
+    parser.add_argument("--platform", action="append", dest="platforms",
+                        help="only the wheels of this Blender platform (repeatable), e.g. linux-x64")
+    parser.add_argument("--target", action="append", dest="targets",
+                        help="only the wheels of this lock target (repeatable), e.g. blender4.2-5.0")
     args = parser.parse_args(argv)
     try:
         if args.update_lock:
@@ -381,8 +403,10 @@ def main(argv=None) -> int:
             print(f"wrote {LOCK.relative_to(ROOT)} ({len(wheels)} wheels) and the wheels of "
                   f"{MANIFEST.relative_to(ROOT)}")
             return 0
-        lock = read_lock()
+        full = read_lock()
+        lock = select(full, platforms=args.platforms, targets=args.targets)
         paths = verify(lock, args.wheels_dir) if args.verify else fetch(lock, args.wheels_dir)
+        note_unlocked(full, args.wheels_dir)
     except WheelError as ex:
         print(f"error: {ex}", file=sys.stderr)
         return 1
