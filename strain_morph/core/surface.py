@@ -10,10 +10,11 @@ Pipeline::
     map back                  (embedding + residual in the local frame of each tet)
 
 The residual ``target - fitted embedded surface`` is what the coarse tets cannot
-reproduce. It is stored in the local frame of each surface vertex's tetrahedron
-(the polar rotation of the tet's deformation gradient in the fitted target) and
-added at time t as ``t * Rot_t(tet) @ local``: zero at t = 0, exactly the target
-at t = 1, and it turns with the shape in between.
+reproduce. It is stored in a local frame of each surface vertex: the barycentric
+blend M_i(t) of the rotations of its tet's corners (each the polar rotation of the
+summed deformation gradients around that tet vertex), a frame field continuous
+across tet faces. At time t the vertex gets ``t * M_i(t) M_i(1)^-1 residual_i``:
+zero at t = 0, exactly the target at t = 1, turning with the shape in between.
 
 Parts that touch in the source (a paw against the body) would be glued together
 by a tet mesh that bridges the gap. Such contacts are found as pairs of surface
@@ -36,7 +37,7 @@ from .embedding import apply_embedding, embed_points
 from .errors import Cancelled, MorphError
 from .pipeline import MorphResult, morph_tets
 from .strain import signed_volumes
-from .target_fit import fit_target, tet_rotations
+from .target_fit import fit_target, vertex_rotations
 from .tetrahedralize import DEFAULT_RESOLUTION, tetrahedralize
 
 #: Progress split: tetrahedralization, target fit, solve (the rest is mapping back).
@@ -126,15 +127,19 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
         progress(0.98, "mapping the surface back")
 
     frames = apply_embedding(tet_index, bary, tets, r.frames)
-    # residual in the local frame of each surface vertex's tet, added as t * Rot_t @ local
+    # residual in a local frame that turns with the shape: M_i(t) = barycentric blend (weights
+    # clamped to >= 0) of the rotations of the tet's corners; added as t * M_i(t) M_i(1)^-1 r_i
     residual = target - apply_embedding(tet_index, bary, tets, target_tets)
-    used = np.unique(tet_index)
-    pos = np.searchsorted(used, tet_index)
-    sub = tets[used]
-    R1 = tet_rotations(tet_points, sub, target_tets)[pos]            # (n, 3, 3)
-    local = np.einsum("nji,nj->ni", R1, residual)                   # R1^T r
-    Rt = tet_rotations(tet_points, sub, r.frames)[:, pos]            # (k, n, 3, 3)
-    frames += times[:, None, None] * np.einsum("knij,nj->kni", Rt, local)
+    corners = tets[tet_index]                                         # (n, 4)
+    wts = np.clip(bary, 0.0, None)
+    wts /= np.maximum(wts.sum(axis=1, keepdims=True), 1e-300)
+    M1 = np.einsum("nc,ncij->nij", wts, vertex_rotations(tet_points, tets, target_tets)[corners])
+    local = np.linalg.solve(M1, residual[:, :, None])[:, :, 0]
+    Vt = vertex_rotations(tet_points, tets, r.frames)                 # (k, p, 3, 3)
+    for i, t in enumerate(times):  # per frame: (n, 3, 3) blend, no (k, n, 3, 3) array
+        if t != 0.0:
+            Mt = np.einsum("nc,ncij->nij", wts, Vt[i][corners])
+            frames[i] += t * np.einsum("nij,nj->ni", Mt, local)
     frames[times == 0.0] = source
     frames[times == 1.0] = target
     clock.lap("map_back")

@@ -114,6 +114,34 @@ def tet_rotations(rest, tets, positions):
     return closest_rotations(F)
 
 
+def vertex_rotations(rest, tets, positions):
+    """Rotation of the neighbourhood of every tet vertex, from ``rest`` to ``positions``.
+
+    rest : (p, 3); tets : (m, 4); positions : (p, 3) or (k, p, 3). Returns (p, 3, 3) or
+    (k, p, 3, 3): the polar rotation of the volume-weighted sum of the deformation gradients
+    of the tets around each vertex (identity for a vertex in no tet). Interpolated with
+    barycentric weights it gives a frame field that is continuous across tet faces.
+    """
+    rest = np.asarray(rest, float)
+    tets = np.asarray(tets, np.int64)
+    pos = np.asarray(positions, dtype=float)
+    single = pos.ndim == 2
+    if single:
+        pos = pos[None]
+    G = shape_gradients(rest, tets)
+    vol = np.abs(signed_volumes(rest, tets))
+    p, m = len(rest), len(tets)
+    inc = csr_matrix((np.repeat(vol, 4), (tets.ravel(), np.repeat(np.arange(m), 4))), shape=(p, m))
+    out = np.empty((len(pos), p, 3, 3))
+    for i, X in enumerate(pos):  # one pass per frame, vectorized over tets and vertices
+        F = deformation_gradient(G, X[tets]).reshape(m, 9)
+        S = np.asarray(inc @ F).reshape(p, 3, 3)
+        empty = np.abs(S).sum(axis=(1, 2)) == 0
+        S[empty] = np.eye(3)
+        out[i] = closest_rotations(S)
+    return out[0] if single else out
+
+
 def embedding_matrix(tet_index, bary, tets, n_points):
     """Sparse B (n, p) with (B @ X)[i] = sum_k bary[i, k] X[tets[tet_index[i], k]]."""
     n = len(tet_index)
@@ -298,6 +326,8 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
         weights[pts] /= WEIGHT_DROP
     ratio = signed_volumes(X, tets) * sign / avol
     res = np.linalg.norm(B @ X - Y, axis=1) / diag_len
+    if progress is not None:
+        progress(1.0, f"fitted the target tet mesh ({total_iter} iterations)")
     info = {
         "iterations": total_iter,
         "rounds": rnd + 1,

@@ -185,8 +185,10 @@ def test_bad_times(times, message):
 
 def test_closed_mesh_endpoints_progress_and_anchors(cache):
     P, F = ellipsoid()
-    Q = bent(P)
     d = diagonal(P)
+    normals = P / np.linalg.norm(P, axis=1, keepdims=True)
+    bumps = 0.01 * d * np.random.default_rng(5).standard_normal(len(P))  # finer than the tets
+    Q = bent(P + bumps[:, None] * normals)
     times = np.array([0.0, 0.25, 0.5, 1.0 - 1e-9, 1.0])
     calls = []
     r = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache,

@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from strain_morph.core import Cancelled
 from strain_morph.core.strain import signed_volumes
-from strain_morph.core.target_fit import closest_rotations, fit_target, tet_rotations
+from strain_morph.core.target_fit import closest_rotations, fit_target, tet_rotations, vertex_rotations
 
 _KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7],
                   [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
@@ -68,6 +68,25 @@ def test_tet_rotations_of_a_rigid_motion_are_that_rotation():
     Rk = tet_rotations(X0, tets, np.stack([X0, X]))
     assert Rk.shape == (2, len(tets), 3, 3)
     assert np.abs(Rk[0] - np.eye(3)).max() < 1e-12 and np.abs(Rk[1] - Q).max() < 1e-12
+
+
+def test_vertex_rotations_rigid_and_bent():
+    X0, tets = grid((4, 2, 2), (4.0, 1.0, 1.0))
+    Q = Rotation.from_rotvec([1.0, 0.2, -0.4]).as_matrix()
+    V = vertex_rotations(X0, tets, np.stack([X0, X0 @ Q.T - 1.0]))
+    assert V.shape == (2, len(X0), 3, 3)
+    assert np.abs(V[0] - np.eye(3)).max() < 1e-12 and np.abs(V[1] - Q).max() < 1e-12
+    # a twist about x: the frame at x turns by the local twist angle
+    ang = 0.3 * X0[:, 0]
+    c, s_ = np.cos(ang), np.sin(ang)
+    y, z = X0[:, 1] - 0.5, X0[:, 2] - 0.5
+    X = np.stack([X0[:, 0], 0.5 + c * y - s_ * z, 0.5 + s_ * y + c * z], axis=1)
+    got = Rotation.from_matrix(vertex_rotations(X0, tets, X)).as_rotvec()
+    mid = (X0[:, 0] > 0.5) & (X0[:, 0] < 3.5)  # end vertices see only one side
+    # the neighbourhood reaches one cell (0.3 rad of twist) either way, unevenly (Kuhn cells):
+    # within half a cell's twist of the vertex's own angle, and about the x axis
+    assert np.abs(got[mid, 0] - ang[mid]).max() < 0.15
+    assert np.abs(got[mid, 1:]).max() < 0.05
 
 
 def test_rigid_target_gives_the_rigid_motion_of_every_tet_vertex():
