@@ -204,7 +204,7 @@ def test_numpy_is_never_bundled(lock):
 
 
 def test_pytetwild_stays_below_0_3(lock):
-    from packaging.version import Version
+    Version = fetch_wheels.Version
 
     for w in lock["wheel"]:
         if w["name"] == "pytetwild":
@@ -213,7 +213,7 @@ def test_pytetwild_stays_below_0_3(lock):
 
 def test_each_wheel_accepts_the_numpy_its_blender_ships(lock):
     """Blender 4.2 ships numpy 1.24.3, 4.5/5.0 ship 1.26.4 (Python 3.11), 5.1 ships 2.3.4 (3.13)."""
-    from packaging.version import Version
+    Version = fetch_wheels.Version
 
     targets = {t["name"]: t for t in lock["target"]}
     # The lock must carry Blender's numpy for each Python, not an empty list.
