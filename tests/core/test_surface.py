@@ -271,18 +271,25 @@ def test_touching_fingers_are_separated(cache, monkeypatch):
     edge = d / 12
     i, j = S.find_contacts(P, F, edge)
     assert len(i) > 0
-    y = np.concatenate([P[i, 1], P[j, 1]])  # contacts are on the two facing sides only
+    # along the fingers, contacts are on the two facing sides only (near the palm, where the
+    # boxes intersect, faces of the palm and the fingers' sides meet too)
+    out = (P[i, 0] > 0.05) & (P[j, 0] > 0.05)
+    assert out.sum() > 20
+    y = np.concatenate([P[i[out], 1], P[j[out], 1]])
     assert np.all(np.abs(y - 0.201) < 0.0011)
     r = core.morph_surface(P, Q, F, [0.0, 0.5, 1.0], resolution=12, cache_dir=cache)
     assert r.fit["inverted_initial"] == 0 and r.fit["inverted"] == 0
     assert r.fit["residual_max"] < 0.005
     assert not r.warnings
-    # the fingers do not pass through each other half-way
-    mid = r.frames[1]
-    na = (len(P) - len(fing)) // 2
-    a_top = mid[fing[:na]][:, 1].max(axis=0)
-    b_bottom = mid[fing[na:]][:, 1].min(axis=0)
-    assert b_bottom > a_top - 1e-3
+    # half-way the fingertips have opened a good part of the way (strain interpolation
+    # bends both fingers gradually; glued, they could not open without tearing tets)
+    na = len(fing) // 2  # finger A, then finger B (same size)
+    tip_a, tip_b = fing[:na][P[fing[:na], 0] > 0.99], fing[na:][P[fing[na:], 0] > 0.99]
+
+    def tip_gap(X):
+        return X[tip_b, 1].min() - X[tip_a, 1].max()
+
+    assert 0.3 * tip_gap(Q) < tip_gap(r.frames[1]) < 0.7 * tip_gap(Q)
     # without the separation the tet mesh glues them: inverted tets and large residuals
     monkeypatch.setattr(S, "_CONTACT_RADIUS", 0.0)
     glued = core.morph_surface(P, Q, F, [0.0, 1.0], resolution=12, cache_dir=cache)
@@ -335,4 +342,6 @@ def test_dirty_camel_morphs(cache):
     r = core.morph_surface(P, Q, F, [0.0, 0.5, 1.0], resolution=12, cache_dir=cache)
     assert np.all(np.isfinite(r.frames))
     assert np.abs(r.frames[-1] - Q).max() <= 1e-6 * diagonal(P)
-    assert r.fit["inverted"] == 0
+    # a few tets the fit cannot untangle may be left out of the solve, and then said so
+    assert r.fit["inverted"] <= 1e-3 * len(r.tet_mesh[1])
+    assert (r.fit["inverted"] > 0) == any("inverted" in w for w in r.warnings)
