@@ -6,8 +6,10 @@ It is created once under ``build/.venv-ext-<bpy>`` and reused while its stamp ma
 Blender runs in a child process with BLENDER_USER_RESOURCES / _CONFIG / _EXTENSIONS
 and HOME pointing into a temporary directory, so nothing touches the real home.
 
-``STRAIN_MORPH_EXT_BPY=4.2.0`` (for example) runs the same test against another
-Blender; numpy is then pinned to the version that Blender release ships.
+By default it runs against Blender 5.0.1 (the newest on Python 3.11) and 4.2.0 (the
+oldest the manifest accepts, whose wheel handling differs: see tools/build_extension.py).
+``STRAIN_MORPH_EXT_BPY="4.5.0 4.2.23"`` (for example) chooses other bpy versions; numpy
+is pinned to the version each Blender release ships.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ import fetch_wheels  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.blender]
 
-BPY_VERSION = os.environ.get("STRAIN_MORPH_EXT_BPY", "5.0.1")
+BPY_VERSIONS = os.environ.get("STRAIN_MORPH_EXT_BPY", "5.0.1 4.2.0").split()
 # numpy that the real Blender of that minor version ships (the bpy wheel of 4.2 does not pin it).
 BLENDER_NUMPY = {"4.2": "1.24.3", "4.3": "1.24.3", "4.4": "1.26.4", "4.5": "1.26.4", "5.0": "1.26.4"}
 PLATFORM = "linux-x64"
@@ -42,7 +44,8 @@ PLATFORM = "linux-x64"
 # exits once any PropertyGroup with a Python `get=` callback was registered, even after it
 # was unregistered: a six-line script with no add-on code does it; 5.0.1 does not. There
 # the report printed before exit is checked and the exit status is not.
-EXIT_CRASH_OK = BPY_VERSION.startswith("4.2.")
+def _exit_crash_ok(bpy_version: str) -> bool:
+    return bpy_version.startswith("4.2.")
 
 
 # ---------------------------------------------------------------------------
@@ -53,14 +56,15 @@ def _venv_python(venv: Path) -> Path:
     return venv / "bin" / "python"
 
 
-@pytest.fixture(scope="module")
-def ext_venv() -> Path:
+@pytest.fixture(scope="module", params=BPY_VERSIONS, ids=lambda v: f"bpy{v}")
+def ext_venv(request) -> Path:
     """A venv with bpy only; cached under build/ and keyed on a stamp."""
-    minor = ".".join(BPY_VERSION.split(".")[:2])
-    requirements = [f"bpy=={BPY_VERSION}"]
+    bpy_version = request.param
+    minor = ".".join(bpy_version.split(".")[:2])
+    requirements = [f"bpy=={bpy_version}"]
     if minor in BLENDER_NUMPY:
         requirements.append(f"numpy=={BLENDER_NUMPY[minor]}")
-    venv = ROOT / "build" / f".venv-ext-{BPY_VERSION}"
+    venv = ROOT / "build" / f".venv-ext-{bpy_version}"
     stamp = venv / ".stamp"
     want = json.dumps({"requirements": requirements, "python": sys.version.split()[0]})
     if not (stamp.exists() and stamp.read_text() == want and _venv_python(venv).exists()):
@@ -298,7 +302,7 @@ def blender_run(ext_venv, linux_zip, tmp_path_factory):
                           env=env, cwd=tmp, timeout=600)
     output = proc.stdout + proc.stderr
     lines = [line for line in proc.stdout.splitlines() if line.startswith("SM_REPORT ")]
-    ok_exit = proc.returncode == 0 or (EXIT_CRASH_OK and proc.returncode == -11)
+    ok_exit = proc.returncode == 0 or (_exit_crash_ok(ext_venv.name.removeprefix(".venv-ext-")) and proc.returncode == -11)
     assert ok_exit and lines, f"Blender script failed (exit {proc.returncode}):\n{output[-6000:]}"
     return json.loads(lines[-1][len("SM_REPORT "):]), output
 
