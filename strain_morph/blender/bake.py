@@ -14,6 +14,8 @@ actions of 4.4+/5.0 (chosen by capability, not version).
 import bpy
 import numpy as np
 
+from .properties import set_anchors
+
 PREFIX = "SM_"
 
 _LINEAR = None
@@ -165,9 +167,9 @@ def store_settings(obj, inputs, created, used_anchors=None):
     if target is not None and target != obj and target.type == 'MESH':
         props.target = target
     if inputs.anchors is None and used_anchors is not None:
-        props.set_anchors(used_anchors)
+        set_anchors(props, used_anchors)
     else:
-        props.set_anchors(s["anchors"])
+        set_anchors(props, s["anchors"])
     props.frames = s["frames"]
     props.start_frame = s["start_frame"]
     props.interpolation = s["interpolation"]

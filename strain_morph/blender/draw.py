@@ -7,6 +7,7 @@ registered there.
 import bpy
 
 from .operators import context_source
+from .properties import get_anchors
 from .panel import CATEGORY
 
 COLOR = (1.0, 0.55, 0.1, 1.0)
@@ -26,7 +27,7 @@ def marker_points(obj, depsgraph=None):
             mesh, matrix = obj_eval.data, obj_eval.matrix_world
     n = len(mesh.vertices)
     return [(label, matrix @ mesh.vertices[i].co)
-            for label, i in zip("ABC", obj.strain_morph.anchors()) if 0 <= i < n]
+            for label, i in zip("ABC", get_anchors(obj.strain_morph)) if 0 <= i < n]
 
 
 def panel_open(area):

@@ -494,7 +494,9 @@ def finish(job, report):
         report({'ERROR'}, str(e))
         return {'CANCELLED'}, []
     if job.kind == ANCHORS:
-        obj.strain_morph.set_anchors(job.result)
+        from .properties import set_anchors
+
+        set_anchors(obj.strain_morph, job.result)
         report({'INFO'}, "Automatic reference points A, B, C: vertices "
                          + ", ".join(str(a) for a in job.result))
         return {'FINISHED'}, []

@@ -9,7 +9,8 @@ from bpy.props import EnumProperty, IntProperty, IntVectorProperty, StringProper
 
 from .. import core
 from . import bake, job as job_runner, picking
-from .properties import INTERPOLATION_ITEMS, RIGID_ITEMS, SPACE_ITEMS
+from .properties import (INTERPOLATION_ITEMS, RIGID_ITEMS, SPACE_ITEMS, get_anchors,
+                         set_anchors)
 
 
 # ---------------------------------------------------------------------------
@@ -75,6 +76,22 @@ def _tag_redraw(context):
 # ---------------------------------------------------------------------------
 # Morph & Bake
 
+def publish(job, ended=False):
+    """Copy a job's progress into its source's ``job_progress``/``job_status`` (main thread).
+
+    With ``ended`` they are reset (0 and empty), so a cancelled job leaves nothing behind.
+    """
+    obj = next((o for o in bpy.data.objects if o.session_uid == job.inputs.source_uid), None)
+    if obj is None or not hasattr(obj, "strain_morph"):
+        return
+    props = obj.strain_morph
+    fraction, status = (0.0, "") if ended else (job.fraction, job.status_line())
+    if props.job_progress != fraction:
+        props.job_progress = fraction
+    if props.job_status != status:
+        props.job_status = status
+
+
 class _JobModal:
     """Modal-timer plumbing shared by operators that run a :class:`job_runner.Job`."""
 
@@ -101,6 +118,8 @@ class _JobModal:
         return {'RUNNING_MODAL'}
 
     def _status(self, context, text=None):
+        if self._job is not None:
+            publish(self._job)
         workspace = getattr(context, "workspace", None)
         if workspace is None:
             return
@@ -112,6 +131,8 @@ class _JobModal:
         if self._timer is not None:
             context.window_manager.event_timer_remove(self._timer)
             self._timer = None
+        if self._job is not None:
+            publish(self._job, ended=True)
         workspace = getattr(context, "workspace", None)
         if workspace is not None:
             workspace.status_text_set(None)
@@ -212,7 +233,7 @@ class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
             target = context_target(context, source)
         anchors = tuple(self.anchors)
         if all(a < 0 for a in anchors) and props is not None:
-            anchors = props.anchors()
+            anchors = get_anchors(props)
         if source is not None and job_runner.job_for(source) is not None:
             raise core.MorphError(f"'{source.name}' is already being morphed; wait or cancel")
         return job_runner.gather(
@@ -350,7 +371,7 @@ class STRAINMORPH_OT_pick_anchors(bpy.types.Operator):
     def begin(self, context):
         """Remember the current points and copy the mesh as the user sees it (modifiers)."""
         self._obj = context_source(context)
-        self._previous = self._obj.strain_morph.anchors()
+        self._previous = get_anchors(self._obj.strain_morph)
         self._index = self.first
         self._arrays, self._matrix, exact = pick_arrays(context, self._obj)
         if not exact:
@@ -371,7 +392,7 @@ class STRAINMORPH_OT_pick_anchors(bpy.types.Operator):
         if event.type in NAVIGATION_EVENTS:
             return {'PASS_THROUGH'}
         if event.type in {'ESC', 'RIGHTMOUSE'} and event.value == 'PRESS':
-            self._obj.strain_morph.set_anchors(self._previous)
+            set_anchors(self._obj.strain_morph, self._previous)
             self._finish(context)
             return {'CANCELLED'}
         if event.type == 'LEFTMOUSE' and event.value == 'PRESS':
@@ -379,9 +400,9 @@ class STRAINMORPH_OT_pick_anchors(bpy.types.Operator):
             if vertex is None:
                 self.report({'INFO'}, "Missed the mesh; click on its surface")
                 return {'RUNNING_MODAL'}
-            values = list(self._obj.strain_morph.anchors())
+            values = list(get_anchors(self._obj.strain_morph))
             values[self._index] = vertex
-            self._obj.strain_morph.set_anchors(values)
+            set_anchors(self._obj.strain_morph, values)
             self._index += 1
             _tag_redraw(context)
             if self._index > 2 or self.single:
@@ -434,7 +455,7 @@ class STRAINMORPH_OT_anchors_from_selection(bpy.types.Operator):
             self.report({'ERROR'}, "The click order of the selection is unknown (box select "
                                    "does not record it): shift-click A, B, C one after another")
             return {'CANCELLED'}
-        obj.strain_morph.set_anchors([v.index for v in history])
+        set_anchors(obj.strain_morph, [v.index for v in history])
         _tag_redraw(context)
         return {'FINISHED'}
 
@@ -468,7 +489,7 @@ class STRAINMORPH_OT_anchors_auto(_JobModal, bpy.types.Operator):
         except core.MorphError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
-        context_source(context).strain_morph.set_anchors(anchors)
+        set_anchors(context_source(context).strain_morph, anchors)
         _tag_redraw(context)
         return {'FINISHED'}
 
@@ -485,7 +506,7 @@ class STRAINMORPH_OT_anchors_clear(bpy.types.Operator):
         return _source_or_fail(cls, context)
 
     def execute(self, context):
-        context_source(context).strain_morph.set_anchors((-1, -1, -1))
+        set_anchors(context_source(context).strain_morph, (-1, -1, -1))
         _tag_redraw(context)
         return {'FINISHED'}
 

@@ -9,8 +9,6 @@ import bpy
 from bpy.props import (CollectionProperty, EnumProperty, FloatProperty, IntProperty,
                        PointerProperty, StringProperty)
 
-from . import job as job_runner
-
 INTERPOLATION_ITEMS = [
     ("LINEAR", "Linear",
      "Blend the strain linearly in time (paper eq. 4); simple and robust"),
@@ -44,20 +42,6 @@ ANCHOR_HELP = {
 }
 
 
-def _is_mesh(_self, obj):
-    return obj.type == 'MESH'
-
-
-def _job_progress(self):
-    job = job_runner.job_for(self.id_data)
-    return 0.0 if job is None else float(job.fraction)
-
-
-def _job_status(self):
-    job = job_runner.job_for(self.id_data)
-    return "" if job is None else job.status_line()
-
-
 class StrainMorphBakedKey(bpy.types.PropertyGroup):
     """Name of one shape key made by the last bake (so a re-bake replaces exactly these)."""
 
@@ -68,7 +52,7 @@ class StrainMorphSettings(bpy.types.PropertyGroup):
     """Morph settings of one source object."""
 
     target: PointerProperty(
-        type=bpy.types.Object, poll=_is_mesh, name="Target",
+        type=bpy.types.Object, name="Target",
         description="The mesh to morph into; leave empty to use the other selected mesh")
     anchor_a: IntProperty(name="A", default=-1, min=-1, description=ANCHOR_HELP["A"])
     anchor_b: IntProperty(name="B", default=-1, min=-1, description=ANCHOR_HELP["B"])
@@ -98,26 +82,32 @@ class StrainMorphSettings(bpy.types.PropertyGroup):
     bake_info: StringProperty(
         name="Last Bake", default="",
         description="Summary of the settings the last bake used")
+    # Written by the running job's modal timer and reset when it ends. No class here has
+    # Python callbacks (get=, update=, poll=) or methods: with any of them registered, even
+    # once, the bpy module of Blender 4.2 crashes when the interpreter exits.
     job_progress: FloatProperty(
-        name="Progress", subtype='FACTOR', min=0.0, max=1.0, get=_job_progress,
-        description="Progress of the running solve for this object (read-only)")
+        name="Progress", subtype='FACTOR', min=0.0, max=1.0, default=0.0,
+        description="Progress of the running solve for this object, 0 when none runs")
     job_status: StringProperty(
-        name="Status", get=_job_status,
-        description="What the running solve for this object is doing (read-only)")
+        name="Status", default="",
+        description="What the running solve for this object is doing, empty when none runs")
 
-    def anchors(self):
-        """(a, b, c) ints, -1 where unset."""
-        return (self.anchor_a, self.anchor_b, self.anchor_c)
 
-    def set_anchors(self, values):
-        self.anchor_a, self.anchor_b, self.anchor_c = (int(v) for v in values)
+def get_anchors(props):
+    """(a, b, c) ints of a :class:`StrainMorphSettings`, -1 where unset."""
+    return (props.anchor_a, props.anchor_b, props.anchor_c)
+
+
+def set_anchors(props, values):
+    """Set A, B, C of a :class:`StrainMorphSettings` from three ints (-1 = unset)."""
+    props.anchor_a, props.anchor_b, props.anchor_c = (int(v) for v in values)
 
 
 class StrainMorphSceneSettings(bpy.types.PropertyGroup):
     """Scene-wide choice of the source object."""
 
     source: PointerProperty(
-        type=bpy.types.Object, poll=_is_mesh, name="Source",
+        type=bpy.types.Object, name="Source",
         description="The mesh that morphs (and receives the shape keys); leave empty to use "
                     "the active object")
 

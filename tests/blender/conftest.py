@@ -113,6 +113,7 @@ def snapshot():
            "actions": sorted(a.name for a in bpy.data.actions),
            "keys": {}}
     from strain_morph.blender.bake import fcurve_collection
+    from strain_morph.blender.properties import get_anchors
 
     for o in bpy.data.objects:
         if o.type != 'MESH':
@@ -135,7 +136,7 @@ def snapshot():
                 curves.append((fc.data_path, pts.tobytes()))
         out["keys"][o.name] = (blocks, sorted(curves))
         out.setdefault("settings", {})[o.name] = (
-            tuple(o.strain_morph.anchors()), o.strain_morph.frames,
+            tuple(get_anchors(o.strain_morph)), o.strain_morph.frames,
             [k.name for k in o.strain_morph.baked_keys], o.strain_morph.bake_info)
     return out
 

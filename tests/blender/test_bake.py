@@ -13,6 +13,7 @@ import pytest
 
 from strain_morph.blender import bake, job
 from strain_morph.core.pipeline import MorphResult
+from strain_morph.blender.properties import get_anchors
 
 
 def known_frames(inputs, seed=0):
@@ -65,7 +66,7 @@ def test_settings_are_stored_on_the_object(pair):
                     interpolation="LENGTH", rigid="PAPER", space="WORLD", resolution=500)
     bake.write_bake(src, inputs, known_frames(inputs))
     p = src.strain_morph
-    assert (p.target, p.anchors(), p.frames, p.start_frame) == (tgt, (0, 5, 9), 4, 3)
+    assert (p.target, get_anchors(p), p.frames, p.start_frame) == (tgt, (0, 5, 9), 4, 3)
     assert (p.interpolation, p.rigid, p.space, p.resolution) == ("LENGTH", "PAPER", "WORLD", 500)
     assert [k.name for k in p.baked_keys] == ["SM_0001", "SM_0002", "SM_0003", "SM_0004"]
     assert "4 keys on frames 3-6" in p.bake_info and "'Target'" in p.bake_info
@@ -169,7 +170,7 @@ def test_saved_file_keeps_keys_animation_and_settings(pair, helpers, tmp_path):
     bpy.context.scene.frame_set(3)
     assert helpers.snapshot() == before
     p = src.strain_morph
-    assert (p.target.name, p.anchors(), p.interpolation, p.frames) == \
+    assert (p.target.name, get_anchors(p), p.interpolation, p.frames) == \
         ("Target", (1, 7, 12), "LENGTH", 4)
     for i in range(4):
         np.testing.assert_allclose(helpers.evaluated_positions(src, 2 + i), result.frames[i],

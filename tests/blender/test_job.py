@@ -15,6 +15,7 @@ import pytest
 import strain_morph
 from strain_morph import core
 from strain_morph.blender import job, operators
+from strain_morph.blender.properties import get_anchors, set_anchors
 
 
 def _inputs(src, tgt, frames=6):
@@ -36,7 +37,7 @@ def test_worker_runs_off_the_main_thread_and_result_is_baked(pair, helpers, monk
     src, tgt = pair
     j = job.start(_inputs(src, tgt))
     assert job.job_for(src) is j
-    assert src.strain_morph.job_status != ""
+    assert j.status_line() != ""
     longest, _ = helpers.drive(j)
     assert j.poll() == job.DONE
     assert fake.calls[0]["thread"] == "strain-morph-solve"
@@ -55,10 +56,20 @@ def test_progress_is_visible_from_the_main_thread(pair, helpers, monkeypatch):
     src, tgt = pair
     j = job.start(_inputs(src, tgt))
     seen = []
-    helpers.drive(j, until=lambda j: seen.append(src.strain_morph.job_progress) or False)
-    assert seen == sorted(seen) and seen[-1] > 0.5 and seen[0] < 0.5
+
+    def look(j):
+        operators.publish(j)                             # what the modal timer does
+        seen.append((j.fraction, src.strain_morph.job_progress, src.strain_morph.job_status))
+        return False
+
+    helpers.drive(j, until=look)
+    fractions = [f for f, _, _ in seen]
+    assert fractions == sorted(fractions) and fractions[-1] > 0.5 and fractions[0] < 0.5
+    assert all(p == pytest.approx(f) for f, p, _ in seen)
+    assert any("frame" in status for _, _, status in seen)
+    operators.publish(j, ended=True)
     job.finish(j, Reports())
-    assert src.strain_morph.job_progress == 0.0          # no job: nothing running
+    assert (src.strain_morph.job_progress, src.strain_morph.job_status) == (0.0, "")
 
 
 def test_cancel_half_way_leaves_the_scene_unchanged(pair, helpers, monkeypatch):
@@ -173,7 +184,7 @@ def test_operator_falls_back_to_panel_settings(pair, helpers, monkeypatch):
     src, tgt = pair
     p = src.strain_morph
     p.frames, p.start_frame, p.interpolation, p.rigid, p.resolution = 3, 7, "LENGTH", "PAPER", 300
-    p.set_anchors((0, 9, 20))
+    set_anchors(p, (0, 9, 20))
     bpy.ops.strain_morph.bake()
     assert fake.calls[-1] == dict(anchors=(0, 9, 20), interpolation="length", rigid="paper",
                                   resolution=300, thread="MainThread")
@@ -182,7 +193,7 @@ def test_operator_falls_back_to_panel_settings(pair, helpers, monkeypatch):
     # explicit operator arguments win, and are stored for the next bake
     bpy.ops.strain_morph.bake(frames=2, anchors=(1, 2, 30), interpolation="LINEAR")
     assert fake.calls[-1]["anchors"] == (1, 2, 30) and fake.calls[-1]["rigid"] == "paper"
-    assert (p.frames, p.anchors(), p.interpolation) == (2, (1, 2, 30), "LINEAR")
+    assert (p.frames, get_anchors(p), p.interpolation) == (2, (1, 2, 30), "LINEAR")
     assert [k.name for k in p.baked_keys] == ["SM_0001", "SM_0002"]
 
 
@@ -210,13 +221,13 @@ def test_auto_anchor_job_sets_the_engines_choice(pair, helpers, monkeypatch):
     assert helpers.drive(j)[0] < 0.1 and j.poll() == job.DONE
     reports = Reports()
     assert job.finish(j, reports) == ({'FINISHED'}, [])
-    assert src.strain_morph.anchors() == (4, 8, 15)
+    assert get_anchors(src.strain_morph) == (4, 8, 15)
     assert "4, 8, 15" in reports.of('INFO')[0]
     assert src.data.shape_keys is None                      # nothing baked
     # the background operator does the same synchronously
-    src.strain_morph.set_anchors((-1, -1, -1))
+    set_anchors(src.strain_morph, (-1, -1, -1))
     assert bpy.ops.strain_morph.anchors_auto() == {'FINISHED'}
-    assert src.strain_morph.anchors() == (4, 8, 15)
+    assert get_anchors(src.strain_morph) == (4, 8, 15)
     assert fake.calls[-1]["anchors"] is None and fake.calls[-1]["resolution"] == 20
 
 
@@ -225,7 +236,7 @@ def test_auto_anchor_job_without_a_choice_reports_an_error(pair, helpers, monkey
     src, _ = pair
     with pytest.raises(RuntimeError, match="does not report"):
         bpy.ops.strain_morph.anchors_auto()
-    assert src.strain_morph.anchors() == (-1, -1, -1)
+    assert get_anchors(src.strain_morph) == (-1, -1, -1)
 
 
 def _modal_op(j):

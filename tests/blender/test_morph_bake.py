@@ -9,6 +9,7 @@ import pytest
 
 from strain_morph import api, core
 from strain_morph.blender import job
+from strain_morph.blender.properties import get_anchors, set_anchors
 
 
 @pytest.fixture
@@ -51,7 +52,7 @@ def test_operator_bake_equals_the_solved_frames(pair, helpers, recorder):
     straight = 0.5 * (source + target)
     assert np.abs(r.frames[2] - straight).max() > 100 * tol
     # the anchors the solver chose are stored, so a re-bake reproduces them
-    assert src.strain_morph.anchors() == tuple(r.anchors)
+    assert get_anchors(src.strain_morph) == tuple(r.anchors)
 
 
 def test_api_bake_world_space_rigid_target_gives_rigid_frames(pair, helpers, recorder):
@@ -115,14 +116,14 @@ def test_cancel_during_tetrahedralization(pair, helpers, monkeypatch, tmp_path):
 
 def test_auto_button_shows_the_solvers_choice(pair, helpers):
     src, tgt = pair
-    assert src.strain_morph.anchors() == (-1, -1, -1)
+    assert get_anchors(src.strain_morph) == (-1, -1, -1)
     assert bpy.ops.strain_morph.anchors_auto() == {'FINISHED'}
-    chosen = src.strain_morph.anchors()
+    chosen = get_anchors(src.strain_morph)
     assert len(set(chosen)) == 3 and all(0 <= a < len(src.data.vertices) for a in chosen)
     # a bake with automatic anchors uses the same three
-    src.strain_morph.set_anchors((-1, -1, -1))
+    set_anchors(src.strain_morph, (-1, -1, -1))
     bpy.ops.strain_morph.bake(frames=3)
-    assert src.strain_morph.anchors() == chosen
+    assert get_anchors(src.strain_morph) == chosen
     assert "auto " + "/".join(map(str, chosen)) in src.strain_morph.bake_info
 
 

@@ -8,6 +8,7 @@ import pytest
 
 from strain_morph.blender import operators
 from strain_morph.blender.picking import nearest_vertex_on_ray
+from strain_morph.blender.properties import get_anchors, set_anchors
 
 # a unit quad in the z = 0 plane made of two triangles, plus a second quad at z = -1
 CO = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
@@ -121,10 +122,10 @@ def test_from_selection_uses_click_order(helpers):
     helpers.select(obj)
     _edit_select(obj, [17, 3, 40])
     assert bpy.ops.strain_morph.anchors_from_selection() == {'FINISHED'}
-    assert obj.strain_morph.anchors() == (17, 3, 40)
+    assert get_anchors(obj.strain_morph) == (17, 3, 40)
     _edit_select(obj, [40, 17, 3])
     bpy.ops.strain_morph.anchors_from_selection()
-    assert obj.strain_morph.anchors() == (40, 17, 3)
+    assert get_anchors(obj.strain_morph) == (40, 17, 3)
     bpy.ops.object.mode_set(mode='OBJECT')
 
 
@@ -136,11 +137,11 @@ def test_from_selection_uses_click_order(helpers):
 def test_from_selection_refuses_unclear_selections(helpers, order, history, message):
     obj = helpers.link("Bar", helpers.bar_mesh("BarMesh"))
     helpers.select(obj)
-    obj.strain_morph.set_anchors((0, 1, 2))
+    set_anchors(obj.strain_morph, (0, 1, 2))
     _edit_select(obj, order, history)
     with pytest.raises(RuntimeError, match=message):
         bpy.ops.strain_morph.anchors_from_selection()
-    assert obj.strain_morph.anchors() == (0, 1, 2)
+    assert get_anchors(obj.strain_morph) == (0, 1, 2)
     bpy.ops.object.mode_set(mode='OBJECT')
 
 

@@ -74,3 +74,22 @@ def test_bake_is_one_undo_step_and_does_not_remember_script_arguments():
     rna = bpy.ops.strain_morph.bake.get_rna_type()
     for identifier in STRAINMORPH_OT_bake.__annotations__:
         assert rna.properties[identifier].is_skip_save, identifier
+
+
+def test_a_process_that_registered_and_unregistered_exits_cleanly():
+    """Blender 4.2's bpy module segfaults at exit after any registered class had a Python
+    method or property callback (get=/update=/poll=); the add-on must have none."""
+    code = "import bpy, strain_morph\nstrain_morph.register()\nstrain_morph.unregister()\n"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, (proc.returncode, proc.stderr[-2000:])
+
+
+def test_property_groups_have_no_python_callbacks():
+    from strain_morph.blender import properties
+
+    for cls in properties.classes:
+        methods = [n for n, v in vars(cls).items() if callable(v) and not n.startswith("__")]
+        assert methods == [], (cls.__name__, methods)
+        for identifier, spec in cls.__annotations__.items():
+            keywords = getattr(spec, "keywords", {})
+            assert not {"get", "set", "update", "poll"} & set(keywords), (cls.__name__, identifier)

@@ -15,6 +15,7 @@ from bpy_extras import view3d_utils
 from mathutils import Vector
 
 from strain_morph.blender import draw, job, operators, panel
+from strain_morph.blender.properties import get_anchors, set_anchors
 
 
 def view3d():
@@ -84,7 +85,7 @@ def test_clicks_set_a_b_c_in_turn(picking_scene):
             # click a little off the vertex: still snaps to it (nearest vertex of the hit face)
             result = op.modal(ctx, Event('LEFTMOUSE', x=xy.x + 1, y=xy.y - 1))
             assert result == ({'FINISHED'} if n == 2 else {'RUNNING_MODAL'})
-        assert obj.strain_morph.anchors() == tuple(targets)
+        assert get_anchors(obj.strain_morph) == tuple(targets)
 
 
 def test_navigation_passes_through_and_misses_change_nothing(picking_scene):
@@ -95,35 +96,35 @@ def test_navigation_passes_through_and_misses_change_nothing(picking_scene):
         for kind in ('MIDDLEMOUSE', 'WHEELUPMOUSE', 'WHEELDOWNMOUSE', 'MOUSEMOVE'):
             assert op.modal(ctx, Event(kind)) == {'PASS_THROUGH'}
         assert op.modal(ctx, Event('LEFTMOUSE', x=2, y=2)) == {'RUNNING_MODAL'}   # empty corner
-        assert obj.strain_morph.anchors() == (-1, -1, -1)
+        assert get_anchors(obj.strain_morph) == (-1, -1, -1)
         assert op.reports and "Missed" in op.reports[-1][1]
 
 
 @pytest.mark.parametrize("key", ['ESC', 'RIGHTMOUSE'])
 def test_cancel_keeps_the_previous_points(picking_scene, key):
     obj, area, region, rv3d = picking_scene
-    obj.strain_morph.set_anchors((1, 2, 3))
+    set_anchors(obj.strain_morph, (1, 2, 3))
     v = _front_vertices(obj, rv3d, 1)[0]
     with bpy.context.temp_override(area=area, region=region):
         ctx = bpy.context
         op = make_picker(ctx)
         xy = _screen(region, rv3d, obj, v)
         assert op.modal(ctx, Event('LEFTMOUSE', x=xy.x, y=xy.y)) == {'RUNNING_MODAL'}
-        assert obj.strain_morph.anchors() == (v, 2, 3)
+        assert get_anchors(obj.strain_morph) == (v, 2, 3)
         assert op.modal(ctx, Event(key)) == {'CANCELLED'}
-    assert obj.strain_morph.anchors() == (1, 2, 3)
+    assert get_anchors(obj.strain_morph) == (1, 2, 3)
 
 
 def test_single_point_pick(picking_scene):
     obj, area, region, rv3d = picking_scene
-    obj.strain_morph.set_anchors((1, 2, 3))
+    set_anchors(obj.strain_morph, (1, 2, 3))
     v = _front_vertices(obj, rv3d, 1)[0]
     with bpy.context.temp_override(area=area, region=region):
         ctx = bpy.context
         op = make_picker(ctx, first=2, single=True)
         xy = _screen(region, rv3d, obj, v)
         assert op.modal(ctx, Event('LEFTMOUSE', x=xy.x, y=xy.y)) == {'FINISHED'}
-    assert obj.strain_morph.anchors() == (1, 2, v)
+    assert get_anchors(obj.strain_morph) == (1, 2, v)
 
 
 def test_pick_poll_needs_a_3d_view(picking_scene):
@@ -139,7 +140,7 @@ def test_markers_follow_the_mesh_as_seen(helpers):
     obj = helpers.link("Bar", helpers.bar_mesh("BarMesh"))
     obj.location = (1, 2, 3)
     bpy.context.view_layer.update()
-    obj.strain_morph.set_anchors((0, 5, -1))
+    set_anchors(obj.strain_morph, (0, 5, -1))
     pts = draw.marker_points(obj)
     assert [label for label, _ in pts] == ["A", "B"]
     assert (pts[0][1] - (obj.data.vertices[0].co + Vector((1, 2, 3)))).length < 1e-6

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from strain_morph.blender import operators
+from strain_morph.blender.properties import set_anchors
 
 
 def _bake_fails(helpers, match, **kw):
@@ -106,7 +107,7 @@ def test_collinear_anchors(pair, helpers):
 
 def test_collinear_anchors_from_the_panel(pair, helpers):
     src, _ = pair
-    src.strain_morph.set_anchors(_collinear(src))
+    set_anchors(src.strain_morph, _collinear(src))
     _bake_fails(helpers, "collinear")
 
 
