@@ -76,6 +76,14 @@ try:
 except ImportError as exc:
     sys.stderr.write("IMPORT-ERROR: %s\n" % exc)
     sys.exit(3)
+try:
+    # line-buffer C stdio so that fTetWild's stage lines reach the parent's progress display
+    # promptly (glibc; elsewhere progress is only coarser)
+    import ctypes
+    libc = ctypes.CDLL(None)
+    libc.setvbuf(ctypes.c_void_p.in_dll(libc, "stdout"), None, 1, 0)
+except (OSError, AttributeError, ValueError):
+    pass
 data = np.load(src)
 v, t = pytetwild.tetrahedralize(data["points"], data["faces"].astype(np.int32), **params)
 tmp = dst + ".part.npz"
@@ -83,6 +91,56 @@ np.savez(tmp, points=np.asarray(v, dtype=np.float64), tets=np.asarray(t, dtype=n
 import os
 os.replace(tmp, dst)
 """
+
+
+class _LogProgress:
+    """Follows fTetWild's console output (written to a file by the child) to tell its stage.
+
+    Stages: surface insertion, optimization passes (at most ``_NUM_OPT_ITER``, usually fewer:
+    it stops once the element quality is good enough), postprocessing."""
+
+    def __init__(self, path):
+        self.path = path
+        self.offset = 0
+        self.partial = ""
+        self.stage = "starting"
+        self.passes = 0
+
+    def update(self):
+        try:
+            with open(self.path, "rb") as fh:
+                fh.seek(self.offset)
+                chunk = fh.read()
+        except OSError:
+            return
+        self.offset += len(chunk)
+        lines = (self.partial + chunk.decode("utf-8", "replace")).split("\n")
+        self.partial = lines.pop()
+        for line in lines:
+            if "Starting tetrahedralization" in line:
+                self.stage = "inserting the surface"
+            elif line.startswith("initializing"):
+                self.stage = "improving the tets"
+            elif "//////////////// pass" in line:
+                self.passes += 1
+            elif "postprocessing" in line:
+                self.stage = "finishing"
+
+    def fraction(self, elapsed, expected):
+        """Progress in [0.05, 0.95]: by stage, moving with time inside a stage."""
+        creep = 1.0 - np.exp(-elapsed / expected)
+        if self.stage == "finishing":
+            return 0.92
+        if self.stage == "improving the tets":
+            k = self.passes
+            return 0.25 + 0.65 * (k + creep) / (k + creep + 3.0)
+        return 0.05 + 0.2 * creep
+
+    def message(self, elapsed):
+        text = self.stage
+        if self.stage == "improving the tets" and self.passes:
+            text += f", pass {self.passes}"
+        return f"tetrahedralization: {text} ({elapsed:.0f} s)"
 
 
 def default_cache_dir() -> Path:
@@ -339,14 +397,17 @@ def _run_child(points, faces, params, report, cancel, expected):
         src = os.path.join(tmp, "input.npz")
         dst = os.path.join(tmp, "output.npz")
         log = os.path.join(tmp, "log.txt")
+        err = os.path.join(tmp, "stderr.txt")
         np.savez(src, points=points, faces=faces)
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
-        with open(log, "wb") as logf:
+        child_params = dict(params, quiet=False, loglevel=6)   # stage lines for the progress
+        follow = _LogProgress(log)
+        with open(log, "wb") as logf, open(err, "wb") as errf:
             try:
                 proc = subprocess.Popen(
-                    [sys.executable, "-c", _CHILD_CODE, src, dst, json.dumps(params)],
-                    stdin=subprocess.DEVNULL, stdout=logf, stderr=logf, env=env)
+                    [sys.executable, "-c", _CHILD_CODE, src, dst, json.dumps(child_params)],
+                    stdin=subprocess.DEVNULL, stdout=logf, stderr=errf, env=env)
             except OSError as exc:
                 warnings.warn(f"could not start a child process for fTetWild ({exc}); "
                               "running it in this process (it cannot be cancelled mid-way)",
@@ -355,6 +416,7 @@ def _run_child(points, faces, params, report, cancel, expected):
             try:
                 start = time.monotonic()
                 last = -1.0
+                shown = 0.0
                 while proc.poll() is None:
                     if cancel is not None and cancel.is_set():
                         proc.kill()
@@ -363,16 +425,18 @@ def _run_child(points, faces, params, report, cancel, expected):
                     now = time.monotonic()
                     if now - last >= _PROGRESS_SECONDS:
                         elapsed = now - start
-                        frac = 0.05 + 0.9 * (1.0 - np.exp(-elapsed / expected))
-                        report(frac, f"tetrahedralization: running fTetWild ({elapsed:.0f} s)")
+                        follow.update()
+                        frac = max(follow.fraction(elapsed, expected), shown)
+                        shown = frac
+                        report(frac, follow.message(elapsed))
                         last = now
                     time.sleep(_POLL_SECONDS)
             finally:
                 if proc.poll() is None:
                     proc.kill()
                     proc.wait()
-        with open(log, "rb") as logf:
-            text = logf.read().decode("utf-8", "replace")
+        with open(err, "rb") as errf:
+            text = errf.read().decode("utf-8", "replace")
         if proc.returncode == 3 and "IMPORT-ERROR" in text:
             warnings.warn("the child process could not import pytetwild; running fTetWild in "
                           "this process (it cannot be cancelled mid-way)",
