@@ -82,7 +82,7 @@ try:
     import ctypes
     libc = ctypes.CDLL(None)
     libc.setvbuf(ctypes.c_void_p.in_dll(libc, "stdout"), None, 1, 0)
-except (OSError, AttributeError, ValueError):
+except (OSError, AttributeError, ValueError, TypeError):
     pass
 data = np.load(src)
 v, t = pytetwild.tetrahedralize(data["points"], data["faces"].astype(np.int32), **params)
@@ -378,10 +378,17 @@ def _run_in_process(points, faces, params, report, cancel):
     import pytetwild
 
     report(0.05, "tetrahedralization: running fTetWild (in process)")
-    try:
-        v, t = pytetwild.tetrahedralize(points, faces.astype(np.int32), **params)
-    except (RuntimeError, ValueError) as exc:
-        raise MorphError(f"fTetWild failed on this mesh: {exc}") from None
+    # fTetWild writes a debug file (__tracked_surface.stl) into the working directory: run it
+    # from a temporary one (the call holds the GIL, so no Python thread sees the change)
+    with tempfile.TemporaryDirectory(prefix="strain_morph_tet_") as tmp:
+        old = os.getcwd()
+        os.chdir(tmp)
+        try:
+            v, t = pytetwild.tetrahedralize(points, faces.astype(np.int32), **params)
+        except (RuntimeError, ValueError) as exc:
+            raise MorphError(f"fTetWild failed on this mesh: {exc}") from None
+        finally:
+            os.chdir(old)
     _check_cancel(cancel)
     return v, t
 
@@ -407,7 +414,8 @@ def _run_child(points, faces, params, report, cancel, expected):
             try:
                 proc = subprocess.Popen(
                     [sys.executable, "-c", _CHILD_CODE, src, dst, json.dumps(child_params)],
-                    stdin=subprocess.DEVNULL, stdout=logf, stderr=errf, env=env)
+                    stdin=subprocess.DEVNULL, stdout=logf, stderr=errf, env=env,
+                    cwd=tmp)   # fTetWild drops debug files (__tracked_surface.stl) in its cwd
             except OSError as exc:
                 warnings.warn(f"could not start a child process for fTetWild ({exc}); "
                               "running it in this process (it cannot be cancelled mid-way)",

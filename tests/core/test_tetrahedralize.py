@@ -169,7 +169,9 @@ def test_open_cube_is_filled(cache):
     assert abs(tet_volumes(pts, tets).sum() - 1.0) <= 5.0 * bound   # 5 = its surface area
 
 
-def test_two_separate_pieces_both_tetrahedralized(cache):
+def test_two_separate_pieces_both_tetrahedralized(cache, tmp_path, monkeypatch):
+    (tmp_path / "cwd").mkdir()
+    monkeypatch.chdir(tmp_path / "cwd")
     a = icosphere(2, 1.0, (0, 0, 0))
     b = icosphere(2, 0.7, (3, 0, 0))
     v = np.vstack([a[0], b[0]])
@@ -185,6 +187,7 @@ def test_two_separate_pieces_both_tetrahedralized(cache):
     vol = tet_volumes(pts, tets)
     np.testing.assert_allclose([vol[side.all(1)].sum(), vol[(~side).all(1)].sum()],
                                [signed_volume(*a), signed_volume(*b)], rtol=0.15)
+    assert not list((tmp_path / "cwd").iterdir())   # fTetWild's debug files not left here
 
 
 def suzanne():
@@ -213,10 +216,14 @@ def test_suzanne_open_self_intersecting(cache):
     assert np.median(surface_distance_to_tets(v, pts, tets)) <= deviation_bound(v, RES)
 
 
-def test_in_process_path_gives_a_valid_mesh(cache):
+def test_in_process_path_gives_a_valid_mesh(cache, tmp_path, monkeypatch):
+    (tmp_path / "cwd").mkdir()
+    monkeypatch.chdir(tmp_path / "cwd")
     v, f = icosphere(1)
     pts, tets = tetrahedralize(v, f, resolution=RES, cache_dir=cache, in_process=True)
     check_valid(pts, tets)
+    assert not list((tmp_path / "cwd").iterdir())   # fTetWild's debug files not left here
+    assert Path.cwd() == tmp_path / "cwd"
     assert surface_distance_to_tets(v, pts, tets).max() <= deviation_bound(v, RES)
 
 
