@@ -76,9 +76,16 @@ def test_api_bake_world_space_rigid_target_gives_rigid_frames(pair, helpers, rec
         assert np.abs(a @ R - b).max() < 1e-4 * diag, f"frame {i} is not rigid"
     m_tgt = np.array(tgt.matrix_world)
     np.testing.assert_allclose(world, rest @ m_tgt[:3, :3].T + m_tgt[:3, 3], atol=1e-5 * diag)
-    # linear blending of the same pair would shrink the shape mid-way; the morph does not
+    # linear blending of this pair shrinks the shape mid-way (radius of gyration); the morph not
+    def gyration(p):
+        return float(np.sqrt(((p - p.mean(0)) ** 2).sum(1).mean()))
+
+    world_rest = rest @ m_src[:3, :3].T + m_src[:3, 3]
+    world_target = rest @ m_tgt[:3, :3].T + m_tgt[:3, 3]
+    blend = 0.5 * (world_rest + world_target)
+    assert gyration(blend) < 0.95 * gyration(rest)
     mid = helpers.evaluated_positions(src, 2)
-    assert abs(_diag(mid) - diag) < 1e-4 * diag
+    assert abs(gyration(mid) - gyration(rest)) < 1e-4 * diag
 
 
 def _inputs(src, tgt, frames=6):
