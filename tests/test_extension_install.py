@@ -40,12 +40,9 @@ BPY_VERSIONS = os.environ.get("STRAIN_MORPH_EXT_BPY", "5.0.1 4.2.0").split()
 # numpy that the real Blender of that minor version ships (the bpy wheel of 4.2 does not pin it).
 BLENDER_NUMPY = {"4.2": "1.24.3", "4.3": "1.24.3", "4.4": "1.26.4", "4.5": "1.26.4", "5.0": "1.26.4"}
 PLATFORM = "linux-x64"
-# The bpy module of Blender 4.2 (4.2.0 and 4.2.23 checked) segfaults when the interpreter
-# exits once any PropertyGroup with a Python `get=` callback was registered, even after it
-# was unregistered: a six-line script with no add-on code does it; 5.0.1 does not. There
-# the report printed before exit is checked and the exit status is not.
-def _exit_crash_ok(bpy_version: str) -> bool:
-    return bpy_version.startswith("4.2.")
+# The exit status is checked too: the bpy module of Blender 4.2 segfaults at exit once a
+# PropertyGroup with a Python get= callback was ever registered (5.0.1 does not), which
+# the add-on must keep avoiding.
 
 
 # ---------------------------------------------------------------------------
@@ -302,8 +299,7 @@ def blender_run(ext_venv, linux_zip, tmp_path_factory):
                           env=env, cwd=tmp, timeout=600)
     output = proc.stdout + proc.stderr
     lines = [line for line in proc.stdout.splitlines() if line.startswith("SM_REPORT ")]
-    ok_exit = proc.returncode == 0 or (_exit_crash_ok(ext_venv.name.removeprefix(".venv-ext-")) and proc.returncode == -11)
-    assert ok_exit and lines, f"Blender script failed (exit {proc.returncode}):\n{output[-6000:]}"
+    assert proc.returncode == 0 and lines, f"Blender script failed (exit {proc.returncode}):\n{output[-6000:]}"
     return json.loads(lines[-1][len("SM_REPORT "):]), output
 
 
