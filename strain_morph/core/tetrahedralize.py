@@ -48,7 +48,7 @@ __all__ = ["tetrahedralize", "DEFAULT_RESOLUTION", "ALGORITHM_VERSION", "default
 #: Tet edges along the bounding-box diagonal (target edge length = diagonal / resolution).
 DEFAULT_RESOLUTION = 20.0
 #: Bump whenever the output for the same input and settings changes (invalidates caches).
-ALGORITHM_VERSION = 1
+ALGORITHM_VERSION = 2
 
 _MIN_RESOLUTION = 2.0
 _MAX_RESOLUTION = 1000.0
@@ -313,13 +313,33 @@ def _cluster_vertices(points, faces, cell):
     q = _cluster_positions(points, faces, fn, inverse, cell)
     g = inverse[faces]
     keep = (g[:, 0] != g[:, 1]) & (g[:, 1] != g[:, 2]) & (g[:, 0] != g[:, 2])
-    g = g[keep]
-    _, first = np.unique(np.sort(g, axis=1), axis=0, return_index=True)
-    g = g[np.sort(first)]
+    g = _merge_duplicate_faces(g[keep])
     used = np.unique(g)
     remap = np.full(len(q), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return q[used], remap[g]
+
+
+def _merge_duplicate_faces(g):
+    """Triangles on the same three vertices count by orientation: opposite pairs cancel (they
+    add nothing to the winding number that decides inside from outside), copies merge. Keeps the
+    first of each surviving group, in order. (g, 3) int -> (h, 3) int."""
+    if len(g) == 0:
+        return g
+    a, b, c = g[:, 0], g[:, 1], g[:, 2]
+    inversions = (a > b).astype(int) + (a > c) + (b > c)
+    sign = np.where(inversions % 2 == 0, 1, -1)
+    _, first, group = np.unique(np.sort(g, axis=1), axis=0, return_index=True,
+                                return_inverse=True)
+    group = group.ravel()
+    net = np.bincount(group, weights=sign, minlength=len(first))
+    # a representative with the net orientation: the first face of that sign in the group
+    order = np.lexsort((np.arange(len(g)), -sign * np.sign(net[group])))
+    groups, at = np.unique(group[order], return_index=True)   # first in order per group
+    rep = np.empty(len(first), dtype=np.int64)
+    rep[groups] = order[at]
+    keep = rep[net != 0]
+    return g[np.sort(keep)]
 
 
 def _cluster_positions(points, faces, fn, inverse, cell):

@@ -515,3 +515,11 @@ def test_cancel_before_start(cache):
     v, f = icosphere(0)
     with pytest.raises(Cancelled):
         tetrahedralize(v, f, cache_dir=cache, cancel=ev)
+
+
+def test_duplicate_faces_merge_by_orientation():
+    g = np.array([[0, 1, 2], [2, 1, 0],               # opposite pair: cancels
+                  [3, 4, 5], [4, 5, 3],               # the same face twice: one kept
+                  [6, 7, 8], [8, 7, 6], [7, 6, 8],    # net one negative: a negative one kept
+                  [0, 2, 9]])
+    np.testing.assert_array_equal(T._merge_duplicate_faces(g), [[3, 4, 5], [8, 7, 6], [0, 2, 9]])
