@@ -5,9 +5,11 @@ Public names::
     morph_tets(rest, tets, target, times, ...)     -> MorphResult
     morph_surface(source, target, faces, times, ...) -> MorphResult
     green_strain(rest, tets, points)               -> (m, 6)
+    choose_anchors(points, tets)                   -> (a, b, c)
     MorphError, Cancelled
 """
 
+from .anchors import choose_anchors
 from .errors import Cancelled, MorphError
 from .strain import green_strain
 from .pipeline import MorphResult, morph_tets
@@ -15,6 +17,7 @@ from .surface import morph_surface
 
 __all__ = [
     "Cancelled",
+    "choose_anchors",
     "MorphError",
     "MorphResult",
     "green_strain",

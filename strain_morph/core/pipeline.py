@@ -1,8 +1,33 @@
-"""Placeholder while the solver is written (issue 2)."""
+"""Strain-field morph of a tetrahedral mesh: paper sections 5.1-5.5 end to end.
+
+1. check the input; orient every rest tetrahedron positively;
+2. split the mesh into connected pieces; each piece gets its own A, B, C
+   (the user's for the piece that holds them, automatic for the others) and
+   its canonical frames in source and target (5.1);
+3. compute the target strain in the source's canonical axes (eq. 1-3);
+4. for each requested time, interpolate the strain (eq. 4 or 20-22) and solve
+   for the canonical positions (eq. 5-8), marching from t = 0 with warm starts
+   and a secant predictor, sub-stepping when a step is large or fails;
+5. add the interpolated rigid motion back (eq. 9-12, or slerp).
+"""
 
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .anchors import choose_anchors
+from .errors import MorphError
+from .interpolation import METHODS, interpolate_strain
+from .rigid_frame import canonical_frame, check_reference_points, interpolated_motion, to_canonical
+from .solver import StrainSolver
+from .strain import green_strain, signed_volumes
+
+#: Largest time step of the continuation; longer gaps are sub-stepped.
+MAX_STEP = 0.1
+#: Smallest sub-step before a frame is accepted unconverged (with a warning).
+MIN_STEP = 1.0 / 4096
 
 
 @dataclass
@@ -10,15 +35,293 @@ class MorphResult:
     """Frames of a morph.
 
     times : (k,) float64, as given; frames : (k, n, 3) float64 world positions;
-    stats : list of k dicts with at least "iterations", "energy", "min_volume_ratio".
+    stats : k dicts with "time", "iterations", "energy", "min_volume_ratio",
+    "converged", "substeps"; warnings : things worth telling the user;
+    anchors : (a, b, c) reference vertices used for the main piece.
     """
 
     times: np.ndarray
     frames: np.ndarray
     stats: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
+    anchors: tuple = ()
+
+
+def _as_points(a, name):
+    try:
+        arr = np.asarray(a, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise MorphError(f"{name} must be an (n, 3) array of numbers") from exc
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise MorphError(f"{name} must have shape (n, 3), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise MorphError(f"{name} has NaN or infinite coordinates (first at vertex {bad})")
+    return arr
+
+
+def _check_input(rest, tets, target, times):
+    rest = _as_points(rest, "rest")
+    target = _as_points(target, "target")
+    if len(rest) == 0:
+        raise MorphError("the tet mesh has no vertices")
+    if rest.shape != target.shape:
+        raise MorphError(
+            f"rest and target must have the same number of vertices ({len(rest)} != {len(target)})")
+    tets = np.asarray(tets)
+    if tets.ndim != 2 or tets.shape[1] != 4 or len(tets) == 0:
+        raise MorphError(f"tets must have shape (m, 4) with m > 0, got {tets.shape}")
+    if not np.issubdtype(tets.dtype, np.integer):
+        if not np.all(np.isfinite(tets)) or np.any(tets != np.round(tets)):
+            raise MorphError("tets must hold integer vertex indices")
+    tets = tets.astype(np.int64)
+    if tets.min() < 0 or tets.max() >= len(rest):
+        bad = int(np.argwhere((tets < 0) | (tets >= len(rest)))[0, 0])
+        raise MorphError(
+            f"tetrahedron {bad} has a vertex index out of range 0..{len(rest) - 1}: {tets[bad].tolist()}")
+    s = np.sort(tets, axis=1)
+    if np.any(s[:, 1:] == s[:, :-1]):
+        bad = int(np.argwhere(np.any(s[:, 1:] == s[:, :-1], axis=1))[0, 0])
+        raise MorphError(f"tetrahedron {bad} repeats a vertex: {tets[bad].tolist()}")
+    try:
+        times = np.asarray(times, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise MorphError("times must be a sequence of numbers") from exc
+    if len(times) == 0:
+        raise MorphError("no times requested")
+    if not np.all(np.isfinite(times)):
+        raise MorphError("times must be finite numbers")
+    if np.any(np.diff(times) < 0):
+        raise MorphError("times must be sorted in increasing order")
+    return rest, tets, target, times
+
+
+def _orient(rest, target, tets):
+    """Flip negatively oriented rest tets; reject degenerate or target-inverted ones."""
+    vol = signed_volumes(rest, tets)
+    P = rest[tets]
+    edge = np.linalg.norm(P[:, [1, 2, 3, 2, 3, 3]] - P[:, [0, 0, 0, 1, 1, 2]], axis=2).max(axis=1)
+    flat = np.abs(vol) <= 1e-10 * edge**3
+    if np.any(flat):
+        raise MorphError(
+            f"{int(flat.sum())} tetrahedra have zero volume in the rest shape "
+            f"(first: {int(np.argmax(flat))}); remove or re-mesh them")
+    tets = tets.copy()
+    neg = vol < 0
+    tets[neg] = tets[neg][:, [0, 2, 1, 3]]
+    tvol = signed_volumes(target, tets)
+    inverted = tvol <= 0
+    if np.any(inverted):
+        raise MorphError(
+            f"{int(inverted.sum())} tetrahedra are inverted or flat in the target "
+            f"(first: {int(np.argmax(inverted))}); a strain morph cannot pass through them")
+    return tets
+
+
+def _pieces(n, tets):
+    """Connected-component label of every vertex (n,) and the count."""
+    i = np.repeat(tets[:, :1], 3, axis=1).ravel()
+    j = tets[:, 1:].ravel()
+    graph = coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    return connected_components(graph, directed=False)
+
+
+def _check_anchors(anchors, n):
+    try:
+        a = np.asarray(anchors).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise MorphError("anchors must be three vertex indices (A, B, C)") from exc
+    if a.size != 3 or not (np.issubdtype(a.dtype, np.integer) or np.all(a == np.round(a))):
+        raise MorphError("anchors must be three vertex indices (A, B, C)")
+    a = a.astype(np.int64)
+    if np.any((a < 0) | (a >= n)):
+        raise MorphError(f"anchor indices {a.tolist()} are out of range 0..{n - 1}")
+    if len(set(a.tolist())) < 3:
+        raise MorphError(f"anchors {a.tolist()} must be three different vertices")
+    return tuple(int(v) for v in a)
 
 
 def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear",
                rigid="slerp", progress=None, cancel=None):
-    raise NotImplementedError
+    """Morph a tet mesh from ``rest`` to ``target`` by strain-field interpolation.
+
+    rest, target : (n, 3) float, the same mesh in source and target shape;
+    tets : (m, 4) int (either orientation, consistently non-degenerate);
+    times : (k,) sorted floats (0 = source, 1 = target; others extrapolate);
+    anchors : (a, b, c) vertex indices for A, B, C (5.1) or None (automatic);
+    interpolation : "linear" (eq. 4) or "length" (eq. 20-22);
+    rigid : "slerp" (default) or "paper" (eq. 9-12);
+    progress : callable(fraction, message), called at least once per frame;
+    cancel : threading.Event, checked every Newton iteration.
+    Returns :class:`MorphResult` with frames (k, n, 3). Raises
+    :class:`MorphError` for bad input and :class:`Cancelled` when cancelled.
+    """
+    rest, tets, target, times = _check_input(rest, tets, target, times)
+    if interpolation not in METHODS:
+        raise MorphError(f"interpolation must be one of {METHODS}, not {interpolation!r}")
+    if rigid not in ("slerp", "paper"):
+        raise MorphError(f"rigid must be 'slerp' or 'paper', not {rigid!r}")
+    n = len(rest)
+    if anchors is not None:
+        anchors = _check_anchors(anchors, n)
+    tets = _orient(rest, target, tets)
+
+    count, label = _pieces(n, tets)
+    used = np.zeros(n, bool)
+    used[tets.ravel()] = True
+    warnings = []
+    if anchors is not None:
+        pieces = {int(label[v]) for v in anchors}
+        if len(pieces) > 1:
+            raise MorphError(
+                f"anchors {list(anchors)} lie on different connected pieces of the mesh; "
+                "pick A, B and C on one piece")
+        if not all(used[v] for v in anchors):
+            raise MorphError(f"anchors {list(anchors)} include a vertex that is in no tetrahedron")
+    tet_label = label[tets[:, 0]]
+
+    # per piece: reference points and canonical frames (5.1)
+    frames0, frames1, piece_anchors = [], [], []
+    for p in range(count):
+        sel = tet_label == p
+        if not np.any(sel):  # isolated vertex: no tetrahedra, carried along rigidly with piece 0
+            piece_anchors.append(None)
+            frames0.append(None)
+            frames1.append(None)
+            continue
+        if anchors is not None and label[anchors[0]] == p:
+            abc = anchors
+        else:
+            abc = choose_anchors(rest, tets[sel])
+        check_reference_points(*rest[list(abc)], what="source")
+        check_reference_points(*target[list(abc)], what="target")
+        piece_anchors.append(abc)
+        frames0.append(canonical_frame(*rest[list(abc)]))
+        frames1.append(canonical_frame(*target[list(abc)]))
+    main = int(label[anchors[0]]) if anchors is not None else int(np.argmax(np.bincount(tet_label)))
+    for p in range(count):  # stray vertices follow the main piece
+        if frames0[p] is None:
+            frames0[p], frames1[p] = frames0[main], frames1[main]
+
+    rest_c = np.empty_like(rest)
+    target_c = np.empty_like(target)
+    fixed = []
+    for p in range(count):
+        idx = label == p
+        rest_c[idx] = to_canonical(rest[idx], frames0[p])
+        target_c[idx] = to_canonical(target[idx], frames1[p])
+        if piece_anchors[p] is not None:
+            a, b, c = piece_anchors[p]
+            fixed += [3 * a, 3 * a + 1, 3 * a + 2, 3 * b + 1, 3 * b + 2, 3 * c + 2]
+            for X in (rest_c, target_c):  # exact zeros for the gauge coordinates
+                X[a] = 0.0
+                X[b, 1:] = 0.0
+                X[c, 2] = 0.0
+    unused = np.flatnonzero(~used)
+    fixed = np.unique(np.concatenate([np.array(fixed, np.int64),
+                                      (3 * unused[:, None] + np.arange(3)).ravel()]))
+
+    strain1 = green_strain(rest_c, tets, target_c)  # eq. (1)-(3) in canonical source axes
+    interpolate_strain(strain1, times.max(), interpolation)  # fail early on undefined extrapolation
+    interpolate_strain(strain1, times.min(), interpolation)
+    solver = StrainSolver(rest_c, tets, fixed)
+
+    # unused vertices ride on the blend of their canonical positions
+    def place(t, X):
+        X = X.copy()
+        X[unused] = (1 - t) * rest_c[unused] + t * target_c[unused]
+        return X
+
+    c_of_piece = [pa[2] if pa is not None else -1 for pa in piece_anchors]
+
+    def keep_branch(X):
+        """Turn each piece whose C fell to y < 0 by 180 degrees about x (5.1: y > 0)."""
+        for p, c in enumerate(c_of_piece):
+            if c >= 0 and X[c, 1] < 0:
+                idx = label == p
+                X[idx, 1:] *= -1.0
+        return X
+
+    k = len(times)
+    out = np.empty((k, n, 3))
+    stats = [None] * k
+    done = [0]
+
+    def report(i, info):
+        done[0] += 1
+        if progress is not None:
+            progress(done[0] / k, f"frame {done[0]}/{k} (t = {times[i]:.3g}): "
+                                  f"{info['iterations']} iterations")
+
+    def march(order):
+        """Solve the times in ``order`` starting from the source at t = 0."""
+        t_prev, X_prev, t_pp, X_pp = 0.0, rest_c, None, None
+        for i in order:
+            t = float(times[i])
+            if t == 0.0 or t == 1.0:  # W = 0 at the canonical source/target: exact minimisers
+                X = rest_c if t == 0.0 else target_c
+                info = dict(time=t, iterations=0, energy=0.0, converged=True, substeps=0,
+                            min_volume_ratio=float(solver.volume_ratios(X).min()))
+            else:
+                X, info = _advance(solver, strain1, interpolation, t_prev, X_prev, t_pp, X_pp, t,
+                                   place, keep_branch, cancel, warnings)
+                info["time"] = t
+            if X is not X_prev:
+                t_pp, X_pp = t_prev, X_prev
+            t_prev, X_prev = t, X
+            out[i] = X
+            stats[i] = info
+            report(i, info)
+
+    march([i for i in range(k) if times[i] >= 0])
+    march([i for i in range(k - 1, -1, -1) if times[i] < 0])
+
+    for p in range(count):  # 5.4: add the rigid motion back
+        idx = label == p
+        for i in range(k):
+            Q, d = interpolated_motion(frames0[p], frames1[p], times[i], rigid)
+            out[i, idx] = out[i, idx] @ Q.T + d
+    for i in range(k):  # endpoints bit-exact
+        if times[i] == 0.0:
+            out[i] = rest
+        elif times[i] == 1.0:
+            out[i] = target
+    main_anchors = piece_anchors[main] if piece_anchors[main] is not None else ()
+    return MorphResult(times=times.copy(), frames=out, stats=stats, warnings=warnings,
+                       anchors=tuple(main_anchors))
+
+
+def _advance(solver, strain1, method, t0, X0, t_pp, X_pp, t1, place, keep_branch, cancel, warnings):
+    """Continuation from (t0, X0) to t1 with sub-steps; returns (X, stats dict)."""
+    total_it, substeps, ok = 0, 0, True
+    info = None
+    t, X = t0, X0
+    while t != t1:
+        h = t1 - t
+        if abs(h) > MAX_STEP:
+            h = np.sign(h) * MAX_STEP
+        while True:
+            tn = t1 if abs(t1 - t - h) < 1e-12 else t + h
+            target = interpolate_strain(strain1, tn, method)
+            guess = X
+            if t_pp is not None and t != t_pp:  # secant predictor along the path
+                trial = place(tn, X + (X - X_pp) * ((tn - t) / (t - t_pp)))
+                if solver.volume_ratios(trial).min() > 0:
+                    guess = trial
+            Xn, info = solver.solve(target, guess, cancel=cancel)
+            if not info.converged and guess is not X:  # retry from the last solution
+                Xn, info = solver.solve(target, X, cancel=cancel)
+            total_it += info.iterations
+            if info.converged or abs(h) <= MIN_STEP:
+                break
+            h *= 0.5
+            solver.reset_preconditioner()
+        if not info.converged:
+            ok = False
+        t_pp, X_pp = t, X
+        t, X = tn, keep_branch(place(tn, Xn))
+        substeps += 1
+    if not ok:
+        warnings.append(f"frame at t = {t1:.4g} did not fully converge (energy {info.energy:.3g})")
+    return X, dict(iterations=total_it, energy=info.energy, converged=ok, substeps=substeps,
+                   min_volume_ratio=info.min_volume_ratio)

@@ -1,0 +1,65 @@
+"""Procedural tet meshes with closed-form deformations (tests, benchmarks, demos)."""
+
+import numpy as np
+
+#: Six tetrahedra filling the unit cube (Kuhn subdivision), all sharing the 0-7 diagonal.
+_KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7],
+                  [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
+
+
+def box_tets(shape, size=(1.0, 1.0, 1.0)):
+    """A structured tet mesh of a box.
+
+    shape : (nx, ny, nz) cells per axis; size : (3,) edge lengths.
+    Returns points (p, 3) with p = (nx+1)(ny+1)(nz+1), tets (6 nx ny nz, 4) int64,
+    with the box spanning [0, size] and consistent Kuhn subdivision (conforming).
+    """
+    nx, ny, nz = shape
+    g = np.stack(np.meshgrid(*(np.linspace(0, s, k + 1) for s, k in zip(size, shape)),
+                             indexing="ij"), axis=-1)
+    points = g.reshape(-1, 3)
+    vid = np.arange(len(points)).reshape(nx + 1, ny + 1, nz + 1)
+    corners = np.stack([vid[i:i + nx, j:j + ny, k:k + nz].ravel()
+                        for i in (0, 1) for j in (0, 1) for k in (0, 1)], axis=1)
+    # corner c = 4 i + 2 j + k for offsets (i, j, k)
+    tets = corners[:, _KUHN].reshape(-1, 4)
+    return points, tets.astype(np.int64)
+
+
+def twist(points, angle, axis=0):
+    """Twist ``points`` about the line through the cross-section centre along ``axis``.
+
+    The rotation grows linearly from 0 at the minimum to ``angle`` at the maximum
+    coordinate along ``axis``. Returns (n, 3).
+    """
+    p = np.asarray(points, float)
+    lo, hi = p[:, axis].min(), p[:, axis].max()
+    a = angle * (p[:, axis] - lo) / (hi - lo)
+    j, k = [d for d in range(3) if d != axis]
+    cj = 0.5 * (p[:, j].min() + p[:, j].max())
+    ck = 0.5 * (p[:, k].min() + p[:, k].max())
+    u, v = p[:, j] - cj, p[:, k] - ck
+    out = p.copy()
+    out[:, j] = cj + np.cos(a) * u - np.sin(a) * v
+    out[:, k] = ck + np.sin(a) * u + np.cos(a) * v
+    return out
+
+
+def bend(points, angle, axis=0, normal=1):
+    """Bend ``points`` into a circular arc of total ``angle`` (radians), lengths kept.
+
+    The bar runs along ``axis``; it curls towards +``normal``. The neutral line
+    is the cross-section centre. Returns (n, 3).
+    """
+    p = np.asarray(points, float)
+    lo, hi = p[:, axis].min(), p[:, axis].max()
+    length = hi - lo
+    c = 0.5 * (p[:, normal].min() + p[:, normal].max())
+    radius = length / angle
+    s = p[:, axis] - lo
+    h = p[:, normal] - c  # offset towards the centre of curvature is +normal
+    theta = s / radius
+    out = p.copy()
+    out[:, axis] = lo + (radius - h) * np.sin(theta)
+    out[:, normal] = c + radius - (radius - h) * np.cos(theta)
+    return out

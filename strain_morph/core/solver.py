@@ -1,0 +1,282 @@
+"""From a strain field to positions, paper 5.3 (eq. 5-8).
+
+Minimise, over the free vertex coordinates X of a tet mesh,
+
+    W(X) = 1/2 sum_e V_e |eps(X)_e - eps*_e|^2                       (eq. 5)
+
+whose gradient is eq. (7), ``phi = sum_e V_e B_e^T (eps(X)_e - eps*_e)``, with B
+the strain matrix of eq. (8). Each Newton-type iteration solves
+
+    (sum_e V_e [B_e^T B_e + (G_e S+_e G_e^T) (x) I3]) dX = -phi
+
+where the first term is Gauss-Newton and the second the positive part of the
+geometric term (S = residual as a tensor, projected to its non-negative
+eigenvalues), so the matrix is symmetric positive definite once the six gauge
+constraints of 5.1 are removed. Assembly is one vectorised pass over all
+elements; the COO-to-CSR map is built once. Linear solves use a sparse LU
+(SuperLU) whose factors are reused as a preconditioner for conjugate
+gradients on later iterations and frames, refactored when CG slows down.
+
+Line search: backtracking from a full step, accepting a step only when no
+tetrahedron inverts (det F > 0 everywhere) and W decreases (Armijo).
+
+Convergence: stop when the largest coordinate update is below
+``xtol * L`` (L = bounding-box diagonal of the rest shape) or when the
+Newton decrement ``-phi . dX`` is below ``ftol * sum_e V_e`` (an RMS strain
+change of about sqrt(ftol)).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .errors import Cancelled
+from .strain import (
+    deformation_gradient,
+    shape_gradients,
+    signed_volumes,
+    strain_jacobian,
+    strain_of,
+    voigt_to_tensor,
+)
+
+
+@dataclass
+class SolveInfo:
+    """What one call of :meth:`StrainSolver.solve` did."""
+
+    iterations: int
+    energy: float
+    converged: bool
+    min_volume_ratio: float
+    factorizations: int
+    cg_iterations: int
+
+
+def _psd_part(S):
+    """Project symmetric (m, 3, 3) matrices onto their non-negative eigenvalues."""
+    w, V = np.linalg.eigh(S)
+    return np.einsum("eij,ej,ekj->eik", V, np.clip(w, 0.0, None), V)
+
+
+class StrainSolver:
+    """Newton-type solver for eq. (6) on one tet mesh with fixed gauge dofs.
+
+    rest : (n, 3) float, the reference (canonical source) positions;
+    tets : (m, 4) int, positively oriented in ``rest``;
+    fixed : (f,) int, flat indices ``3 * vertex + axis`` held fixed (the six
+    constraints of 5.1 per connected piece).
+    """
+
+    def __init__(self, rest, tets, fixed, *, xtol=1e-8, ftol=1e-10, max_iter=40,
+                 modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-5):
+        self.rest = np.asarray(rest, float)
+        self.tets = np.asarray(tets, np.int64)
+        n, m = len(self.rest), len(self.tets)
+        self.G = shape_gradients(self.rest, self.tets)  # (m, 4, 3)
+        self.vol = signed_volumes(self.rest, self.tets)  # (m,) > 0
+        self.total_volume = float(self.vol.sum())
+        self.L = float(np.linalg.norm(np.ptp(self.rest, axis=0)))
+        self.xtol, self.ftol, self.max_iter = xtol, ftol, max_iter
+        self.modes, self.reuse = tuple(modes), reuse
+        self.krylov_max, self.krylov_rtol = krylov_max, krylov_rtol
+
+        self.dof = (3 * self.tets[:, :, None] + np.arange(3)).reshape(m, 12)
+        self.fixed = np.unique(np.asarray(fixed, np.int64))
+        is_free = np.ones(3 * n, bool)
+        is_free[self.fixed] = False
+        self.free = np.flatnonzero(is_free)
+        # sparsity: one 3x3 block per pair of vertices sharing a tetrahedron
+        vi = np.broadcast_to(self.tets[:, :, None], (m, 4, 4)).ravel()
+        vj = np.broadcast_to(self.tets[:, None, :], (m, 4, 4)).ravel()
+        diag = np.arange(n) * (n + 1)  # every vertex has its diagonal block, even if in no tet
+        keys, slot = np.unique(np.concatenate([vi * n + vj, diag]), return_inverse=True)
+        self.block_slot = slot[: m * 16]
+        bi, bj = keys // n, keys % n
+        self.n_blocks = len(keys)
+        # CSR of the full (3n x 3n) matrix; blocks are sorted by (bi, bj) so rows stay sorted
+        block_start = np.searchsorted(bi, np.arange(n + 1))
+        row_len = 3 * np.diff(block_start)  # entries per scalar row of vertex v
+        self.indptr = np.concatenate([[0], np.cumsum(np.repeat(row_len, 3))]).astype(np.int64)
+        # position of block entry (b, i, j) in the CSR data
+        b = np.arange(self.n_blocks)
+        within = b - block_start[bi]  # block's rank within its vertex row
+        ii = np.arange(3)[None, :, None]
+        jj = np.arange(3)[None, None, :]
+        pos = (self.indptr[3 * bi[:, None, None] + ii] + 3 * within[:, None, None] + jj)
+        self.csr_pos = pos.ravel()
+        cols = (3 * bj[:, None, None] + jj + 0 * ii).ravel()
+        self.indices = np.empty(len(self.csr_pos), np.int64)
+        self.indices[self.csr_pos] = cols
+        rows = np.repeat(np.arange(3 * n), np.diff(self.indptr))
+        self.nnz = len(self.indices)
+        # Dirichlet rows/columns for the fixed dofs: zero them, one on the diagonal
+        self.clear = np.flatnonzero(~is_free[rows] | ~is_free[self.indices])
+        self.unit = np.flatnonzero(~is_free[rows] & (rows == self.indices))
+        if self.nnz < 2**31:
+            self.indptr = self.indptr.astype(np.int32)
+            self.indices = self.indices.astype(np.int32)
+        self._lu = None
+        self.factorizations = 0
+
+    # -- one vectorised pass over all elements ---------------------------------
+    def energy_terms(self, X, target):
+        """F (m,3,3), residual r = eps(X) - eps* (m,6) and W for positions X (n,3)."""
+        F = deformation_gradient(self.G, X[self.tets])
+        r = strain_of(F) - target
+        return F, r, 0.5 * float(self.vol @ np.einsum("ec,ec->e", r, r))
+
+    def volume_ratios(self, X):
+        """det F of every element: deformed over rest volume, (m,)."""
+        return np.linalg.det(deformation_gradient(self.G, X[self.tets]))
+
+    def linearize(self, F, r, mode="newton"):
+        """Gradient phi (3n,) of eq. (7) and the matrix of one Newton-type step (CSR, 3n x 3n).
+
+        mode : "newton" (exact Hessian of W), "projected" (geometric term
+        projected to be positive semi-definite) or "gauss-newton". Fixed dofs
+        get identity rows and columns and a zero gradient.
+        """
+        m = len(self.tets)
+        B = strain_jacobian(F, self.G).reshape(m, 6, 12)  # eq. (8)
+        grad = np.einsum("ec,ecp->ep", r * self.vol[:, None], B)
+        phi = np.bincount(self.dof.ravel(), grad.ravel(), 3 * len(self.rest))
+        sB = B * np.sqrt(self.vol)[:, None, None]
+        Ke = np.matmul(sB.transpose(0, 2, 1), sB)  # Gauss-Newton part (m, 12, 12)
+        blocks = Ke.reshape(m, 4, 3, 4, 3).transpose(0, 1, 3, 2, 4).reshape(m * 16, 9)
+        if mode != "gauss-newton":
+            S = voigt_to_tensor(r)
+            if mode == "projected":
+                S = _psd_part(S)
+            geo = np.einsum("eka,eab,elb->ekl", self.G, S, self.G) * self.vol[:, None, None]
+            blocks[:, [0, 4, 8]] += geo.reshape(m * 16, 1)  # geo (x) I3
+        summed = np.empty((self.n_blocks, 9))
+        for c in range(9):  # nine bincounts beat one scatter over 144 m entries
+            summed[:, c] = np.bincount(self.block_slot, blocks[:, c], self.n_blocks)
+        data = np.empty(self.nnz)
+        data[self.csr_pos] = summed.ravel()
+        data[self.clear] = 0.0
+        data[self.unit] = 1.0
+        N = 3 * len(self.rest)
+        K = sp.csr_matrix((data, self.indices, self.indptr), shape=(N, N))
+        phi[self.fixed] = 0.0
+        return phi, K
+
+    # -- linear algebra ---------------------------------------------------------
+    def _factor(self, K, F):
+        self._lu = spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                             options={"SymmetricMode": True})
+        self._F_ref = F
+        self.factorizations += 1
+
+    def vertex_rotations(self, F):
+        """Per-vertex rotations (n, 3, 3) from the factored state to the deformation F.
+
+        The rotation of each element, polar(F F_ref^-1), volume-averaged over the
+        elements around each vertex and projected back onto rotations. Fixed
+        vertices keep the identity so their Dirichlet rows stay decoupled.
+        """
+        rel = F @ np.linalg.inv(self._F_ref)
+        U, _, Vt = np.linalg.svd(rel)
+        Re = U @ Vt
+        acc = np.empty((len(self.rest), 9))
+        w = np.repeat(self.vol, 4)
+        flat = np.repeat(Re.reshape(-1, 9), 4, axis=0) * w[:, None]
+        for c in range(9):
+            acc[:, c] = np.bincount(self.tets.ravel(), flat[:, c], len(self.rest))
+        acc += np.eye(3).ravel() * 1e-30
+        U, _, Vt = np.linalg.svd(acc.reshape(-1, 3, 3))
+        D = np.ones((len(self.rest), 3))
+        D[:, 2] = np.sign(np.linalg.det(U @ Vt))
+        Rv = np.einsum("nij,nj,njk->nik", U, D, Vt)
+        Rv[self.fixed // 3] = np.eye(3)
+        return Rv
+
+    def _linear_solve(self, K, rhs, F):
+        """Solve K x = rhs; returns (x, Krylov iterations).
+
+        The factors of an earlier matrix, turned by the rotation each vertex
+        has undergone since (``vertex_rotations``), precondition GMRES: the
+        strain Hessian of a piece that turned rigidly is the old one turned.
+        When GMRES needs more than ``krylov_max`` iterations, K is factored.
+        """
+        if self._lu is not None and self.reuse:
+            Rv = self.vertex_rotations(F)
+            lu = self._lu
+
+            def prec(v):
+                w = np.einsum("nji,nj->ni", Rv, v.reshape(-1, 3))
+                y = lu.solve(w.ravel()).reshape(-1, 3)
+                return np.einsum("nij,nj->ni", Rv, y).ravel()
+
+            M = spla.LinearOperator(K.shape, matvec=prec, dtype=float)
+            count = [0]
+
+            def cb(_):
+                count[0] += 1
+
+            x, info = spla.gmres(K, rhs, rtol=self.krylov_rtol, restart=self.krylov_max, maxiter=1,
+                                 M=M, callback=cb, callback_type="pr_norm")
+            if info == 0:
+                return x, count[0]
+        self._factor(K, F)
+        return self._lu.solve(rhs), 0
+
+    def reset_preconditioner(self):
+        """Forget reused factors (call when the matrix changes a lot)."""
+        self._lu = None
+
+    # -- Newton iterations ------------------------------------------------------
+    def solve(self, target, X0, *, cancel=None):
+        """Positions minimising W for the strain field ``target`` (m, 6).
+
+        X0 : (n, 3) start (warm start; must have no inverted element), with the
+        fixed coordinates already at their values. Returns (X (n, 3), SolveInfo).
+        Raises :class:`Cancelled` when ``cancel`` is set (checked every iteration).
+        """
+        X = np.array(X0, float)
+        F, r, W = self.energy_terms(X, target)
+        scale = 0.5 * float(self.vol @ np.einsum("ec,ec->e", target, target)) + 1e-30
+        f0 = self.factorizations
+        cg_total = 0
+        converged = False
+        it = 0
+        for it in range(1, self.max_iter + 1):
+            if cancel is not None and cancel.is_set():
+                raise Cancelled("cancelled during the strain solve")
+            step = None
+            for mode in self.modes:
+                phi, K = self.linearize(F, r, mode)
+                step, ncg = self._linear_solve(K, -phi, F)
+                cg_total += ncg
+                decrement = -float(phi @ step)
+                if np.isfinite(decrement) and decrement > 0:
+                    break
+            if not (np.isfinite(decrement) and decrement > 0):
+                converged = not np.any(phi)
+                break
+            if decrement <= self.ftol * scale:
+                converged = True
+                break
+            dX = step.reshape(-1, 3)
+            alpha, accepted = 1.0, False
+            while alpha > 1e-10:
+                Xn = X + alpha * dX
+                Fn, rn, Wn = self.energy_terms(Xn, target)
+                if np.linalg.det(Fn).min() > 0.0 and Wn <= W - 1e-4 * alpha * decrement:
+                    accepted = True
+                    break
+                alpha *= 0.5
+            if not accepted:  # no descent left at machine precision: as good as it gets
+                converged = decrement <= 1e-6 * scale
+                break
+            X, F, r, W = Xn, Fn, rn, Wn
+            if alpha * np.abs(step).max() <= self.xtol * self.L:
+                converged = True
+                break
+        ratio = float(np.linalg.det(F).min())
+        return X, SolveInfo(iterations=it, energy=W, converged=converged,
+                            min_volume_ratio=ratio, factorizations=self.factorizations - f0,
+                            cg_iterations=cg_total)

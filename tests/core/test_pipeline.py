@@ -1,0 +1,232 @@
+import threading
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from strain_morph import core
+from strain_morph.core import Cancelled, MorphError, morph_tets
+from strain_morph.core.meshes import bend, box_tets, twist
+from strain_morph.core.strain import signed_volumes
+
+ROD = box_tets((20, 2, 2), (10.0, 1.0, 1.0))  # 189 vertices, like the paper's small rods
+
+
+def section(points, x):
+    return np.flatnonzero(np.isclose(points[:, 0], x))
+
+
+def corner_angles(X, sec, ref_sec):
+    """Rotation (degrees) of the corners of section ``sec`` relative to ``ref_sec``."""
+
+    def ang(idx):
+        c = X[idx].mean(axis=0)
+        axis = X[sec].mean(axis=0) - X[ref_sec].mean(axis=0)
+        axis /= np.linalg.norm(axis)
+        d = X[idx] - c
+        d -= np.outer(d @ axis, axis)
+        u = np.cross(axis, [0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.cross(axis, [1.0, 0, 0])
+        u /= np.linalg.norm(u)
+        v = np.cross(axis, u)
+        return np.arctan2(d @ v, d @ u)
+
+    return np.degrees((ang(sec) - ang(ref_sec) + np.pi) % (2 * np.pi) - np.pi)
+
+
+def cross_section_area(X, idx):
+    d = X[idx] - X[idx].mean(axis=0)
+    s = np.linalg.svd(d, compute_uv=False)
+    return s[0] * s[1]
+
+
+def test_twisted_rod_is_half_twisted_half_way_with_volume_kept():
+    P, T = ROD
+    target = twist(P, np.pi)
+    times = np.linspace(0, 1, 11)
+    r = morph_tets(P, T, target, times)
+    end, start = section(P, 10.0), section(P, 0.0)
+    corners = [i for i in end if abs(abs(P[i, 1] - 0.5) - 0.5) < 1e-9 and abs(abs(P[i, 2] - 0.5) - 0.5) < 1e-9]
+    corners0 = [i for i in start if abs(abs(P[i, 1] - 0.5) - 0.5) < 1e-9 and abs(abs(P[i, 2] - 0.5) - 0.5) < 1e-9]
+    v0 = np.abs(signed_volumes(P, T))
+    for t, X in zip(times[1:-1], r.frames[1:-1]):
+        angles = corner_angles(X, corners, corners0)
+        assert np.all(np.abs(angles - 180 * t) < 2.0), (t, angles)
+        ratio = np.abs(signed_volumes(X, T)) / v0
+        assert np.all(np.abs(ratio - 1) < 0.03), (t, ratio.min(), ratio.max())
+    assert all(s["min_volume_ratio"] > 0.97 for s in r.stats)
+    # linear vertex blending collapses the end's cross-section at t = 0.5
+    blend = 0.5 * (P + target)
+    assert cross_section_area(blend, end) < 1e-9 * cross_section_area(P, end)
+    assert cross_section_area(r.frames[5], end) > 0.97 * cross_section_area(P, end)
+
+
+@pytest.mark.parametrize("interpolation", ["linear", "length"])
+def test_bent_bar_bends_proportionally_and_keeps_sections(interpolation):
+    P, T = box_tets((16, 2, 2), (8.0, 1.0, 1.0))
+    target = bend(P, np.pi / 2)
+    times = np.linspace(0, 1, 9)
+    r = morph_tets(P, T, target, times, interpolation=interpolation)
+    start, end = section(P, 0.0), section(P, 8.0)
+
+    def normal(X, idx):
+        d = X[idx] - X[idx].mean(axis=0)
+        return np.linalg.svd(d)[2][2]
+
+    area0 = cross_section_area(P, end)
+    for t, X in zip(times, r.frames):
+        c = abs(normal(X, start) @ normal(X, end))
+        angle = np.degrees(np.arccos(min(c, 1.0)))
+        assert abs(angle - 90 * t) < 3.0, (t, angle)
+        assert abs(cross_section_area(X, end) / area0 - 1) < 0.03
+    blend = 0.5 * (P + target)
+    chord = np.linalg.norm(blend[end].mean(0) - blend[start].mean(0))
+    arc = np.linalg.norm(r.frames[4][end].mean(0) - r.frames[4][start].mean(0))
+    assert chord < arc  # linear blending shortens the bar; the morph keeps it on a circle
+
+
+def test_pure_rigid_target_gives_rigid_frames_where_blending_shrinks():
+    P, T = ROD
+    Q = Rotation.from_rotvec(np.pi / 2 * np.array([1.0, 2.0, -1.0]) / np.sqrt(6)).as_matrix()
+    target = P @ Q.T + [3.0, -2.0, 5.0]
+    times = np.linspace(0, 1, 7)
+    r = morph_tets(P, T, target, times)
+    for X in r.frames:
+        assert np.abs(core.green_strain(P, T, X)).max() < 1e-8
+    blend = 0.5 * (P + target)
+    assert np.abs(signed_volumes(blend, T)).sum() < 0.8 * np.abs(signed_volumes(P, T)).sum()
+
+
+@pytest.mark.parametrize("rigid", ["slerp", "paper"])
+def test_endpoints_exact_with_large_rigid_motion(rigid):
+    P, T = ROD
+    Q = Rotation.from_rotvec([2.0, -1.0, 2.5]).as_matrix()
+    target = twist(P, 2.0) @ Q.T + [40.0, -10.0, 3.0]
+    r = morph_tets(P, T, target, [0.0, 0.3, 1.0], rigid=rigid)
+    diag = np.linalg.norm(np.ptp(P, axis=0))
+    assert np.abs(r.frames[0] - P).max() < 1e-9 * diag
+    assert np.abs(r.frames[-1] - target).max() < 1e-9 * diag
+    assert r.frames.shape == (3, len(P), 3) and r.frames.dtype == np.float64
+    assert [s["iterations"] for s in r.stats][0] == 0
+    assert set(r.stats[1]) >= {"iterations", "energy", "min_volume_ratio"}
+
+
+def test_negative_orientation_and_given_anchors_are_handled():
+    P, T = ROD
+    target = twist(P, 1.0)
+    flipped = T[:, [1, 0, 2, 3]]
+    a = morph_tets(P, T, target, [0.5], anchors=(0, 20, 3))
+    b = morph_tets(P, flipped, target, [0.5], anchors=(0, 20, 3))
+    np.testing.assert_allclose(a.frames, b.frames, atol=1e-6)
+    assert a.anchors == (0, 20, 3)
+
+
+def test_rest_shape_gauge_keeps_c_on_positive_y():
+    P, T = ROD
+    r = morph_tets(P, T, twist(P, np.pi), np.linspace(0, 1, 5), anchors=(0, 20, 2))
+    # the canonical C stays at y > 0: no frame is the 180-degree turned branch
+    for X in r.frames[1:-1]:
+        assert np.abs(X[20] - P[20]).max() < 3.0
+
+
+def test_automatic_anchors_are_deterministic_and_sensible():
+    P, T = ROD
+    a = core.choose_anchors(P, T)
+    assert a == core.choose_anchors(P.copy(), T.copy())
+    centre = P.mean(axis=0)
+    assert np.linalg.norm(P[a[0]] - centre) <= np.linalg.norm(P - centre, axis=1).min() + 1e-12
+    assert abs(P[a[1], 0] - centre[0]) == pytest.approx(5.0)  # far along the long axis
+
+
+def test_two_pieces_move_apart_rigidly():
+    P, T = box_tets((4, 2, 2), (2.0, 1.0, 1.0))
+    P2 = np.vstack([P, P + [5.0, 0, 0]])
+    T2 = np.vstack([T, T + len(P)])
+    target = P2.copy()
+    target[len(P):] += [3.0, 1.0, 0.0]
+    r = morph_tets(P2, T2, target, [0.5])
+    np.testing.assert_allclose(r.frames[0][len(P):], P2[len(P):] + [1.5, 0.5, 0.0], atol=1e-8)
+    np.testing.assert_allclose(r.frames[0][:len(P)], P, atol=1e-8)
+
+
+def test_progress_is_called_per_frame():
+    P, T = ROD
+    calls = []
+    morph_tets(P, T, twist(P, 1.0), np.linspace(0, 1, 6), progress=lambda f, m: calls.append((f, m)))
+    assert len(calls) >= 6
+    fr = [f for f, _ in calls]
+    assert fr == sorted(fr) and fr[-1] == pytest.approx(1.0)
+
+
+class CountingEvent(threading.Event):
+    def __init__(self):
+        super().__init__()
+        self.checks_after_set = 0
+
+    def is_set(self):
+        s = super().is_set()
+        self.checks_after_set += s
+        return s
+
+
+def test_cancel_arrives_within_one_iteration(monkeypatch):
+    P, T = ROD
+    ev = CountingEvent()
+    from strain_morph.core import solver
+
+    iterations_after_cancel = []
+    orig = solver.StrainSolver.linearize
+
+    def linearize(self, *a, **k):
+        if threading.Event.is_set(ev):
+            iterations_after_cancel.append(1)
+        return orig(self, *a, **k)
+
+    monkeypatch.setattr(solver.StrainSolver, "linearize", linearize)
+    with pytest.raises(Cancelled):
+        morph_tets(P, T, twist(P, np.pi), np.linspace(0, 1, 6), cancel=ev,
+                   progress=lambda f, m: ev.set())
+    assert ev.checks_after_set == 1 and iterations_after_cancel == []
+
+
+def bad_inputs():
+    P, T = ROD
+    tg = twist(P, 1.0)
+    nan = P.copy()
+    nan[3, 1] = np.nan
+    flat = P.copy()
+    flat[T[0]] = [[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]]
+    flatT = T.copy()
+    inv = tg.copy()
+    inv[T[0][0]] = tg[T[0][0]] + 30 * (tg[T[0]].mean(0) - tg[T[0][0]])
+    return [
+        (dict(rest=P[:-1]), "same number of vertices"),
+        (dict(rest=P[:, :2]), "shape"),
+        (dict(rest=nan), "NaN"),
+        (dict(target=np.where(np.isnan(nan), np.inf, tg)), "NaN or infinite"),
+        (dict(tets=T[:, :3]), "tets"),
+        (dict(tets=np.vstack([T, [[0, 1, 2, len(P)]]])), "out of range"),
+        (dict(tets=np.vstack([T, [[0, 1, 1, 2]]])), "repeats"),
+        (dict(tets=np.zeros((0, 4), int)), "tets"),
+        (dict(rest=flat, tets=flatT), "zero volume"),
+        (dict(target=inv), "inverted"),
+        (dict(times=[0.5, 0.2]), "sorted"),
+        (dict(times=[0.1, np.nan]), "finite"),
+        (dict(times=[]), "no times"),
+        (dict(anchors=(0, 1)), "three"),
+        (dict(anchors=(0, 0, 5)), "different"),
+        (dict(anchors=(0, 5, 10**6)), "out of range"),
+        (dict(anchors=(0, 1, 2)), "collinear"),
+        (dict(interpolation="cubic"), "interpolation"),
+        (dict(rigid="none"), "rigid"),
+    ]
+
+
+@pytest.mark.parametrize("change, message", bad_inputs())
+def test_bad_input_is_a_morph_error_naming_the_problem(change, message):
+    P, T = ROD
+    args = dict(rest=P, tets=T, target=twist(P, 1.0), times=[0.0, 0.5, 1.0])
+    args.update(change)
+    kw = {k: args.pop(k) for k in ("anchors", "interpolation", "rigid") if k in args}
+    with pytest.raises(MorphError, match=message):
+        morph_tets(args["rest"], args["tets"], args["target"], args["times"], **kw)
+    assert issubclass(MorphError, ValueError)

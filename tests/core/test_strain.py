@@ -1,0 +1,75 @@
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from strain_morph.core.meshes import box_tets
+from strain_morph.core.strain import (
+    deformation_gradient,
+    green_strain,
+    shape_gradients,
+    strain_jacobian,
+    strain_of,
+    tensor_to_strain,
+)
+
+
+@pytest.fixture
+def mesh():
+    P, T = box_tets((3, 2, 2), (3.0, 1.5, 1.0))
+    rng = np.random.default_rng(0)
+    return P + rng.normal(scale=0.05, size=P.shape), T
+
+
+def test_rigid_motion_has_zero_strain(mesh):
+    P, T = mesh
+    Q = Rotation.from_rotvec([0.3, -1.2, 2.0]).as_matrix()
+    moved = P @ Q.T + [5.0, -3.0, 7.0]
+    assert np.abs(green_strain(P, T, moved)).max() < 1e-12
+
+
+def test_affine_map_gives_analytic_green_strain(mesh):
+    P, T = mesh
+    A = np.array([[1.3, 0.2, -0.1], [0.05, 0.8, 0.3], [-0.2, 0.1, 1.1]])
+    E = 0.5 * (A.T @ A - np.eye(3))
+    expected = [E[0, 0], E[1, 1], E[2, 2], 2 * E[1, 2], 2 * E[2, 0], 2 * E[0, 1]]
+    e = green_strain(P, T, P @ A.T + [1.0, 2.0, 3.0])
+    assert e.shape == (len(T), 6)
+    np.testing.assert_allclose(e, np.tile(expected, (len(T), 1)), atol=1e-12)
+
+
+def test_uniaxial_stretch_matches_eq1(mesh):
+    P, T = mesh
+    s = 1.7
+    e = green_strain(P, T, P * [s, 1.0, 1.0])
+    np.testing.assert_allclose(e[:, 0], 0.5 * (s**2 - 1.0), atol=1e-12)
+    np.testing.assert_allclose(e[:, 1:], 0.0, atol=1e-12)
+
+
+def test_shape_gradients_sum_to_zero_and_reproduce_linear_fields(mesh):
+    P, T = mesh
+    G = shape_gradients(P, T)
+    np.testing.assert_allclose(G.sum(axis=1), 0.0, atol=1e-12)
+    np.testing.assert_allclose(deformation_gradient(G, P[T]), np.tile(np.eye(3), (len(T), 1, 1)),
+                               atol=1e-12)
+
+
+def test_strain_jacobian_matches_central_differences(mesh):
+    P, T = mesh
+    rng = np.random.default_rng(1)
+    X = P + rng.normal(scale=0.2, size=P.shape)
+    G = shape_gradients(P, T)
+    B = strain_jacobian(deformation_gradient(G, X[T]), G)  # (m, 6, 4, 3)
+    h = 1e-6
+    for k in range(4):
+        for i in range(3):
+            Xp = X[T].copy()
+            Xm = X[T].copy()
+            Xp[:, k, i] += h
+            Xm[:, k, i] -= h
+            fd = (strain_of(deformation_gradient(G, Xp)) - strain_of(deformation_gradient(G, Xm))) / (2 * h)
+            np.testing.assert_allclose(B[:, :, k, i], fd, atol=1e-7)
+
+
+def test_tensor_to_strain_uses_engineering_shear():
+    E = np.array([[[0.1, 0.2, 0.3], [0.2, 0.4, 0.5], [0.3, 0.5, 0.6]]])
+    np.testing.assert_allclose(tensor_to_strain(E), [[0.1, 0.4, 0.6, 1.0, 0.6, 0.4]])
