@@ -77,11 +77,14 @@ except ImportError as exc:
     sys.stderr.write("IMPORT-ERROR: %s\n" % exc)
     sys.exit(3)
 try:
-    # line-buffer C stdio so that fTetWild's stage lines reach the parent's progress display
-    # promptly (glibc; elsewhere progress is only coarser)
     import ctypes
     libc = ctypes.CDLL(None)
+    # line-buffer C stdio so that fTetWild's stage lines reach the parent's progress display
+    # promptly (glibc; elsewhere progress is only coarser)
     libc.setvbuf(ctypes.c_void_p.in_dll(libc, "stdout"), None, 1, 0)
+    # Linux: die with the parent (PR_SET_PDEATHSIG = 1, SIGKILL = 9) if it is killed outright
+    if sys.platform.startswith("linux"):
+        libc.prctl(1, 9, 0, 0, 0)
 except (OSError, AttributeError, ValueError, TypeError):
     pass
 data = np.load(src)
@@ -418,6 +421,15 @@ def _expected_seconds(n_faces, resolution):
     return 2.0 + 0.6e-3 * n_faces + 0.03 * resolution ** 2
 
 
+def _python_executable():
+    """The interpreter to start the child with: ``sys.executable`` when it is a Python binary
+    (in Blender 2.91+ it is Blender's bundled Python, not Blender itself), else None."""
+    exe = sys.executable
+    if exe and os.path.basename(exe).lower().startswith("python") and os.path.isfile(exe):
+        return exe
+    return None
+
+
 def _run_child(points, faces, params, report, cancel, expected):
     _require_pytetwild()
     with tempfile.TemporaryDirectory(prefix="strain_morph_tet_") as tmp:
@@ -429,11 +441,17 @@ def _run_child(points, faces, params, report, cancel, expected):
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
         child_params = dict(params, quiet=False, loglevel=6)   # stage lines for the progress
+        python = _python_executable()
+        if python is None:
+            warnings.warn(f"sys.executable ({sys.executable}) is not a Python interpreter; "
+                          "running fTetWild in this process (it cannot be cancelled mid-way)",
+                          RuntimeWarning, stacklevel=3)
+            return _run_in_process(points, faces, params, report, cancel)
         follow = _LogProgress(log)
         with open(log, "wb") as logf, open(err, "wb") as errf:
             try:
                 proc = subprocess.Popen(
-                    [sys.executable, "-c", _CHILD_CODE, src, dst, json.dumps(child_params)],
+                    [python, "-c", _CHILD_CODE, src, dst, json.dumps(child_params)],
                     stdin=subprocess.DEVNULL, stdout=logf, stderr=errf, env=env,
                     cwd=tmp)   # fTetWild drops debug files (__tracked_surface.stl) in its cwd
             except OSError as exc:
@@ -472,7 +490,12 @@ def _run_child(points, faces, params, report, cancel, expected):
             return _run_in_process(points, faces, params, report, cancel)
         if proc.returncode != 0 or not os.path.exists(dst):
             lines = [ln for ln in text.strip().splitlines() if ln.strip()]
-            detail = lines[-1] if lines else f"exit code {proc.returncode}"
+            if lines:
+                detail = lines[-1]
+            elif proc.returncode < 0:
+                detail = f"it crashed with signal {-proc.returncode}"
+            else:
+                detail = f"exit code {proc.returncode}"
             raise MorphError(f"fTetWild failed on this mesh ({detail}); try another resolution "
                              "or clean up the mesh")
         with np.load(dst) as data:

@@ -523,3 +523,23 @@ def test_duplicate_faces_merge_by_orientation():
                   [6, 7, 8], [8, 7, 6], [7, 6, 8],    # net one negative: a negative one kept
                   [0, 2, 9]])
     np.testing.assert_array_equal(T._merge_duplicate_faces(g), [[3, 4, 5], [8, 7, 6], [0, 2, 9]])
+
+
+def test_crashing_child_is_a_morph_error(cache, monkeypatch):
+    monkeypatch.setattr(T, "_CHILD_CODE", "import os, signal\nos.kill(os.getpid(), signal.SIGKILL)\n")
+    v, f = icosphere(0)
+    with pytest.raises(MorphError, match="crashed with signal 9"):
+        tetrahedralize(v, f, cache_dir=cache)
+
+
+def test_executable_that_is_not_python_falls_back_in_process(cache, monkeypatch):
+    """E.g. an application embedding Python whose sys.executable is the application itself."""
+    monkeypatch.setattr(T.sys, "executable", "/opt/someapp/someapp")
+    started = []
+    monkeypatch.setattr(T.subprocess, "Popen", lambda *a, **k: started.append(a))
+    fake = (np.eye(4, 3), np.array([[0, 1, 2, 3]]))
+    monkeypatch.setattr(T, "_run_in_process", lambda *a, **k: fake)
+    v, f = icosphere(0)
+    with pytest.warns(RuntimeWarning, match="not a Python interpreter"):
+        tetrahedralize(v, f, cache_dir=cache)
+    assert not started
