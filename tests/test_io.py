@@ -145,3 +145,22 @@ def test_pc2_bad_files(tmp_path):
         read_pc2(path)
     with pytest.raises(MorphError, match="shape"):
         write_pc2(path, np.zeros((3, 3)))
+
+
+@pytest.mark.blender
+def test_obj_exported_by_blender_keeps_vertex_order(tmp_path):
+    """Blender's OBJ exporter writes per-corner normals and UVs and keeps the mesh's vertex
+    order, so a .pc2 written for the file plays on the Blender mesh."""
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_monkey_add()
+    me = bpy.context.active_object.data
+    co = np.zeros(len(me.vertices) * 3)
+    me.vertices.foreach_get("co", co)
+    path = tmp_path / "suzanne.obj"
+    bpy.ops.wm.obj_export(filepath=str(path), export_selected_objects=True,
+                          export_materials=False, forward_axis="Y", up_axis="Z")
+    assert "vn " in path.read_text() and "vt " in path.read_text()
+    pts, faces = read_mesh(path)
+    np.testing.assert_allclose(pts, co.reshape(-1, 3), atol=1e-6)   # 6 decimals in the file
+    assert len(faces) == sum(len(p.vertices) - 2 for p in me.polygons)
