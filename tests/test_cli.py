@@ -19,33 +19,16 @@ pytest.importorskip("meshio")
 REPO = Path(__file__).resolve().parents[1]
 
 
-def box(n=2):
-    """A closed box surface [0, 2] x [0, 1] x [0, 1] with n x n quads per side (triangulated)."""
-    g = np.linspace(0, 1, n + 1)
-    pts, faces = [], []
-    for axis in range(3):
-        for side in (0.0, 1.0):
-            u, w = np.meshgrid(g, g, indexing="ij")
-            p = np.zeros((n + 1, n + 1, 3))
-            others = [a for a in range(3) if a != axis]
-            p[..., axis] = side
-            p[..., others[0]] = u
-            p[..., others[1]] = w
-            i = (np.arange(n)[:, None] * (n + 1) + np.arange(n)[None, :]).ravel()
-            i = i + sum(len(x) for x in pts)
-            tri = np.vstack([np.c_[i, i + n + 1, i + 1], np.c_[i + 1, i + n + 1, i + n + 2]])
-            if (side == 1.0) != (axis == 1):      # outward orientation
-                tri = tri[:, [0, 2, 1]]
-            pts.append(p.reshape(-1, 3))
-            faces.append(tri)
-    pts = np.concatenate(pts)
-    u, inv = np.unique(np.round(pts, 9), axis=0, return_inverse=True)
-    return u * [2.0, 1.0, 1.0], inv.ravel()[np.concatenate(faces)]
+# a closed box [0, 2] x [0, 1] x [0, 1], triangles facing outwards
+BOX_POINTS = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0],
+                       [0, 0, 1], [2, 0, 1], [2, 1, 1], [0, 1, 1]], float)
+BOX_FACES = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
+                      [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
 
 
 @pytest.fixture
 def pair(tmp_path):
-    src, faces = box()
+    src, faces = BOX_POINTS, BOX_FACES
     tgt = src * [1.0, 1.0, 1.5] + [0.0, 0.0, 0.25]
     write_obj(tmp_path / "src.obj", src, faces)
     write_obj(tmp_path / "tgt.obj", tgt, faces)
@@ -266,8 +249,7 @@ def test_end_to_end_real_engine_both_formats(pair, tmp_path):
 def test_end_to_end_inconsistent_meshes(pair, tmp_path):
     s, *_ = pair
     other = tmp_path / "other.obj"
-    v, f = box(3)
-    write_obj(other, v, f)
+    write_obj(other, np.vstack([BOX_POINTS, [[1, 0.5, 1.5]]]), BOX_FACES)
     r = run_cli([s, other, "--frames", 3, "--out", tmp_path / "x.pc2"], tmp_path)
     assert r.returncode == 1
     assert r.stderr.count("\n") == 1 and "vertices" in r.stderr

@@ -7,28 +7,14 @@ from scipy.optimize import nnls
 from strain_morph.core import MorphError
 from strain_morph.core import embedding as E
 from strain_morph.core.embedding import apply_embedding, embed_points
+from strain_morph.core.meshes import box_tets
 
 
 def grid_tets(n=3, jitter=0.15, seed=0):
-    """A jittered n x n x n block of cubes, each split into 6 tets (Kuhn), positively oriented."""
-    rng = np.random.default_rng(seed)
-    g = np.arange(n + 1)
-    pts = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3).astype(float)
+    """A jittered n x n x n block of unit cubes, 6 tets each, positively oriented."""
+    pts, tets = box_tets((n, n, n), (n, n, n))
     inner = np.all((pts > 0) & (pts < n), axis=1)
-    pts[inner] += rng.uniform(-jitter, jitter, (inner.sum(), 3))
-    idx = np.arange((n + 1) ** 3).reshape(n + 1, n + 1, n + 1)
-    c = np.stack(np.meshgrid(np.arange(n), np.arange(n), np.arange(n), indexing="ij"),
-                 -1).reshape(-1, 3)
-    corner = lambda d: idx[c[:, 0] + d[0], c[:, 1] + d[1], c[:, 2] + d[2]]  # noqa: E731
-    tets = []
-    for perm in ((0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)):
-        path = [np.zeros(3, int)]
-        for axis in perm:
-            step = path[-1].copy()
-            step[axis] = 1
-            path.append(step)
-        tets.append(np.stack([corner(p) for p in path], 1))
-    tets = np.concatenate(tets)
+    pts[inner] += np.random.default_rng(seed).uniform(-jitter, jitter, (inner.sum(), 3))
     x = pts[tets]
     vol = np.einsum("ij,ij->i", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0])
     flip = vol < 0
