@@ -3,6 +3,11 @@
 Run: .venv/bin/python bench/bench_bake.py [--frames 80] [--cuts 60]
 Only the Blender side is timed (reading the meshes, writing keys and keyframes,
 re-baking over a previous bake); the frames are made up, not solved.
+
+With --solve K the real solver also runs as the UI would run it (a worker thread
+polled every 10 ms) on the same mesh bent by 90 degrees, K frames, without a
+cached tet mesh, and the longest gap between two polls is printed (the UI
+must never freeze for more than about 0.1 s).
 """
 
 import argparse
@@ -21,6 +26,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=80)
     ap.add_argument("--cuts", type=int, default=60, help="subdivisions per cube edge (60: 22,328 vertices)")
+    ap.add_argument("--solve", type=int, default=0, metavar="K",
+                    help="also solve K frames with the real engine in a polled worker thread")
     args = ap.parse_args()
 
     strain_morph.register()
@@ -66,7 +73,43 @@ def main():
     print(f"bake (keys + keyframes):      {t_bake:7.3f} s   (target < 2 s)")
     print(f"re-bake (replace previous):   {t_rebake:7.3f} s")
     print(f"evaluate one frame:           {t_eval:7.3f} s")
+    if args.solve:
+        solve(src, tgt, args.solve)
     strain_morph.unregister()
+
+
+def solve(src, tgt, frames):
+    import math
+    import os
+    import tempfile
+
+    co = job.vertex_positions(src.data)
+    z0, z1 = co[:, 2].min(), co[:, 2].max()
+    theta = (co[:, 2] - z0) / (z1 - z0) * math.pi / 2           # bend by 90 degrees about y
+    radius = (z1 - z0) / (math.pi / 2)
+    r = radius - co[:, 0]
+    bent = co.copy()
+    bent[:, 0] = radius - r * np.cos(theta)
+    bent[:, 2] = z0 + r * np.sin(theta)
+    tgt.data.vertices.foreach_set("co", bent.astype(np.float32).ravel())
+    tgt.data.update()
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ["STRAIN_MORPH_CACHE"] = cache                  # tetrahedralize afresh
+        inputs = job.gather(src, tgt, frames=frames, start_frame=1, anchors=None,
+                            interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
+        t0 = last = time.monotonic()
+        longest, where = 0.0, ""
+        j = job.start(inputs)
+        while j.poll() == job.RUNNING:
+            time.sleep(0.01)
+            now = time.monotonic()
+            if now - last > longest:
+                longest, where = now - last, j.message
+            last = now
+        total = time.monotonic() - t0
+    print(f"solve {frames} frames in a worker: {total:7.1f} s, state {j.state}"
+          + (f" ({j.error})" if j.error else ""))
+    print(f"longest gap between polls:    {longest:7.3f} s   (during: {where})")
 
 
 if __name__ == "__main__":
