@@ -19,6 +19,13 @@ from strain_morph import core  # noqa: E402
 from strain_morph.core.pipeline import MorphResult  # noqa: E402
 
 
+def pytest_collection_modifyitems(config, items):
+    here = __file__.rsplit("/", 1)[0]
+    for item in items:
+        if str(item.fspath).startswith(here):
+            item.add_marker(pytest.mark.blender)
+
+
 @pytest.fixture(scope="session", autouse=True)
 def addon():
     strain_morph.register()
