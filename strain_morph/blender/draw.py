@@ -55,7 +55,9 @@ def _draw():
     source = context_source(context)
     if source is None or source.type != 'MESH' or not hasattr(source, "strain_morph"):
         return
-    points = marker_points(source, context.evaluated_depsgraph_get())
+    # the view layer's depsgraph is already evaluated while drawing; asking for an
+    # evaluated one (evaluated_depsgraph_get) could trigger an update mid-draw
+    points = marker_points(source, context.view_layer.depsgraph)
     if not points:
         return
     region, rv3d = context.region, context.region_data
