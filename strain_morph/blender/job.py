@@ -238,7 +238,8 @@ def gather(source, target, *, frames, start_frame, anchors, interpolation, rigid
         for name, a in zip("ABC", anchors):
             if a >= n:
                 raise core.MorphError(f"Reference point {name} is vertex {a}, but the mesh has "
-                                      f"only {n} vertices (0 to {n - 1})")
+                                      f"only {n} vertices (0 to {n - 1}); pick it again, or "
+                                      "clear A, B, C for the automatic choice")
         if len(set(anchors)) < 3:
             raise core.MorphError("Reference points A, B, C must be three different vertices")
         check = _reference_point_check()
