@@ -7,23 +7,31 @@ Minimise, over the free vertex coordinates X of a tet mesh,
 whose gradient is eq. (7), ``phi = sum_e V_e B_e^T (eps(X)_e - eps*_e)``, with B
 the strain matrix of eq. (8). Each Newton-type iteration solves
 
-    (sum_e V_e [B_e^T B_e + (G_e S+_e G_e^T) (x) I3]) dX = -phi
+    (sum_e V_e [B_e^T B_e + (G_e S_e G_e^T) (x) I3]) dX = -phi
 
-where the first term is Gauss-Newton and the second the positive part of the
-geometric term (S = residual as a tensor, projected to its non-negative
-eigenvalues), so the matrix is symmetric positive definite once the six gauge
-constraints of 5.1 are removed. Assembly is one vectorised pass over all
-elements; the COO-to-CSR map is built once. Linear solves use a sparse LU
-(SuperLU) whose factors are reused as a preconditioner for conjugate
-gradients on later iterations and frames, refactored when CG slows down.
+where the first term is Gauss-Newton and the second the geometric term
+(S = the strain residual as a tensor): the exact Hessian of W. Where that
+step is not a descent direction (far from a minimum the Hessian can be
+indefinite), the geometric term is projected onto its positive part, which
+makes the matrix positive semi-definite. The six gauge constraints of 5.1
+are identity rows. Assembly is one vectorised pass over all elements; the
+COO-to-CSR map of the 3x3 vertex blocks is built once.
+
+Linear solves: a sparse LU (SuperLU) of one Newton matrix is reused, turned
+by each vertex's rotation since it was factored, as the preconditioner of
+GMRES on later iterations and frames; when GMRES needs more than
+``krylov_max`` iterations the current matrix is factored instead.
 
 Line search: backtracking from a full step, accepting a step only when no
 tetrahedron inverts (det F > 0 everywhere) and W decreases (Armijo).
 
 Convergence: stop when the largest coordinate update is below
-``xtol * L`` (L = bounding-box diagonal of the rest shape) or when the
-Newton decrement ``-phi . dX`` is below ``ftol * sum_e V_e`` (an RMS strain
-change of about sqrt(ftol)).
+``xtol * L`` (L = bounding-box diagonal of the rest shape), or when the
+Newton decrement ``-phi . dX`` (twice the predicted decrease of W) is below
+``ftol`` times the energy scale ``1/2 sum_e V_e |eps*_e|^2`` of the
+interpolated strain field. Near the soft modes that appear in some morphs
+(a twisted rod half way) W is flat and this relative test ends the
+iterations once further decrease is negligible.
 """
 
 from dataclasses import dataclass
@@ -81,6 +89,7 @@ class StrainSolver:
         self.L = float(np.linalg.norm(np.ptp(self.rest, axis=0)))
         self.xtol, self.ftol, self.max_iter = xtol, ftol, max_iter
         self.modes, self.reuse = tuple(modes), reuse
+        self.reuse_min_size = 3000  # below this a fresh LU is cheaper than Krylov iterations
         self.krylov_max, self.krylov_rtol = krylov_max, krylov_rtol
 
         self.dof = (3 * self.tets[:, :, None] + np.arange(3)).reshape(m, 12)
@@ -107,6 +116,10 @@ class StrainSolver:
         jj = np.arange(3)[None, None, :]
         pos = (self.indptr[3 * bi[:, None, None] + ii] + 3 * within[:, None, None] + jj)
         self.csr_pos = pos.ravel()
+        # CSR position of every entry of every element matrix, in its (m, 12, 12) layout
+        blk = self.block_slot.reshape(m, 4, 4)
+        self.entry_pos = pos[blk[:, :, None, :, None], ii[:, :, :, None, None].reshape(1, 1, 3, 1, 1),
+                             jj.reshape(1, 1, 1, 1, 3)].reshape(m, 12, 12)
         cols = (3 * bj[:, None, None] + jj + 0 * ii).ravel()
         self.indices = np.empty(len(self.csr_pos), np.int64)
         self.indices[self.csr_pos] = cols
@@ -145,18 +158,13 @@ class StrainSolver:
         phi = np.bincount(self.dof.ravel(), grad.ravel(), 3 * len(self.rest))
         sB = B * np.sqrt(self.vol)[:, None, None]
         Ke = np.matmul(sB.transpose(0, 2, 1), sB)  # Gauss-Newton part (m, 12, 12)
-        blocks = Ke.reshape(m, 4, 3, 4, 3).transpose(0, 1, 3, 2, 4).reshape(m * 16, 9)
         if mode != "gauss-newton":
             S = voigt_to_tensor(r)
             if mode == "projected":
                 S = _psd_part(S)
-            geo = np.einsum("eka,eab,elb->ekl", self.G, S, self.G) * self.vol[:, None, None]
-            blocks[:, [0, 4, 8]] += geo.reshape(m * 16, 1)  # geo (x) I3
-        summed = np.empty((self.n_blocks, 9))
-        for c in range(9):  # nine bincounts beat one scatter over 144 m entries
-            summed[:, c] = np.bincount(self.block_slot, blocks[:, c], self.n_blocks)
-        data = np.empty(self.nnz)
-        data[self.csr_pos] = summed.ravel()
+            geo = (self.G @ S) @ self.G.transpose(0, 2, 1) * self.vol[:, None, None]  # (m, 4, 4)
+            Ke.reshape(m, 4, 3, 4, 3)[:, :, np.arange(3), :, np.arange(3)] += geo[None]  # geo (x) I3
+        data = np.bincount(self.entry_pos.ravel(), Ke.ravel(), self.nnz)
         data[self.clear] = 0.0
         data[self.unit] = 1.0
         N = 3 * len(self.rest)
@@ -202,7 +210,7 @@ class StrainSolver:
         strain Hessian of a piece that turned rigidly is the old one turned.
         When GMRES needs more than ``krylov_max`` iterations, K is factored.
         """
-        if self._lu is not None and self.reuse:
+        if self._lu is not None and self.reuse and K.shape[0] > self.reuse_min_size:
             Rv = self.vertex_rotations(F)
             lu = self._lu
 
