@@ -501,6 +501,16 @@ def test_missing_pytetwild_says_how_to_install(cache, monkeypatch):
         tetrahedralize(v, f, cache_dir=cache, in_process=True)
 
 
+def test_flat_sheet_has_no_volume(cache):
+    g = np.linspace(0, 1, 6)
+    u, w = np.meshgrid(g, g, indexing="ij")
+    v = np.c_[u.ravel(), w.ravel(), np.zeros(u.size)]
+    i = (np.arange(5)[:, None] * 6 + np.arange(5)[None, :]).ravel()
+    f = np.vstack([np.c_[i, i + 6, i + 1], np.c_[i + 1, i + 6, i + 7]])
+    with pytest.raises(MorphError, match="flat"):
+        tetrahedralize(v, f, resolution=RES, cache_dir=cache)
+
+
 def test_empty_result_is_a_morph_error(cache, monkeypatch):
     monkeypatch.setattr(T, "_run_child",
                         lambda *a, **k: (np.zeros((0, 3)), np.zeros((0, 4), dtype=np.int64)))
