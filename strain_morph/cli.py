@@ -33,7 +33,8 @@ mesh takes seconds to tens of seconds; the tet mesh is cached (in $STRAIN_MORPH_
 _EPILOG = """\
 output:
   PATH ending in .pc2    one point cache holding all frames, for Blender's Mesh Cache
-                         modifier (add it to the SOURCE mesh imported with its vertex order kept)
+                         modifier (add it to the SOURCE mesh imported with its vertex order kept,
+                         e.g. from OBJ; frame k plays at the modifier's Frame Start + k - 1)
   PATH ending in .obj    an OBJ sequence PATH_0001.obj, PATH_0002.obj, ... (suffix dropped)
   existing directory or PATH ending in /
                          DIR/frame_0001.obj, DIR/frame_0002.obj, ...

@@ -164,3 +164,29 @@ def test_obj_exported_by_blender_keeps_vertex_order(tmp_path):
     pts, faces = read_mesh(path)
     np.testing.assert_allclose(pts, co.reshape(-1, 3), atol=1e-6)   # 6 decimals in the file
     assert len(faces) == sum(len(p.vertices) - 2 for p in me.polygons)
+
+
+@pytest.mark.blender
+def test_pc2_plays_in_blenders_mesh_cache_modifier(tmp_path):
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_monkey_add()
+    ob = bpy.context.active_object
+    n = len(ob.data.vertices)
+    co = np.zeros(n * 3)
+    ob.data.vertices.foreach_get("co", co)
+    frames = np.stack([co.reshape(-1, 3) * (1 + 0.1 * k) + [0.5 * k, 0, 0] for k in range(4)])
+    write_pc2(tmp_path / "c.pc2", frames)
+    mod = ob.modifiers.new("cache", "MESH_CACHE")
+    mod.cache_format = "PC2"
+    mod.filepath = str(tmp_path / "c.pc2")
+    mod.frame_start = 1.0
+    scene = bpy.context.scene
+    for k in range(4):
+        scene.frame_set(1 + k)                       # sample k at frame_start + k
+        evaluated = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        mesh = evaluated.to_mesh()
+        got = np.zeros(n * 3)
+        mesh.vertices.foreach_get("co", got)
+        evaluated.to_mesh_clear()
+        np.testing.assert_allclose(got.reshape(-1, 3), frames[k], atol=1e-6)
