@@ -83,12 +83,15 @@ def pair(label, src_path, dst_path, frames_n, resolution, peer_dir=None):
     rows = []
     rows.append(row(f"linear blending ({frames_n} frames)", times, linear_frames(src, dst, times), faces))
     rows.append(row("linear blending (t = k/6)", peer_times, linear_frames(src, dst, peer_times), faces))
-    t0 = time.time()
-    r = core.morph_surface(src, dst, faces, times, resolution=resolution)
-    secs = time.time() - t0
-    rows.append(row(f"strain morph ({frames_n} frames)", times, r.frames, faces))
-    r6 = core.morph_surface(src, dst, faces, peer_times, resolution=resolution)
-    rows.append(row("strain morph (t = k/6)", peer_times, r6.frames, faces))
+    runs = {}
+    for interp in ("linear", "length"):
+        t0 = time.time()
+        r = core.morph_surface(src, dst, faces, times, resolution=resolution, interpolation=interp)
+        runs[interp] = (time.time() - t0, r)
+        rows.append(row(f"strain morph, {interp} ({frames_n} frames)", times, r.frames, faces))
+        r6 = core.morph_surface(src, dst, faces, peer_times, resolution=resolution, interpolation=interp)
+        rows.append(row(f"strain morph, {interp} (t = k/6)", peer_times, r6.frames, faces))
+    secs, r = runs["linear"]
     if peer_dir is not None and peer_dir.is_dir():
         names = ["0.167", "0.333", "0.5", "0.667", "0.833"]
         mids = [read_off(peer_dir / f"cat-5to0-t{s}.off")[0] for s in names]
@@ -98,9 +101,12 @@ def pair(label, src_path, dst_path, frames_n, resolution, peer_dir=None):
           f"(fit: {r.fit['inverted_initial']} inverted tets before relaxing, {r.fit['inverted']} after, "
           f"residual max {100 * r.fit['residual_max']:.2f}% / rms {100 * r.fit['residual_rms']:.3f}% "
           f"of the diagonal; {len(r.tet_mesh[0])} tet vertices, {len(r.tet_mesh[1])} tets)")
-    print(f"{'method':44s} {'volume dev.':>12s} {'wobble':>10s}")
+    for w in r.warnings:
+        print("  warning:", w)
+    print(f"| {'method':44s} | {'volume dev.':>12s} | {'wobble':>8s} |")
+    print(f"|{'-' * 46}|{'-' * 14}|{'-' * 10}|")
     for name, v, w in rows:
-        print(f"{name:44s} {100 * v:11.2f}% {w:10.4f}")
+        print(f"| {name:44s} | {100 * v:11.2f}% | {w:8.4f} |")
     return rows
 
 

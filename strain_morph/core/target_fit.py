@@ -30,16 +30,20 @@ from .strain import deformation_gradient, shape_gradients, signed_volumes
 SURFACE_WEIGHT = 1.0e3
 #: Local/global iterations per round, and the relative energy change that ends a round.
 MAX_ITERATIONS = 60
-MIN_ITERATIONS = 8
+MIN_ITERATIONS = 6
+#: Iterations of each later round (weights lowered near inverted tets).
+ROUND_ITERATIONS = 20
 TOLERANCE = 1e-5
 #: Rounds of weight lowering near inverted tets; each divides the local weights by WEIGHT_DROP.
 MAX_ROUNDS = 8
 WEIGHT_DROP = 8.0
+#: Vertex rings around the inverted tets whose surface points are relaxed in round k.
+RINGS = 1
 #: Surface weights ramp up over these stages (fractions of the full weight) before the
 #: inversion check: the fit first follows the target loosely and rigidly, then closer.
 RAMP = (1.0,)
 #: A fitted tet counts as inverted when its volume ratio is below this.
-MIN_VOLUME_RATIO = 0.02
+MIN_VOLUME_RATIO = 0.1
 
 
 def _cofactor(M):
@@ -293,7 +297,7 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
                   options={"SymmetricMode": True})
         rhs_c = B.T @ (w_now[:, None] * Y)
         prev = None
-        for it in range(MAX_ITERATIONS):
+        for it in range(MAX_ITERATIONS if rnd == 0 else ROUND_ITERATIONS):
             if cancel is not None and cancel.is_set():
                 raise Cancelled("cancelled while fitting the target tet mesh")
             rhs = _rhs_rigid(G, tw, R, tets, p) + rhs_c + reg * X
@@ -320,7 +324,7 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
         if not np.any(bad) or rnd == n_rounds - 1:
             break
         k = rnd - len(RAMP) + 1
-        near = _tet_neighbourhood(tets, bad, p, rings=1 + k // 2)
+        near = _tet_neighbourhood(tets, bad, p, rings=RINGS)
         pts = near[tet_index]
         relaxed |= pts
         weights[pts] /= WEIGHT_DROP
