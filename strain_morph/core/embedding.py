@@ -26,6 +26,7 @@ __all__ = ["embed_points", "apply_embedding"]
 
 _FIRST_ROUND = 8          # nearest candidates tried first
 _MAX_PAIRS = 200_000      # point-candidate pairs tested at once (bounds memory)
+_RADIUS_CLASSES = 4       # tet size classes (bounding radius halving) in the containment search
 _TIE = 0.5                # outside points: boundary triangles within (1 + _TIE) x the nearest
 _INSIDE_TOL = 1e-12
 
@@ -109,35 +110,46 @@ def _containing_tets(points, x, inverse, singular):
 
     A tet contains p only if p lies in its bounding sphere (centroid c_j, radius r_j = largest
     centroid-to-corner distance). First the ``_FIRST_ROUND`` nearest centroids are tested;
-    the remaining points test every tet whose bounding sphere holds them (found through the k-d
-    tree within r_max = max r_j, then filtered by r_j).
+    the remaining points test every tet whose bounding sphere holds them. To keep that candidate
+    set small where tet sizes vary, tets are grouped by radius (classes halving from the
+    largest), each class with its own k-d tree searched within its largest radius.
     """
     n, m = len(points), len(x)
     centroids = x.mean(axis=1)
     radii = np.sqrt(((x - centroids[:, None]) ** 2).sum(-1)).max(axis=1)
-    r_max = float(radii.max())
-    tree = cKDTree(centroids)
     found = np.full(n, -1, dtype=np.int64)
 
     k = min(_FIRST_ROUND, m)
-    dist_c, cand = tree.query(points, k=k)
+    dist_c, cand = cKDTree(centroids).query(points, k=k)
     cand = cand.reshape(n, k)
     hit_rows, hit_tets = _first_containing(points, np.arange(n), cand,
                                            dist_c.reshape(n, k) <= radii[cand],
                                            x, inverse, singular)
     found[hit_rows] = hit_tets
-    todo = np.flatnonzero(found < 0)
-    if len(todo) == 0 or k == m:
+    if k == m:
         return found
-    count = tree.query_ball_point(points[todo], r_max * (1 + 1e-12), return_length=True)
-    for idx, kk in _buckets(todo, count, m):
-        dist_c, cand = tree.query(points[idx], k=kk, distance_upper_bound=r_max * (1 + 1e-12))
-        cand = cand.reshape(len(idx), kk)
-        valid = cand < m
-        cand = np.where(valid, cand, 0)
-        near = valid & (dist_c.reshape(len(idx), kk) <= radii[cand])
-        hit_rows, hit_tets = _first_containing(points, idx, cand, near, x, inverse, singular)
-        found[hit_rows] = hit_tets
+    ratio = radii.max() / np.maximum(radii, 1e-300)
+    klass = np.minimum(np.floor(np.log2(ratio)), _RADIUS_CLASSES - 1).astype(np.int64)
+    for c in range(_RADIUS_CLASSES - 1, -1, -1):          # smallest tets (the most) first
+        todo = np.flatnonzero(found < 0)
+        sel = np.flatnonzero(klass == c)
+        if len(todo) == 0:
+            break
+        if len(sel) == 0:
+            continue
+        tree = cKDTree(centroids[sel])
+        reach = float(radii[sel].max()) * (1 + 1e-12)
+        count = tree.query_ball_point(points[todo], reach, return_length=True)
+        has = count > 0
+        for idx, kk in _buckets(todo[has], count[has], len(sel)):
+            dist_c, local = tree.query(points[idx], k=kk, distance_upper_bound=reach)
+            local = local.reshape(len(idx), kk)
+            valid = local < len(sel)
+            cand = sel[np.where(valid, local, 0)]
+            near = valid & (dist_c.reshape(len(idx), kk) <= radii[cand])
+            hit_rows, hit_tets = _first_containing(points, idx, cand, near, x, inverse,
+                                                   singular)
+            found[hit_rows] = hit_tets
     return found
 
 
