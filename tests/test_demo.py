@@ -32,9 +32,12 @@ def test_linear_blend_is_what_shape_keys_do():
 
 def test_monotone_check():
     t = np.linspace(0, 1, 9)[:, None]
-    assert demo.is_monotone(np.hstack([t, -t, 0 * t]), 1e-9)
-    assert not demo.is_monotone(np.hstack([t, (t - 0.5) ** 2]), 1e-3)
-    assert demo.is_monotone((t - 0.5) ** 2, 1.0)  # a dip below the tolerance is ignored
+    assert demo.is_monotone(np.hstack([t, -t, 0 * t]), 1e-12)
+    dip = (t - 0.5) ** 2  # falls by 0.25, rises by 0.25
+    np.testing.assert_allclose(demo.reversal(dip), [0.25])
+    np.testing.assert_allclose(demo.reversal(np.hstack([t, 2 * dip])), [0.0, 0.5], atol=1e-12)
+    assert not demo.is_monotone(dip, 0.2)
+    assert demo.is_monotone(dip, 0.3)  # a reversal below the tolerance is accepted
 
 
 def test_tip_tet_is_in_the_last_layer_on_the_axis():
@@ -67,9 +70,10 @@ def test_tip_strain_linear_blend_is_not_monotone_strain_field_is(trunk_curves):
     # both end at the target's strain
     np.testing.assert_allclose(st[-1], lin[-1], atol=1e-3 * np.abs(lin[-1]).max() + 1e-6)
     scale = np.abs(np.vstack([lin, st])).max()
-    tol = 0.01 * scale
+    tol = 0.03 * scale  # "nearly zero" components may wobble by a few percent of the largest
     assert not demo.is_monotone(lin, tol)
     assert demo.is_monotone(st, tol)
+    assert demo.reversal(lin).max() > 0.5 * scale  # squeezed and released
     # the tip turns by 270 degrees: blending I and that rotation halves the
     # squared lengths in the bending plane at t = 0.5 (strain about -1/4)
     assert lin.min() < -0.15

@@ -151,10 +151,20 @@ def strain_curve_data(pair_name="trunk", n_frames=21, *, pair=None, interpolatio
     }
 
 
+def reversal(curve):
+    """How far each column of ``curve`` (k, c) moves against its overall direction.
+
+    Half of (total variation - |end - start|): 0 for a monotone curve, and for a
+    curve that dips by d and comes back, d. Returns (c,) float.
+    """
+    c = np.asarray(curve, dtype=float)
+    tv = np.abs(np.diff(c, axis=0)).sum(axis=0)
+    return 0.5 * (tv - np.abs(c[-1] - c[0]))
+
+
 def is_monotone(curve, tol):
-    """True if every column of ``curve`` (k, c) never rises and falls by more than tol."""
-    d = np.diff(np.asarray(curve), axis=0)
-    return bool(np.all((d >= -tol).all(axis=0) | (d <= tol).all(axis=0)))
+    """True if no column of ``curve`` (k, c) reverses by more than ``tol`` (see reversal)."""
+    return bool(np.all(reversal(curve) <= tol))
 
 
 # --------------------------------------------------------------------------
@@ -407,8 +417,12 @@ def surface_volume_deviation(frames, faces, times):
 # The demo
 # --------------------------------------------------------------------------
 
+def _log(line):
+    print(line, flush=True)
+
+
 def run(pair="trunk", out="out", resolution=1600, frames=21, solver_resolution=None,
-        plot_frames=21, assets=None, grid=None, log=print):
+        plot_frames=21, assets=None, grid=None, log=_log):
     """Run the whole demo; returns a dict with the file paths, timings and numbers.
 
     frames : number of baked frames (4k + 1 so that t = 0.25, 0.5, 0.75 are
