@@ -17,8 +17,9 @@ Resolution
 ----------
 ``resolution`` is the number of tetrahedron edges that fit along the diagonal of the mesh's
 bounding box: the target tet edge length is ``diagonal / resolution``. Higher is finer and slower.
-The default, ``DEFAULT_RESOLUTION = 20`` (edges about 5% of the object's size), gives a few
-thousand tet vertices on an animal-like shape and takes seconds to tens of seconds.
+The default, ``DEFAULT_RESOLUTION = 20`` (edges about 5% of the object's size), gives about
+1,400-2,200 tet vertices on the cat and camel meshes (fTetWild's output varies from run to run)
+and takes 6-17 s of CPU time on them.
 
 Cache
 -----
