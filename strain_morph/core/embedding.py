@@ -9,10 +9,11 @@ nearest to it. Its barycentric coordinates are never clamped, so ::
 up to rounding, and the same coordinates applied to deformed tet positions carry the points along
 (``apply_embedding``): dense surfaces ride on coarse tets.
 
-Search: a k-d tree over tet centroids gives candidate tets in rounds of growing size; a point is
-settled once no tet outside its candidates can be nearer than the best one found (any tet within
-distance d of a point has its centroid within d + r_max, r_max the largest centroid-to-vertex
-distance).
+Search (vectorized over points, exact): containment is tested on the tets whose bounding sphere
+(centroid, largest centroid-to-corner distance) holds the point, found with k-d trees over the
+centroids (nearest 8 first, then by tet size class). For points in no tet, the nearest point of
+the tet mesh lies on its boundary surface: the nearest boundary triangle is found the same way
+over boundary-triangle centroids, and its tet taken (see ``_nearest_tets`` for the tie rule).
 """
 
 from __future__ import annotations
