@@ -28,7 +28,7 @@ __all__ = ["embed_points", "apply_embedding"]
 _FIRST_ROUND = 8          # nearest candidates tried first
 _MAX_PAIRS = 200_000      # point-candidate pairs tested at once (bounds memory)
 _RADIUS_CLASSES = 4       # tet size classes (bounding radius halving) in the containment search
-_TIE = 0.5                # outside points: boundary triangles within (1 + _TIE) x the nearest
+_TIE = 1.0                # outside points: boundary triangles within (1 + _TIE) x the nearest
 _INSIDE_TOL = 1e-12
 
 
