@@ -42,6 +42,8 @@ from .tetrahedralize import DEFAULT_RESOLUTION, tetrahedralize
 
 #: Progress split: tetrahedralization, target fit, solve (the rest is mapping back).
 _STAGES = {"tet": (0.0, 0.30), "fit": (0.30, 0.45), "solve": (0.45, 0.98)}
+#: Largest time step of the solve: gaps between requested times are filled with extra frames.
+_MAX_GAP = 1.0 / 24.0
 #: Two surface points closer than this (fraction of the tet edge length) may be a contact ...
 _CONTACT_RADIUS = 0.3
 #: ... if their surface graph distance exceeds this many times the tet edge length
@@ -119,8 +121,15 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
         anchors = _automatic_anchors(tet_points, tets, tet_index, source)
     tet_anchors = _tet_anchors(anchors, tet_index, bary, tets)
 
-    r = morph_tets(tet_points, tets[keep], target_tets, times, anchors=tet_anchors,
+    # solve on the requested times plus enough in between that no step exceeds _MAX_GAP: the
+    # continuation then follows the same path whatever times are asked for (big first steps
+    # from the source can land on another solution)
+    solve_times, pick = _continuation_times(times)
+    r = morph_tets(tet_points, tets[keep], target_tets, solve_times, anchors=tet_anchors,
                    interpolation=interpolation, rigid=rigid, progress=stage("solve"), cancel=cancel)
+    r.frames = r.frames[pick]
+    r.stats = [r.stats[i] for i in pick]
+    r.times = times.copy()
     clock.lap("solve")
     _check_cancel(cancel)
     if progress is not None:
@@ -259,6 +268,24 @@ def _check_surface_anchors(anchors, n):
     if len(set(a.tolist())) < 3:
         raise MorphError(f"anchors {a.tolist()} must be three different vertices")
     return tuple(int(v) for v in a)
+
+
+def _continuation_times(times):
+    """Times to solve: ``times`` and 0, with gaps wider than _MAX_GAP split evenly.
+
+    Returns (solve_times (s,), pick (k,)) with solve_times[pick] == times.
+    """
+    knots = np.unique(np.concatenate([times, [0.0]]))
+    gaps = np.diff(knots)
+    parts = np.maximum(1, np.ceil(gaps / _MAX_GAP - 1e-9)).astype(np.int64)
+    # gap i gets knots[i] + gaps[i] * j / parts[i] for j = 1 .. parts[i] - 1
+    rep = np.repeat(np.arange(len(gaps)), parts - 1)
+    start = np.cumsum(parts - 1) - (parts - 1)
+    j = np.arange(len(rep)) - start[rep] + 1
+    extra = knots[rep] + gaps[rep] * j / parts[rep]
+    solve = np.unique(np.concatenate([knots, extra]))
+    pick = np.searchsorted(solve, times)
+    return solve, pick
 
 
 def _check_cancel(cancel):
