@@ -43,6 +43,9 @@ import scipy.sparse.linalg as spla
 from .errors import Cancelled
 from .strain import (
     deformation_gradient,
+    det3,
+    inv3,
+    polar_rotation,
     shape_gradients,
     signed_volumes,
     strain_jacobian,
@@ -78,8 +81,8 @@ class StrainSolver:
     constraints of 5.1 per connected piece).
     """
 
-    def __init__(self, rest, tets, fixed, *, xtol=1e-8, ftol=1e-10, max_iter=40,
-                 modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-5):
+    def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-10, max_iter=40,
+                 modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3):
         self.rest = np.asarray(rest, float)
         self.tets = np.asarray(tets, np.int64)
         n, m = len(self.rest), len(self.tets)
@@ -143,7 +146,7 @@ class StrainSolver:
 
     def volume_ratios(self, X):
         """det F of every element: deformed over rest volume, (m,)."""
-        return np.linalg.det(deformation_gradient(self.G, X[self.tets]))
+        return det3(deformation_gradient(self.G, X[self.tets]))
 
     def linearize(self, F, r, mode="newton"):
         """Gradient phi (3n,) of eq. (7) and the matrix of one Newton-type step (CSR, 3n x 3n).
@@ -176,7 +179,7 @@ class StrainSolver:
     def _factor(self, K, F):
         self._lu = spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                              options={"SymmetricMode": True})
-        self._F_ref = F
+        self._F_ref_inv = inv3(F)
         self.factorizations += 1
 
     def vertex_rotations(self, F):
@@ -186,19 +189,15 @@ class StrainSolver:
         elements around each vertex and projected back onto rotations. Fixed
         vertices keep the identity so their Dirichlet rows stay decoupled.
         """
-        rel = F @ np.linalg.inv(self._F_ref)
-        U, _, Vt = np.linalg.svd(rel)
-        Re = U @ Vt
+        Re = polar_rotation(F @ self._F_ref_inv)
         acc = np.empty((len(self.rest), 9))
         w = np.repeat(self.vol, 4)
         flat = np.repeat(Re.reshape(-1, 9), 4, axis=0) * w[:, None]
         for c in range(9):
             acc[:, c] = np.bincount(self.tets.ravel(), flat[:, c], len(self.rest))
-        acc += np.eye(3).ravel() * 1e-30
-        U, _, Vt = np.linalg.svd(acc.reshape(-1, 3, 3))
-        D = np.ones((len(self.rest), 3))
-        D[:, 2] = np.sign(np.linalg.det(U @ Vt))
-        Rv = np.einsum("nij,nj,njk->nik", U, D, Vt)
+        acc = acc.reshape(-1, 3, 3)
+        acc[np.abs(det3(acc)) < 1e-300] = np.eye(3)
+        Rv = polar_rotation(acc)
         Rv[self.fixed // 3] = np.eye(3)
         return Rv
 
@@ -225,9 +224,12 @@ class StrainSolver:
             def cb(_):
                 count[0] += 1
 
-            x, info = spla.gmres(K, rhs, rtol=self.krylov_rtol, restart=self.krylov_max, maxiter=1,
-                                 M=M, callback=cb, callback_type="pr_norm")
-            if info == 0:
+            x, _ = spla.gmres(K, rhs, rtol=0.03 * self.krylov_rtol, restart=self.krylov_max, maxiter=1,
+                              M=M, callback=cb, callback_type="pr_norm")
+            # an inexact Newton step is enough (the line search checks the decrease of W):
+            # accept a descent direction whose residual is a fraction of the right-hand side
+            rel = np.linalg.norm(K @ x - rhs) / np.linalg.norm(rhs)
+            if rel <= self.krylov_rtol or (rel <= 0.1 and x @ rhs > 0):
                 return x, count[0]
         self._factor(K, F)
         return self._lu.solve(rhs), 0
@@ -273,7 +275,7 @@ class StrainSolver:
             while alpha > 1e-10:
                 Xn = X + alpha * dX
                 Fn, rn, Wn = self.energy_terms(Xn, target)
-                if np.linalg.det(Fn).min() > 0.0 and Wn <= W - 1e-4 * alpha * decrement:
+                if det3(Fn).min() > 0.0 and Wn <= W - 1e-4 * alpha * decrement:
                     accepted = True
                     break
                 alpha *= 0.5
@@ -284,7 +286,7 @@ class StrainSolver:
             if alpha * np.abs(step).max() <= self.xtol * self.L:
                 converged = True
                 break
-        ratio = float(np.linalg.det(F).min())
+        ratio = float(det3(F).min())
         return X, SolveInfo(iterations=it, energy=W, converged=converged,
                             min_volume_ratio=ratio, factorizations=self.factorizations - f0,
                             cg_iterations=cg_total)

@@ -19,6 +19,38 @@ import numpy as np
 VOIGT = np.array([[0, 0], [1, 1], [2, 2], [1, 2], [2, 0], [0, 1]])
 
 
+def det3(A):
+    """Determinants of a stack of 3x3 matrices, (m, 3, 3) -> (m,), in closed form."""
+    return (A[:, 0, 0] * (A[:, 1, 1] * A[:, 2, 2] - A[:, 1, 2] * A[:, 2, 1])
+            - A[:, 0, 1] * (A[:, 1, 0] * A[:, 2, 2] - A[:, 1, 2] * A[:, 2, 0])
+            + A[:, 0, 2] * (A[:, 1, 0] * A[:, 2, 1] - A[:, 1, 1] * A[:, 2, 0]))
+
+
+def inv3(A):
+    """Inverses of a stack of invertible 3x3 matrices by the adjugate, (m, 3, 3)."""
+    c0 = np.cross(A[:, 1], A[:, 2])
+    c1 = np.cross(A[:, 2], A[:, 0])
+    c2 = np.cross(A[:, 0], A[:, 1])
+    det = np.einsum("ei,ei->e", A[:, 0], c0)
+    return np.stack([c0, c1, c2], axis=2) / det[:, None, None]
+
+
+def polar_rotation(A, iterations=8):
+    """Rotation factor R of the polar decomposition A = R U, for det A > 0; (m, 3, 3).
+
+    Newton's iteration ``R <- (R + R^-T) / 2`` with the scaling of Higham,
+    quadratically convergent; matrices with det <= 0 get the identity.
+    """
+    R = np.array(A, dtype=float, copy=True)
+    bad = det3(R) <= 1e-300
+    R[bad] = np.eye(3)
+    for _ in range(iterations):
+        Rinv_T = np.swapaxes(inv3(R), 1, 2)
+        g = np.abs(det3(R)) ** (-1.0 / 3.0)  # determinant scaling speeds up the first steps
+        R = 0.5 * (g[:, None, None] * R + Rinv_T / g[:, None, None])
+    return R
+
+
 def edge_matrix(P):
     """Edge vectors of each tetrahedron as columns.
 
@@ -34,7 +66,7 @@ def signed_volumes(points, tets):
     points : (n, 3) float; tets : (m, 4) int. Returns (m,) float, positive for
     the right-handed orientation (v1-v0, v2-v0, v3-v0).
     """
-    return np.linalg.det(edge_matrix(points[tets])) / 6.0
+    return det3(edge_matrix(points[tets])) / 6.0
 
 
 def shape_gradients(rest, tets):
@@ -44,7 +76,7 @@ def shape_gradients(rest, tets):
     Returns G : (m, 4, 3), ``G[e, k] = grad N_k`` (constant per element); the
     four rows of each element sum to zero.
     """
-    Dinv = np.linalg.inv(edge_matrix(rest[tets]))  # (m, 3, 3): row k = grad N_{k+1}
+    Dinv = inv3(edge_matrix(rest[tets]))  # (m, 3, 3): row k = grad N_{k+1}
     G = np.empty((len(tets), 4, 3))
     G[:, 1:] = Dinv
     G[:, 0] = -Dinv.sum(axis=1)

@@ -73,3 +73,15 @@ def test_strain_jacobian_matches_central_differences(mesh):
 def test_tensor_to_strain_uses_engineering_shear():
     E = np.array([[[0.1, 0.2, 0.3], [0.2, 0.4, 0.5], [0.3, 0.5, 0.6]]])
     np.testing.assert_allclose(tensor_to_strain(E), [[0.1, 0.4, 0.6, 1.0, 0.6, 0.4]])
+
+
+def test_closed_form_3x3_helpers_match_numpy():
+    from strain_morph.core.strain import det3, inv3, polar_rotation
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(50, 3, 3)) + 2 * np.eye(3)
+    A[det3(A) < 0] *= -1
+    np.testing.assert_allclose(det3(A), np.linalg.det(A), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(inv3(A), np.linalg.inv(A), rtol=1e-9, atol=1e-9)
+    U, _, Vt = np.linalg.svd(A)
+    np.testing.assert_allclose(polar_rotation(A), U @ Vt, atol=1e-10)
