@@ -1,6 +1,7 @@
 """Surface morphs through a tet mesh: core.morph_surface (strain_morph/core/surface.py)."""
 
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -304,16 +305,24 @@ def test_cancel_in_each_phase(cache, tmp_path, phase):
     lo, hi = S._STAGES[phase]
     seen = []
 
+    set_at = []
+
     def progress(f, m):
         seen.append(f)
-        if lo < f < hi or (phase == "tet" and f <= hi):
-            ev.set()
+        if ev.is_set():
+            return
+        if (phase == "tet" and "reducing" not in m) or (phase != "tet" and lo < f < hi):
+            ev.set()  # tet: while fTetWild runs in its child process
+            set_at.append(time.monotonic())
 
     cache_dir = tmp_path if phase == "tet" else cache  # uncached: the child process is killed
     with pytest.raises(Cancelled):
         core.morph_surface(P, Q, F, np.linspace(0, 1, 6), resolution=RES, cache_dir=cache_dir,
                            progress=progress, cancel=ev)
+    assert set_at and time.monotonic() - set_at[0] < 2.0
     assert max(seen) < hi + 1e-9
+    if phase == "tet":
+        assert not any(Path(tmp_path).glob("tets-*.npz"))  # nothing cached from a killed run
 
 
 def test_in_process_tetrahedralization(tmp_path):
