@@ -8,6 +8,10 @@ With --solve K the real solver also runs as the UI would run it (a worker thread
 polled every 10 ms) on the same mesh bent by 90 degrees, K frames, without a
 cached tet mesh, and the longest gap between two polls is printed (the UI
 must never freeze for more than about 0.1 s).
+
+With --camel K the same polled solve runs on the camel pair 01 -> 05 from
+../shared/data (21,887 vertices; skipped when absent), using the tet-mesh cache,
+and the result is baked.
 """
 
 import argparse
@@ -28,6 +32,8 @@ def main():
     ap.add_argument("--cuts", type=int, default=60, help="subdivisions per cube edge (60: 22,328 vertices)")
     ap.add_argument("--solve", type=int, default=0, metavar="K",
                     help="also solve K frames with the real engine in a polled worker thread")
+    ap.add_argument("--camel", type=int, default=0, metavar="K",
+                    help="also morph the camel pair (../shared/data) in K frames, polled")
     args = ap.parse_args()
 
     strain_morph.register()
@@ -75,7 +81,52 @@ def main():
     print(f"evaluate one frame:           {t_eval:7.3f} s")
     if args.solve:
         solve(src, tgt, args.solve)
+    if args.camel:
+        camel(args.camel)
     strain_morph.unregister()
+
+
+def polled(src, tgt, frames):
+    """Run the job as the modal timer would; returns (job, seconds, longest gap, its message)."""
+    inputs = job.gather(src, tgt, frames=frames, start_frame=1, anchors=None,
+                        interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
+    t0 = last = time.monotonic()
+    longest, where = 0.0, ""
+    j = job.start(inputs)
+    while j.poll() == job.RUNNING:
+        time.sleep(0.01)
+        now = time.monotonic()
+        if now - last > longest:
+            longest, where = now - last, j.message
+        last = now
+    return j, time.monotonic() - t0, longest, where
+
+
+def camel(frames):
+    from pathlib import Path
+
+    from strain_morph.io import read_mesh
+
+    data = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "camel"
+    if not (data / "camel-01.off").exists():
+        print(f"camel: skipped ({data} not found)")
+        return
+    objs = []
+    for name in ("camel-01", "camel-05"):
+        points, faces = read_mesh(data / f"{name}.off")[:2]
+        mesh = bpy.data.meshes.new(name)
+        mesh.from_pydata(np.asarray(points).tolist(), [], np.asarray(faces).tolist())
+        obj = bpy.data.objects.new(name, mesh)
+        bpy.context.scene.collection.objects.link(obj)
+        objs.append(obj)
+    j, total, longest, where = polled(objs[0], objs[1], frames)
+    t0 = time.perf_counter()
+    _, keys = job.finish(j, lambda kind, msg: None)
+    t_bake = time.perf_counter() - t0
+    print(f"camel 01 -> 05 ({len(objs[0].data.vertices)} vertices), {frames} frames in a worker: "
+          f"{total:.1f} s, state {j.state}" + (f" ({j.error})" if j.error else ""))
+    print(f"  bake {len(keys)} keys: {t_bake:.2f} s; longest gap between polls {longest:.3f} s "
+          f"(during: {where})")
 
 
 def solve(src, tgt, frames):
@@ -93,20 +144,15 @@ def solve(src, tgt, frames):
     bent[:, 2] = z0 + r * np.sin(theta)
     tgt.data.vertices.foreach_set("co", bent.astype(np.float32).ravel())
     tgt.data.update()
+    previous = os.environ.get("STRAIN_MORPH_CACHE")
     with tempfile.TemporaryDirectory() as cache:
         os.environ["STRAIN_MORPH_CACHE"] = cache                  # tetrahedralize afresh
-        inputs = job.gather(src, tgt, frames=frames, start_frame=1, anchors=None,
-                            interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
-        t0 = last = time.monotonic()
-        longest, where = 0.0, ""
-        j = job.start(inputs)
-        while j.poll() == job.RUNNING:
-            time.sleep(0.01)
-            now = time.monotonic()
-            if now - last > longest:
-                longest, where = now - last, j.message
-            last = now
-        total = time.monotonic() - t0
+        j, total, longest, where = polled(src, tgt, frames)
+        job.forget(j)
+    if previous is None:
+        del os.environ["STRAIN_MORPH_CACHE"]
+    else:
+        os.environ["STRAIN_MORPH_CACHE"] = previous
     print(f"solve {frames} frames in a worker: {total:7.1f} s, state {j.state}"
           + (f" ({j.error})" if j.error else ""))
     print(f"longest gap between polls:    {longest:7.3f} s   (during: {where})")
