@@ -28,6 +28,8 @@ from .strain import deformation_gradient, shape_gradients, signed_volumes
 
 #: Surface weight relative to the rigidity term, per unit of "one tet's worth" (see _base_weight).
 SURFACE_WEIGHT = 1.0e3
+#: Surface weight falloff with a point's extrapolation (-min barycentric coordinate).
+OUTSIDE_FALLOFF = 4.0
 #: Local/global iterations per round, and the relative energy change that ends a round.
 MAX_ITERATIONS = 60
 MIN_ITERATIONS = 6
@@ -278,7 +280,10 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
     reg = 1e-9 * avol.sum() / p / h**2
 
     inc = csr_matrix((np.ones(4 * m), (np.repeat(np.arange(m), 4), tets.ravel())), shape=(m, p))
-    weights = np.full(n, base)
+    # points far outside their tet (thin parts the tets do not cover) act on it with a long
+    # lever: weight them down with the square of their extrapolation
+    outside = np.clip(-bary.min(axis=1), 0.0, None)
+    weights = base / (1.0 + (OUTSIDE_FALLOFF * outside) ** 2)
     scale_energy = avol.sum()
     R = _initial_rotations(src, Y, tet_index, bary, tets, p, adj)
     relaxed = np.zeros(n, bool)
