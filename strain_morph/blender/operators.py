@@ -331,6 +331,32 @@ def mesh_pick_arrays(mesh):
                 loop_vertex=loops)
 
 
+def view3d_region_at(screen, x, y):
+    """(region, region_3d, (x, y) in region pixels) of the 3D View under window pixel (x, y).
+
+    The Pick button lives in the sidebar, so the operator's own region is the sidebar's;
+    the click that picks lands in a viewport's main region, found here. None elsewhere.
+    """
+    if screen is None:
+        return None
+    def inside(region):
+        return (region.width > 1 and region.height > 1
+                and region.x <= x < region.x + region.width
+                and region.y <= y < region.y + region.height)
+
+    for area in screen.areas:
+        if area.type != 'VIEW_3D':
+            continue
+        # sidebar, toolbar and headers may overlap the main region: a click there is theirs
+        if any(r.type != 'WINDOW' and inside(r) for r in area.regions):
+            return None
+        for region in area.regions:
+            if region.type == 'WINDOW' and inside(region):
+                rv3d = region.data if region.data is not None else area.spaces.active.region_3d
+                return region, rv3d, (x - region.x, y - region.y)
+    return None
+
+
 NAVIGATION_EVENTS = {
     'MIDDLEMOUSE', 'WHEELUPMOUSE', 'WHEELDOWNMOUSE', 'WHEELINMOUSE', 'WHEELOUTMOUSE',
     'MOUSEMOVE', 'INBETWEEN_MOUSEMOVE', 'TRACKPADPAN', 'TRACKPADZOOM', 'MOUSEROTATE',
@@ -396,7 +422,10 @@ class STRAINMORPH_OT_pick_anchors(bpy.types.Operator):
             self._finish(context)
             return {'CANCELLED'}
         if event.type == 'LEFTMOUSE' and event.value == 'PRESS':
-            vertex = self._pick(context, event)
+            under = view3d_region_at(context.screen, event.mouse_x, event.mouse_y)
+            if under is None:
+                return {'PASS_THROUGH'}          # a click on the sidebar, a header, ...
+            vertex = self._pick(*under)
             if vertex is None:
                 self.report({'INFO'}, "Missed the mesh; click on its surface")
                 return {'RUNNING_MODAL'}
@@ -411,13 +440,10 @@ class STRAINMORPH_OT_pick_anchors(bpy.types.Operator):
             self._header(context)
         return {'RUNNING_MODAL'}
 
-    def _pick(self, context, event):
+    def _pick(self, region, rv3d, coord):
+        """The vertex under ``coord`` (region pixels) of the 3D View ``region``, or None."""
         from bpy_extras import view3d_utils
 
-        region, rv3d = context.region, context.region_data
-        if rv3d is None:
-            return None
-        coord = (event.mouse_region_x, event.mouse_region_y)
         direction = view3d_utils.region_2d_to_vector_3d(region, rv3d, coord)
         origin = view3d_utils.region_2d_to_origin_3d(region, rv3d, coord)
         inv = self._matrix.inverted()

@@ -25,9 +25,13 @@ def view3d():
 
 
 class Event:
-    def __init__(self, type, value='PRESS', x=0, y=0):
+    """A stand-in event at region pixel (x, y) of ``region`` (window pixels are what count)."""
+
+    def __init__(self, type, value='PRESS', x=0, y=0, region=None):
         self.type, self.value = type, value
         self.mouse_region_x, self.mouse_region_y = int(round(x)), int(round(y))
+        ox, oy = (region.x, region.y) if region is not None else (0, 0)
+        self.mouse_x, self.mouse_y = self.mouse_region_x + ox, self.mouse_region_y + oy
 
 
 def make_picker(context, first=0, single=False):
@@ -83,9 +87,24 @@ def test_clicks_set_a_b_c_in_turn(picking_scene):
         for n, v in enumerate(targets):
             xy = _screen(region, rv3d, obj, v)
             # click a little off the vertex: still snaps to it (nearest vertex of the hit face)
-            result = op.modal(ctx, Event('LEFTMOUSE', x=xy.x + 1, y=xy.y - 1))
+            result = op.modal(ctx, Event('LEFTMOUSE', x=xy.x + 1, y=xy.y - 1, region=region))
             assert result == ({'FINISHED'} if n == 2 else {'RUNNING_MODAL'})
         assert get_anchors(obj.strain_morph) == tuple(targets)
+
+
+def test_picking_works_when_started_from_the_sidebar(picking_scene):
+    """The Pick button is in the sidebar: the click lands in the viewport's main region."""
+    obj, area, region, rv3d = picking_scene
+    sidebar = next(r for r in area.regions if r.type == 'UI')
+    v = _front_vertices(obj, rv3d, 1)[0]
+    xy = _screen(region, rv3d, obj, v)
+    with bpy.context.temp_override(area=area, region=sidebar):
+        ctx = bpy.context
+        op = make_picker(ctx, single=True)
+        # a click outside every 3D viewport (here: left of the screen) is not ours to take
+        assert op.modal(ctx, Event('LEFTMOUSE', x=-5000, y=-5000)) == {'PASS_THROUGH'}
+        assert op.modal(ctx, Event('LEFTMOUSE', x=xy.x, y=xy.y, region=region)) == {'FINISHED'}
+    assert get_anchors(obj.strain_morph)[0] == v
 
 
 def test_navigation_passes_through_and_misses_change_nothing(picking_scene):
@@ -95,7 +114,7 @@ def test_navigation_passes_through_and_misses_change_nothing(picking_scene):
         op = make_picker(ctx)
         for kind in ('MIDDLEMOUSE', 'WHEELUPMOUSE', 'WHEELDOWNMOUSE', 'MOUSEMOVE'):
             assert op.modal(ctx, Event(kind)) == {'PASS_THROUGH'}
-        assert op.modal(ctx, Event('LEFTMOUSE', x=2, y=2)) == {'RUNNING_MODAL'}   # empty corner
+        assert op.modal(ctx, Event('LEFTMOUSE', x=2, y=2, region=region)) == {'RUNNING_MODAL'}  # corner
         assert get_anchors(obj.strain_morph) == (-1, -1, -1)
         assert op.reports and "Missed" in op.reports[-1][1]
 
@@ -109,7 +128,7 @@ def test_cancel_keeps_the_previous_points(picking_scene, key):
         ctx = bpy.context
         op = make_picker(ctx)
         xy = _screen(region, rv3d, obj, v)
-        assert op.modal(ctx, Event('LEFTMOUSE', x=xy.x, y=xy.y)) == {'RUNNING_MODAL'}
+        assert op.modal(ctx, Event('LEFTMOUSE', x=xy.x, y=xy.y, region=region)) == {'RUNNING_MODAL'}
         assert get_anchors(obj.strain_morph) == (v, 2, 3)
         assert op.modal(ctx, Event(key)) == {'CANCELLED'}
     assert get_anchors(obj.strain_morph) == (1, 2, 3)
@@ -123,7 +142,7 @@ def test_single_point_pick(picking_scene):
         ctx = bpy.context
         op = make_picker(ctx, first=2, single=True)
         xy = _screen(region, rv3d, obj, v)
-        assert op.modal(ctx, Event('LEFTMOUSE', x=xy.x, y=xy.y)) == {'FINISHED'}
+        assert op.modal(ctx, Event('LEFTMOUSE', x=xy.x, y=xy.y, region=region)) == {'FINISHED'}
     assert get_anchors(obj.strain_morph) == (1, 2, v)
 
 
