@@ -101,8 +101,13 @@ def test_picking_works_when_started_from_the_sidebar(picking_scene):
     with bpy.context.temp_override(area=area, region=sidebar):
         ctx = bpy.context
         op = make_picker(ctx, single=True)
-        # a click outside every 3D viewport (here: left of the screen) is not ours to take
+        # a click outside every 3D viewport (here: left of the screen) is not ours to take,
+        # nor one on the toolbar that overlaps the viewport's main region
         assert op.modal(ctx, Event('LEFTMOUSE', x=-5000, y=-5000)) == {'PASS_THROUGH'}
+        tools = next(r for r in area.regions if r.type == 'TOOLS')
+        assert tools.width > 1 and tools.x < region.x + region.width
+        at_tools = Event('LEFTMOUSE', x=tools.width // 2, y=tools.height // 2, region=tools)
+        assert op.modal(ctx, at_tools) == {'PASS_THROUGH'}
         assert op.modal(ctx, Event('LEFTMOUSE', x=xy.x, y=xy.y, region=region)) == {'FINISHED'}
     assert get_anchors(obj.strain_morph)[0] == v
 
@@ -114,7 +119,8 @@ def test_navigation_passes_through_and_misses_change_nothing(picking_scene):
         op = make_picker(ctx)
         for kind in ('MIDDLEMOUSE', 'WHEELUPMOUSE', 'WHEELDOWNMOUSE', 'MOUSEMOVE'):
             assert op.modal(ctx, Event(kind)) == {'PASS_THROUGH'}
-        assert op.modal(ctx, Event('LEFTMOUSE', x=2, y=2, region=region)) == {'RUNNING_MODAL'}  # corner
+        corner = dict(x=region.width - 10, y=10, region=region)        # empty, no toolbar there
+        assert op.modal(ctx, Event('LEFTMOUSE', **corner)) == {'RUNNING_MODAL'}
         assert get_anchors(obj.strain_morph) == (-1, -1, -1)
         assert op.reports and "Missed" in op.reports[-1][1]
 
