@@ -28,7 +28,7 @@ tetrahedron inverts (det F > 0 everywhere) and W decreases (Armijo).
 Convergence: stop when the largest coordinate update is below
 ``xtol * L`` (L = bounding-box diagonal of the rest shape), or when the
 Newton decrement ``-phi . dX`` (twice the predicted decrease of W) is below
-``ftol`` times the energy scale ``1/2 sum_e V_e |eps*_e|^2`` of the
+``ftol`` (1e-8) times the energy scale ``1/2 sum_e V_e |eps*_e|^2`` of the
 interpolated strain field. Near the soft modes that appear in some morphs
 (a twisted rod half way) W is flat and this relative test ends the
 iterations once further decrease is negligible.
@@ -81,7 +81,7 @@ class StrainSolver:
     constraints of 5.1 per connected piece).
     """
 
-    def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-10, max_iter=40,
+    def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-8, max_iter=40,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3):
         self.rest = np.asarray(rest, float)
         self.tets = np.asarray(tets, np.int64)
