@@ -29,9 +29,11 @@ Convergence: stop when the largest coordinate update is below
 ``xtol * L`` (L = bounding-box diagonal of the rest shape), or when the
 Newton decrement ``-phi . dX`` (twice the predicted decrease of W) is below
 ``ftol`` (1e-8) times the energy scale ``1/2 sum_e V_e |eps*_e|^2`` of the
-interpolated strain field. Near the soft modes that appear in some morphs
-(a twisted rod half way) W is flat and this relative test ends the
-iterations once further decrease is negligible.
+interpolated strain field, or when an accepted step decreased W by less
+than that. Near the soft modes that appear in some morphs (a twisted rod
+half way) W is flat and these relative tests end the iterations once
+further decrease is negligible; the warm start then keeps the frame next to
+the previous one, which is also what keeps the animation free of jumps.
 """
 
 from dataclasses import dataclass
@@ -282,8 +284,9 @@ class StrainSolver:
             if not accepted:  # no descent left at machine precision: as good as it gets
                 converged = decrement <= 1e-6 * scale
                 break
+            decrease = W - Wn
             X, F, r, W = Xn, Fn, rn, Wn
-            if alpha * np.abs(step).max() <= self.xtol * self.L:
+            if alpha * np.abs(step).max() <= self.xtol * self.L or decrease <= self.ftol * scale:
                 converged = True
                 break
         ratio = float(det3(F).min())
