@@ -27,7 +27,7 @@ from .errors import Cancelled, MorphError
 from .strain import deformation_gradient, shape_gradients, signed_volumes
 
 #: Surface weight relative to the rigidity term, per unit of "one tet's worth" (see _base_weight).
-SURFACE_WEIGHT = 1.0e3
+SURFACE_WEIGHT = 1.0
 #: Surface weight falloff with a point's extrapolation (-min barycentric coordinate).
 OUTSIDE_FALLOFF = 4.0
 #: Local/global iterations per round, and the relative energy change that ends a round.
@@ -46,6 +46,8 @@ RINGS = 1
 RAMP = (1.0,)
 #: A fitted tet counts as inverted when its volume ratio is below this.
 MIN_VOLUME_RATIO = 0.1
+#: ... or when its deformation gradient's singular values differ by more than this factor.
+MAX_DISTORTION = None
 
 
 def _cofactor(M):
@@ -322,6 +324,9 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
             prev = energy
         ratio = signed_volumes(X, tets) * sign / avol
         bad = ratio <= MIN_VOLUME_RATIO
+        if MAX_DISTORTION is not None:
+            sv = np.linalg.svd(F, compute_uv=False)
+            bad |= sv[:, 0] > MAX_DISTORTION * np.maximum(sv[:, 2], 1e-300)
         if rnd < len(RAMP) - 1:
             continue
         if inverted_initial is None:

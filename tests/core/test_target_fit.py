@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from strain_morph.core import Cancelled
+from strain_morph.core import target_fit
 from strain_morph.core.strain import signed_volumes
 from strain_morph.core.target_fit import closest_rotations, fit_target, tet_rotations, vertex_rotations
 
@@ -111,18 +112,24 @@ def test_bent_bar_is_followed_closely_without_inversions():
         rad = r - (p[:, 1] - 0.5)
         return np.stack([rad * np.sin(a), r - rad * np.cos(a) + 0.5, p[:, 2]], axis=1)
 
-    X, info = fit_target(X0, tets, ti, b, bend(src))
+    target = bend(src)
+    X, info = fit_target(X0, tets, ti, b, target)
     assert info["inverted"] == 0
     ratio = volume_ratios(X0, X, tets)
     assert ratio.min() > 0.5
-    # the tets are linear: a 90 degree bend over 10 cells leaves a small residual only
-    assert info["residual_max"] < 0.01
-    # interior vertices follow the bend too (ARAP, not just the constrained points)
-    assert np.abs(X - bend(X0)).max() < 0.02 * 5.0
+    # soft surface weights: the fit is pulled most of the way (the rest is the residual that
+    # morph_surface carries in local frames) ...
+    moved = np.linalg.norm(target - src, axis=1).max()
+    res = np.linalg.norm(embedded(ti, b, tets, X) - target, axis=1)
+    assert res.max() < 0.1 * moved
+    # ... and the interior follows the bend too (ARAP, not just the constrained points)
+    assert np.abs(X - bend(X0)).max() < 0.1 * moved
 
 
-def test_inversions_forced_by_the_surface_are_relaxed_away():
-    # corner point of the box dragged through the box: pinning it would invert its tets
+def test_inversions_forced_by_the_surface_are_relaxed_away(monkeypatch):
+    # corner point of the box dragged through the box: pinning it (heavy weights) would invert
+    # its tets
+    monkeypatch.setattr(target_fit, "SURFACE_WEIGHT", 1e3)
     X0, tets = grid((3, 3, 3), (1.0, 1.0, 1.0))
     p = len(X0)
     # embed every tet vertex exactly (as a corner of one of its tets)
