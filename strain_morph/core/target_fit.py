@@ -10,13 +10,13 @@ surface while every tetrahedron moves as rigidly as possible::
 ``F_e = sum_k y_k grad N_k^T`` is the deformation gradient of tet ``e``, ``R_e`` a
 rotation, ``B`` the (n, p) embedding matrix. Local/global iterations (Sorkine and
 Alexa 2007, volumetric): rotations by batched SVD, positions by one sparse LU
-factor of ``L + B^T W B`` reused across iterations. The surface weights are soft
-(heavy): where the coarse tets cannot follow the target the fit leaves a residual,
-which ``surface`` carries in the local frame of each tet (``tet_rotations``).
+factor of ``L + B^T W B`` reused across iterations. The surface weights are soft:
+where the coarse tets cannot follow the target the fit leaves a residual, which
+``surface`` carries in a local frame that turns with the tets (``vertex_rotations``).
 
-Inverted tetrahedra in the fit are counted; the surface weights near them are
-lowered step by step (the fit gets more rigid there, the residual takes over) until
-none is left.
+Inverted or crushed tetrahedra in the fit are counted; the surface weights around them
+are lowered round by round (the fit gets more rigid there, the residual takes over);
+``info["inverted"]`` says how many are left after the last round.
 """
 
 import numpy as np
@@ -26,7 +26,10 @@ from scipy.sparse.linalg import splu
 from .errors import Cancelled, MorphError
 from .strain import deformation_gradient, shape_gradients, signed_volumes
 
-#: Surface weight relative to the rigidity term, per unit of "one tet's worth" (see _base_weight).
+#: Surface weight relative to the rigidity term: with 1, all surface points off by one mean
+#: tet edge cost as much as 100% strain in every tet. Soft on purpose: tighter fits follow
+#: the target more closely but crush and shear tets at joints, which the strain solve then
+#: cannot interpolate well (measured on cat and camel); the residual carries the difference.
 SURFACE_WEIGHT = 1.0
 #: Surface weight falloff with a point's extrapolation (-min barycentric coordinate).
 OUTSIDE_FALLOFF = 4.0
@@ -270,7 +273,7 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
 
     edges = X0[tets[:, [1, 2, 3, 2, 3, 3]]] - X0[tets[:, [0, 0, 0, 1, 1, 2]]]
     h = float(np.mean(np.linalg.norm(edges, axis=2)))
-    # one surface point "weighs" like SURFACE_WEIGHT tets of mean volume displaced by h
+    # all points off by h together cost SURFACE_WEIGHT times the volume (strain 1 everywhere)
     base = SURFACE_WEIGHT * avol.sum() / max(n, 1) / h**2
     diag_len = float(np.linalg.norm(Y.max(0) - Y.min(0))) or 1.0
 
