@@ -17,8 +17,8 @@ HAVE_BPY = importlib.util.find_spec("bpy") is not None
 
 @pytest.fixture(scope="module")
 def trunk_curves():
-    """Strain of the trunk's tip tetrahedron, on a coarse grid (fast)."""
-    return demo.strain_curve_data("trunk", 9, n_along=12, n_cross=2)
+    """Strain of the trunk's tip tetrahedron, on a coarser grid than the asset (faster)."""
+    return demo.strain_curve_data("trunk", 9, n_along=20, n_cross=4)
 
 
 def test_linear_blend_is_what_shape_keys_do():
@@ -70,7 +70,12 @@ def test_tip_strain_linear_blend_is_not_monotone_strain_field_is(trunk_curves):
     # both end at the target's strain
     np.testing.assert_allclose(st[-1], lin[-1], atol=1e-3 * np.abs(lin[-1]).max() + 1e-6)
     scale = np.abs(np.vstack([lin, st])).max()
-    tol = 0.03 * scale  # "nearly zero" components may wobble by a few percent of the largest
+    # The interpolated strain field is not exactly compatible, so the solved
+    # strain of components that should stay near zero wobbles a little (paper:
+    # "nearly identical to zero"); on this grid by about 3 % of the largest
+    # component, shrinking as the grid is refined. Linear blending reverses by
+    # most of the scale (the tip is squeezed and released).
+    tol = 0.05 * scale
     assert not demo.is_monotone(lin, tol)
     assert demo.is_monotone(st, tol)
     assert demo.reversal(lin).max() > 0.5 * scale  # squeezed and released
@@ -101,7 +106,7 @@ def test_demo_runs_end_to_end_on_the_smallest_pair(tmp_path):
     pair = smallest_pair()
     lines = []
     r = demo.run(pair, tmp_path, resolution=160, frames=5, plot_frames=5,
-                 grid=dict(n_along=6, n_cross=2), solver_resolution=300, log=lines.append)
+                 grid=dict(n_along=6, n_cross=2), log=lines.append)
     for key in ("blend", "png", "curves"):
         assert r[key].exists() and r[key].stat().st_size > 1000, key
     img = demo_image(r["png"])

@@ -45,6 +45,8 @@ from strain_morph.core.strain import signed_volumes  # noqa: E402
 SHOW_TIMES = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: Strain component names in the core's order (paper eq. 1).
 COMPONENTS = ("ε_x", "ε_y", "ε_z", "γ_yz", "γ_zx", "γ_xy")
+#: Strain interpolation per pair (paper 5.5: length-preserving for large size changes).
+INTERPOLATION = {"grow": "length"}
 #: Colours (RGBA) of the two rows.
 ROW_COLORS = {"linear blend": (0.85, 0.45, 0.35, 1.0), "strain field": (0.35, 0.6, 0.85, 1.0)}
 #: A view rotation per pair (degrees about z, then y, then x) so the deformation
@@ -106,13 +108,15 @@ def tip_tet(pair):
 
 
 def strain_curve_data(pair_name="trunk", n_frames=21, *, pair=None, interpolation="linear",
-                      progress=None, **grid):
+                      anchors="base", progress=None, **grid):
     """The data of the strain-time plot (paper Fig. 3) and the volume deviations.
 
     Morphs the pair's tetrahedral grid with ``core.morph_tets`` (strain field)
     and with linear blending, at ``n_frames`` evenly spaced times in [0, 1],
     and measures the Green strain of the tip tetrahedron in every frame.
     ``grid`` goes to the pair's builder (e.g. ``n_along=12, n_cross=2``).
+    anchors : "base" (A, B, C on the fixed end, :func:`make_assets.base_anchors`)
+    or "auto" (the engine's choice). Strain and volume do not depend on it.
 
     Returns a dict: ``times`` (k,), ``tet`` int, ``linear`` (k, 6) and
     ``strain`` (k, 6) strain of that tet (core order, see :data:`COMPONENTS`),
@@ -125,7 +129,10 @@ def strain_curve_data(pair_name="trunk", n_frames=21, *, pair=None, interpolatio
         raise ValueError(f"pair {pair.name!r} has no tetrahedral grid to plot strain on")
     times = np.linspace(0.0, 1.0, n_frames)
     t0 = time.perf_counter()
-    result = core.morph_tets(pair.rest, pair.tets, pair.goal, times,
+    tet_anchors = None
+    if anchors == "base" and pair.base_anchors is not None:
+        tet_anchors = tuple(int(i) for i in pair.surface_index[pair.base_anchors])
+    result = core.morph_tets(pair.rest, pair.tets, pair.goal, times, anchors=tet_anchors,
                              interpolation=interpolation, progress=progress)
     solve = time.perf_counter() - t0
     lin = linear_blend(pair.rest, pair.goal, times)
@@ -171,6 +178,19 @@ def is_monotone(curve, tol):
 # Plot (matplotlib)
 # --------------------------------------------------------------------------
 
+def save_png(fig, path, colors=256, **kwargs):
+    """Save a matplotlib figure as a palette PNG (about 3x smaller than RGB, for docs/)."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", **kwargs)
+    buf.seek(0)
+    with Image.open(buf) as im:
+        im.convert("RGB").quantize(colors=colors).save(path, optimize=True)
+
+
 def plot_strain_curves(data, path):
     """Write the two-panel strain-time plot of ``data`` (from strain_curve_data)."""
     import matplotlib
@@ -194,7 +214,7 @@ def plot_strain_curves(data, path):
     fig.suptitle(f"Strain of a tetrahedron near the tip ({data['pair']}), cf. paper Fig. 3",
                  fontsize=11)
     fig.tight_layout()
-    fig.savefig(path)
+    save_png(fig, path)
     plt.close(fig)
 
 
@@ -277,8 +297,12 @@ def evaluated_points(ob, scene, frame):
     return co.reshape(-1, 3)
 
 
-def bake_pair(source, target, faces, frames, out_blend, solver_resolution=None, name="trunk"):
+def bake_pair(source, target, faces, frames, out_blend, solver_resolution=None, name="trunk",
+              anchors=None, interpolation="linear"):
     """Step 1: bake the strain-field morph onto a source object and save the .blend.
+
+    anchors : (3,) surface vertex indices A, B, C, or None for the add-on's
+    automatic choice.
 
     Returns (source_object, scene, list of the baked frame numbers).
     """
@@ -290,9 +314,12 @@ def bake_pair(source, target, faces, frames, out_blend, solver_resolution=None, 
     for ob in (src, tgt):
         ob.select_set(True)
     bpy.context.view_layer.objects.active = src
-    kwargs = dict(source=src.name, target=tgt.name, frames=frames, start_frame=1)
+    kwargs = dict(source=src.name, target=tgt.name, frames=frames, start_frame=1,
+                  interpolation=interpolation.upper())
     if solver_resolution is not None:
         kwargs["resolution"] = solver_resolution
+    if anchors is not None:
+        kwargs["anchors"] = tuple(int(a) for a in anchors)
     res = bpy.ops.strain_morph.bake(**kwargs)
     if "FINISHED" not in res:
         raise RuntimeError(f"bake operator returned {res}")
@@ -302,6 +329,7 @@ def bake_pair(source, target, faces, frames, out_blend, solver_resolution=None, 
     scene.frame_start, scene.frame_end = 1, frames
     scene.render.engine = "BLENDER_WORKBENCH"
     scene.frame_set(1)
+    Path(out_blend).unlink(missing_ok=True)  # else Blender keeps the old one as demo.blend1
     bpy.ops.wm.save_as_mainfile(filepath=str(out_blend), compress=True)
     return src, scene, list(range(1, frames + 1))
 
@@ -390,7 +418,7 @@ def render_rows(rows, faces, times, path, width=1600, pair="trunk"):
         y = (H - (r + 0.5) * H / nrow) / (H + mt)
         fig.text(0.5 * ml / (W + ml), y, lab.replace(" ", "\n"), ha="center", va="center",
                  fontsize=fs, color=ROW_COLORS.get(lab, (0, 0, 0, 1))[:3], weight="bold")
-    fig.savefig(path, dpi=dpi, facecolor="white")
+    save_png(fig, path, dpi=dpi, facecolor="white")
     plt.close(fig)
     bpy.data.scenes.remove(scene)
 
@@ -422,26 +450,32 @@ def _log(line):
 
 
 def run(pair="trunk", out="out", resolution=1600, frames=21, solver_resolution=None,
-        plot_frames=21, assets=None, grid=None, log=_log):
+        plot_frames=21, assets=None, grid=None, anchors="base", interpolation=None, log=_log):
     """Run the whole demo; returns a dict with the file paths, timings and numbers.
 
     frames : number of baked frames (4k + 1 so that t = 0.25, 0.5, 0.75 are
     frames); plot_frames : frames of the strain plot; grid : builder keyword
     arguments for the tet grid of the strain plot (coarser = faster).
-    The add-on is registered for the run (and unregistered after it, unless it
+    anchors : "base" puts A, B, C on the fixed end of the procedural pairs (the
+    base of the trunk stays still, as in the paper's Figs. 1-2, where the head
+    does not move); "auto" (and any pair without a fixed end, e.g. Suzanne)
+    uses the add-on's automatic choice. interpolation : "linear" or "length"
+    (None: :data:`INTERPOLATION` of the pair, "length" for the growing body,
+    linear otherwise). The add-on is registered for the run (and unregistered after it, unless it
     was registered already).
     """
     registered = register_addon()
     try:
         return _run(pair, out, resolution, frames, solver_resolution, plot_frames, assets,
-                    grid, log)
+                    grid, anchors, interpolation or INTERPOLATION.get(pair, "linear"), log)
     finally:
         if registered:
             import strain_morph
             strain_morph.unregister()
 
 
-def _run(pair, out, resolution, frames, solver_resolution, plot_frames, assets, grid, log):
+def _run(pair, out, resolution, frames, solver_resolution, plot_frames, assets, grid, anchors,
+         interpolation, log):
     if (frames - 1) % 4:
         raise ValueError("frames must be 4k + 1 (e.g. 5, 9, 21, 41) so t = 0.25 ... are frames")
     out = Path(out)
@@ -458,13 +492,33 @@ def _run(pair, out, resolution, frames, solver_resolution, plot_frames, assets, 
         raise ValueError(f"{d}: source and target are not consistent meshes")
     log(f"[demo] pair {pair!r}: {len(source)} vertices, {len(faces)} faces")
 
+    # The procedural pairs (tet grid for the plot, fixed end for A, B, C); Suzanne needs bpy.
+    try:
+        pair_obj = make_assets.build_pair(pair, **(grid or {}))
+    except ImportError:
+        pair_obj = None
+    surface_anchors = None
+    if anchors == "base":
+        full = pair_obj if not grid else make_assets.build_pair(pair)
+        if full is not None and full.base_anchors is not None:
+            if not np.allclose(full.source, source, atol=1e-5):
+                raise ValueError(f"{d}/source.obj differs from tools/make_assets.py's {pair!r};"
+                                 " regenerate the assets")
+            surface_anchors = full.base_anchors
+    elif anchors != "auto":
+        raise ValueError(f"anchors must be 'base' or 'auto', not {anchors!r}")
+    log("[demo] reference points A, B, C: " + (
+        f"vertices {', '.join(map(str, surface_anchors))} on the fixed end"
+        if surface_anchors is not None else "the add-on's automatic choice"))
+
     # 1. bake
     t0 = time.perf_counter()
     blend = out / "demo.blend"
     src, scene, baked = bake_pair(source, target, faces, frames, blend,
-                                  solver_resolution=solver_resolution, name=pair)
+                                  solver_resolution=solver_resolution, name=pair,
+                                  anchors=surface_anchors, interpolation=interpolation)
     timings["bake"] = time.perf_counter() - t0
-    log(f"[demo] 1. baked {frames} frames, saved {blend} ({timings['bake']:.1f} s)")
+    log(f"[demo] 1. baked {frames} frames ({interpolation} strain interpolation), saved {blend} ({timings['bake']:.1f} s)")
 
     # 2. render
     t0 = time.perf_counter()
@@ -481,7 +535,7 @@ def _run(pair, out, resolution, frames, solver_resolution, plot_frames, assets, 
     surf = {"linear": surface_volume_deviation(linear_blend(source, target, all_t), faces, all_t),
             "strain": surface_volume_deviation(all_baked, faces, all_t)}
     if surf["linear"] is not None:
-        log(f"[demo]    enclosed volume of the surface, max deviation from the straight path:"
+        log(f"[demo]    enclosed volume of the surface, max |V(t) / ((1-t) V0 + t V1) - 1|:"
             f" linear blend {100 * surf['linear']:.1f} %, strain field (bake)"
             f" {100 * surf['strain']:.1f} %")
 
@@ -489,24 +543,22 @@ def _run(pair, out, resolution, frames, solver_resolution, plot_frames, assets, 
     t0 = time.perf_counter()
     curves_png = out / "strain_curves.png"
     data = None
-    try:
-        pair_obj = make_assets.build_pair(pair, **(grid or {}))
-    except ImportError:
-        pair_obj = None
     if pair_obj is not None and pair_obj.tets is not None:
-        data = strain_curve_data(pair, plot_frames, pair=pair_obj)
+        data = strain_curve_data(pair, plot_frames, pair=pair_obj, anchors=anchors,
+                                 interpolation=interpolation)
         plot_strain_curves(data, curves_png)
         timings["strain curves"] = time.perf_counter() - t0
         vl, vs = data["volume"]["linear"], data["volume"]["strain"]
         log(f"[demo] 3. plotted {curves_png} ({timings['strain curves']:.1f} s; morph_tets on"
             f" {data['n_vertices']} vertices / {data['n_tets']} tets, {plot_frames} frames,"
             f" {data['solve_seconds']:.1f} s)")
-        log(f"[demo]    volume deviation (tet mesh)      linear blend   strain field")
-        log(f"[demo]    whole body, max over t          {100 * vl['total']:9.2f} %  "
+        log(f"[demo]    volume deviation from (1-t) v0 + t v1 (tet mesh)"
+            f"  linear blend   strain field")
+        log(f"[demo]    whole body, max over t                          {100 * vl['total']:9.2f} %  "
             f"{100 * vs['total']:9.2f} %")
-        log(f"[demo]    per element, mean |dv|/v, max t {100 * vl['element']:9.2f} %  "
+        log(f"[demo]    per element, mean |dv|/v, max over t            {100 * vl['element']:9.2f} %  "
             f"{100 * vs['element']:9.2f} %")
-        log(f"[demo]    smallest element volume ratio   {vl['worst']:9.3f}    {vs['worst']:9.3f}")
+        log(f"[demo]    smallest element volume ratio v / vref          {vl['worst']:9.3f}    {vs['worst']:9.3f}")
     else:
         log(f"[demo] 3. skipped: pair {pair!r} has no bundled tetrahedral grid for the strain plot")
         curves_png = None
@@ -529,10 +581,14 @@ def main(argv=None):
     ap.add_argument("--solver-resolution", type=int, default=None,
                     help="rough vertex count of the solver mesh (bake operator resolution; default automatic)")
     ap.add_argument("--plot-frames", type=int, default=21, help="frames of the strain plot")
+    ap.add_argument("--anchors", choices=("base", "auto"), default="base",
+                    help="A, B, C on the fixed end of the body (base) or the add-on's choice")
+    ap.add_argument("--interpolation", choices=("linear", "length"), default=None,
+                    help="strain interpolation (default: length for 'grow', else linear)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     run(args.pair, args.out, args.resolution, args.frames, args.solver_resolution,
-        args.plot_frames)
+        args.plot_frames, anchors=args.anchors, interpolation=args.interpolation)
     print(f"[demo] done in {time.perf_counter() - t0:.1f} s")
 
 

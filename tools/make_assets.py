@@ -57,6 +57,8 @@ class Pair:
     surface_index : (n,) int64, ``source == rest[surface_index]``, or None;
     axis_param : (N,) float64 arc-length parameter in [0, 1] along the body
         (0 = base), or None. The demo uses it to find the tip tetrahedron.
+    base_anchors : (3,) int64 surface vertex indices A, B, C on the body's fixed
+        end (see :func:`base_anchors`), or None.
     """
 
     name: str
@@ -68,6 +70,7 @@ class Pair:
     tets: np.ndarray = None
     surface_index: np.ndarray = None
     axis_param: np.ndarray = None
+    base_anchors: np.ndarray = None
 
 
 # --------------------------------------------------------------------------
@@ -186,9 +189,28 @@ def _tube_pair(name, n_along, n_cross, rest_map, goal_map):
     surface_index = np.unique(faces_full)
     remap = np.full(len(P), -1, dtype=np.int64)
     remap[surface_index] = np.arange(len(surface_index))
-    return Pair(name=name, source=rest[surface_index], target=goal[surface_index],
+    pair = Pair(name=name, source=rest[surface_index], target=goal[surface_index],
                 faces=remap[faces_full], rest=rest, goal=goal, tets=tets,
                 surface_index=surface_index, axis_param=P[:, 0].copy())
+    pair.base_anchors = base_anchors(pair)
+    return pair
+
+
+def base_anchors(pair):
+    """Reference points A, B, C on the fixed end (s = 0) of a tube pair.
+
+    A is the cap vertex nearest the cap's centre, B the cap vertex farthest from
+    A, C the cap vertex farthest from the line AB (lowest index on ties). The
+    base is where the body is attached (a trunk to its head), so with these
+    points the morph keeps the base still, as an animator would.
+    Returns (3,) int64 surface vertex indices.
+    """
+    cap = np.flatnonzero(pair.axis_param[pair.surface_index] == 0.0)
+    P = pair.source[cap]
+    a = int(np.argmin(np.linalg.norm(P - P.mean(0), axis=1)))
+    b = int(np.argmax(np.linalg.norm(P - P[a], axis=1)))
+    c = int(np.argmax(np.linalg.norm(np.cross(P[b] - P[a], P - P[a]), axis=1)))
+    return cap[[a, b, c]].astype(np.int64)
 
 
 # Trunk: tapered round tube hanging down from z = 0, curling in the x-z plane.
