@@ -25,7 +25,13 @@ is wider than fTetWild's envelope and the two parts get separate tetrahedra.
 The embedding then places each contact vertex in a tet of its own part.
 """
 
+import hashlib
+import json
+import os
+import tempfile
 import time
+import warnings as _warnings
+from pathlib import Path
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -38,7 +44,8 @@ from .errors import Cancelled, MorphError
 from .pipeline import MorphResult, morph_tets
 from .strain import signed_volumes
 from .target_fit import fit_target, vertex_rotations
-from .tetrahedralize import DEFAULT_RESOLUTION, tetrahedralize
+from . import target_fit as _target_fit
+from .tetrahedralize import DEFAULT_RESOLUTION, default_cache_dir, tetrahedralize
 
 #: Progress split: tetrahedralization, target fit, solve (the rest is mapping back).
 _STAGES = {"tet": (0.0, 0.30), "fit": (0.30, 0.45), "solve": (0.45, 0.98)}
@@ -94,20 +101,39 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     clock = _Clock()
     _check_cancel(cancel)
     edge = diag / float(res) if np.isfinite(float(res)) and float(res) > 0 else diag / DEFAULT_RESOLUTION
-    tet_input, moved = separate_contacts(source, faces, edge)
+    store = _Store(cache_dir)
+    key = store.key("contacts", source, faces, edge, _CONTACT_RADIUS, _CONTACT_GEODESIC,
+                    _CONTACT_DETOUR, _CONTACT_SHIFT, _CONTACT_FALLOFF)
+    hit = store.load(key, ("tet_input", "moved"))
+    if hit is None:
+        tet_input, moved = separate_contacts(source, faces, edge)
+        store.save(key, tet_input=tet_input, moved=moved)
+    else:
+        tet_input, moved = hit["tet_input"], hit["moved"].astype(bool)
     clock.lap("contacts")
     tet_points, tets = tetrahedralize(tet_input, faces, resolution=resolution, progress=stage("tet"),
                                       cancel=cancel, in_process=in_process, cache_dir=cache_dir)
     clock.lap("tetrahedralize")
     _check_cancel(cancel)
-    tet_index, bary = embed_points(source, tet_points, tets)
-    if np.any(moved):
-        tet_index[moved], bary[moved] = _embed_moved(source[moved], tet_input[moved], tet_points, tets)
-    clock.lap("embed")
-    _check_cancel(cancel)
-
-    target_tets, fit = fit_target(tet_points, tets, tet_index, bary, target,
-                                  progress=stage("fit"), cancel=cancel)
+    key = store.key("fit", source, target, tet_input, tet_points, tets, *_fit_settings())
+    hit = store.load(key, ("tet_index", "bary", "target_tets", "info"))
+    if hit is None:
+        tet_index, bary = embed_points(source, tet_points, tets)
+        if np.any(moved):
+            tet_index[moved], bary[moved] = _embed_moved(source[moved], tet_input[moved],
+                                                         tet_points, tets)
+        clock.lap("embed")
+        _check_cancel(cancel)
+        target_tets, fit = fit_target(tet_points, tets, tet_index, bary, target,
+                                      progress=stage("fit"), cancel=cancel)
+        store.save(key, tet_index=tet_index, bary=bary, target_tets=target_tets,
+                   info=np.array(json.dumps(fit)))
+    else:
+        tet_index, bary, target_tets = hit["tet_index"], hit["bary"], hit["target_tets"]
+        fit = json.loads(str(hit["info"]))
+        clock.lap("embed")
+        if progress is not None:
+            progress(_STAGES["fit"][1], "fitted target tet mesh: cached")
     clock.lap("fit")
     warnings = []
     keep = signed_volumes(target_tets, tets) * np.sign(signed_volumes(tet_points, tets)) > 0
@@ -164,6 +190,59 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
 
 
 # ----------------------------------------------------------------------------------- input
+
+
+#: Bump when contacts, embedding or fit change their output for the same input.
+_PREP_VERSION = 1
+
+
+def _fit_settings():
+    f = _target_fit
+    return (_PREP_VERSION, f.SURFACE_WEIGHT, f.OUTSIDE_FALLOFF, f.MAX_ITERATIONS, f.MIN_ITERATIONS,
+            f.ROUND_ITERATIONS, f.TOLERANCE, f.MAX_ROUNDS, f.WEIGHT_DROP, f.RINGS,
+            f.MIN_VOLUME_RATIO, f.MAX_DISTORTION)
+
+
+class _Store:
+    """Content-addressed cache of the contact, embedding and fit results (next to the tets)."""
+
+    def __init__(self, cache_dir):
+        self.dir = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+
+    @staticmethod
+    def key(tag, *parts):
+        h = hashlib.sha256(f"strain_morph-surface-{tag}-v{_PREP_VERSION}|".encode())
+        for a in parts:
+            if isinstance(a, np.ndarray):
+                h.update(f"{a.dtype.str}{a.shape}".encode())
+                h.update(np.ascontiguousarray(a).tobytes())
+            else:
+                h.update(repr(a).encode())
+            h.update(b"|")
+        return f"{tag}-{h.hexdigest()}"
+
+    def load(self, key, names):
+        path = self.dir / f"{key}.npz"
+        if not path.is_file():
+            return None
+        try:
+            with np.load(path) as data:
+                return {n: np.array(data[n]) for n in names}
+        except (OSError, ValueError, KeyError, EOFError) as exc:
+            _warnings.warn(f"ignoring unreadable cache file {path}: {exc}", RuntimeWarning,
+                           stacklevel=3)
+            return None
+
+    def save(self, key, **arrays):
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=self.dir, suffix=".part.npz")
+            os.close(fd)
+            np.savez(tmp, **arrays)
+            os.replace(tmp, self.dir / f"{key}.npz")
+        except OSError as exc:
+            _warnings.warn(f"could not write the cache in {self.dir}: {exc}", RuntimeWarning,
+                           stacklevel=3)
 
 
 class _Clock:

@@ -215,6 +215,9 @@ def test_closed_mesh_endpoints_progress_and_anchors(cache):
     assert all(0 <= a < len(P) for a in r.anchors)
     r2 = core.morph_surface(P, Q, F, times, anchors=r.anchors, resolution=RES, cache_dir=cache)
     assert np.abs(r2.frames - r.frames).max() <= 1e-9 * d
+    # the second call found contacts, embedding and fit in the cache
+    assert r2.fit == r.fit and any(Path(cache).glob("fit-*.npz"))
+    assert np.array_equal(r2.tet_mesh[2], r.tet_mesh[2])
     # user anchors are kept
     a = (int(np.argmin(P[:, 0])), int(np.argmax(P[:, 0])), int(np.argmax(P[:, 1])))
     r3 = core.morph_surface(P, Q, F, [0.0, 0.5, 1.0], anchors=a, resolution=RES, cache_dir=cache)
@@ -302,7 +305,7 @@ def test_touching_fingers_are_separated(cache, monkeypatch):
 @pytest.mark.parametrize("phase", ["tet", "fit", "solve"])
 def test_cancel_in_each_phase(cache, tmp_path, phase):
     P, F = ellipsoid()
-    Q = bent(P)
+    Q = bent(P, 1.1)  # a target no other test fits (fits are cached too)
     ev = threading.Event()
     lo, hi = S._STAGES[phase]
     seen = []
