@@ -424,9 +424,16 @@ def render_rows(rows, faces, times, path, width=1600, pair="trunk"):
 
 
 def enclosed_volume(points, faces):
-    """Volume enclosed by a closed triangle mesh (divergence theorem); None if not triangles."""
-    F = np.asarray(faces)
-    if F.ndim != 2 or F.shape[1] != 3:
+    """Volume enclosed by a closed triangle mesh (divergence theorem).
+
+    None unless ``faces`` are triangles forming a closed, consistently oriented
+    surface (every directed edge once, its reverse once), e.g. for Suzanne.
+    """
+    if any(len(f) != 3 for f in faces):
+        return None
+    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    if len(np.unique(E, axis=0)) != len(E) or set(map(tuple, E)) != set(map(tuple, E[:, ::-1])):
         return None
     P = np.asarray(points, float)
     return float(np.einsum("ij,ij->i", P[F[:, 0]], np.cross(P[F[:, 1]], P[F[:, 2]])).sum() / 6.0)
@@ -493,10 +500,8 @@ def _run(pair, out, resolution, frames, solver_resolution, plot_frames, assets, 
     log(f"[demo] pair {pair!r}: {len(source)} vertices, {len(faces)} faces")
 
     # The procedural pairs (tet grid for the plot, fixed end for A, B, C); Suzanne needs bpy.
-    try:
-        pair_obj = make_assets.build_pair(pair, **(grid or {}))
-    except ImportError:
-        pair_obj = None
+    pair_obj = (make_assets.build_pair(pair, **(grid or {}))
+                if pair in make_assets.PROCEDURAL else None)
     surface_anchors = None
     if anchors == "base":
         full = pair_obj if not grid else make_assets.build_pair(pair)

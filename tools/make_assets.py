@@ -36,6 +36,8 @@ ASSETS = REPO / "assets"
 #: The bundled pairs; the first is the demo's default.
 PAIRS = ("trunk", "twist", "bend", "grow", "suzanne")
 DEFAULT_PAIR = "trunk"
+#: The pairs built from formulas alone (with a tetrahedral grid; no bpy needed).
+PROCEDURAL = ("trunk", "twist", "bend", "grow")
 
 DESCRIPTIONS = {
     "trunk": "a tapered trunk that curls by 270 degrees towards its tip (paper Figs. 1-3)",
