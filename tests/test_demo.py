@@ -128,3 +128,15 @@ def demo_image(path):
     import matplotlib.pyplot as plt
 
     return plt.imread(str(path))
+
+
+def test_enclosed_volume_only_for_closed_triangle_surfaces():
+    P = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    closed = [(1, 2, 3), (0, 3, 2), (0, 1, 3), (0, 2, 1)]  # outward faces of a tet
+    assert demo.enclosed_volume(P, closed) == pytest.approx(1 / 6)
+    assert demo.enclosed_volume(P, closed[:3]) is None  # open
+    assert demo.enclosed_volume(P, [(0, 1, 2, 3)] + closed[1:]) is None  # not triangles
+    frames = np.array([P, 2 * P])  # scaling by 2: volume 8x, straight path at t=0.5 is 4.5x
+    dev = demo.surface_volume_deviation(np.array([P, 1.5 * P, 2 * P]), closed, [0.0, 0.5, 1.0])
+    assert dev == pytest.approx(abs(1.5**3 / 4.5 - 1))
+    assert demo.surface_volume_deviation(frames, closed[:3], [0.0, 1.0]) is None
