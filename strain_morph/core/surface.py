@@ -100,7 +100,13 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
 
     clock = _Clock()
     _check_cancel(cancel)
-    edge = diag / float(res) if np.isfinite(float(res)) and float(res) > 0 else diag / DEFAULT_RESOLUTION
+    try:
+        res = float(res)
+    except (TypeError, ValueError) as exc:
+        raise MorphError(f"resolution must be a number, not {resolution!r}") from exc
+    if not np.isfinite(res) or res <= 0:
+        raise MorphError(f"resolution must be a positive number, not {resolution!r}")
+    edge = diag / res
     store = _Store(cache_dir)
     key = store.key("contacts", source, faces, edge, _CONTACT_RADIUS, _CONTACT_GEODESIC,
                     _CONTACT_DETOUR, _CONTACT_SHIFT, _CONTACT_FALLOFF)
@@ -169,11 +175,15 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     wts = np.clip(bary, 0.0, None)
     wts /= np.maximum(wts.sum(axis=1, keepdims=True), 1e-300)
     M1 = np.einsum("nc,ncij->nij", wts, vertex_rotations(tet_points, tets, target_tets)[corners])
+    # corners turned far apart (det of the blend near 0): keep that residual in world axes
+    flat = np.abs(np.linalg.det(M1)) < 1e-3
+    M1[flat] = np.eye(3)
     local = np.linalg.solve(M1, residual[:, :, None])[:, :, 0]
     Vt = vertex_rotations(tet_points, tets, r.frames)                 # (k, p, 3, 3)
     for i, t in enumerate(times):  # per frame: (n, 3, 3) blend, no (k, n, 3, 3) array
         if t != 0.0:
             Mt = np.einsum("nc,ncij->nij", wts, Vt[i][corners])
+            Mt[flat] = np.eye(3)
             frames[i] += t * np.einsum("nij,nj->ni", Mt, local)
     frames[times == 0.0] = source
     frames[times == 1.0] = target

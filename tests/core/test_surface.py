@@ -173,6 +173,13 @@ def test_bad_anchors(anchors, message):
         core.morph_surface(P, P * 1.1, F, [0.0, 1.0], anchors=anchors)
 
 
+@pytest.mark.parametrize("resolution", ["fine", -3.0, np.inf])
+def test_bad_resolution(resolution):
+    P, F = icosphere(1)
+    with pytest.raises(MorphError, match="resolution"):
+        core.morph_surface(P, P * 1.1, F, [0.0, 1.0], resolution=resolution)
+
+
 @pytest.mark.parametrize("times,message", [([], "no times"), ([0.0, np.nan], "finite"),
                                             ([0.5, 0.2], "sorted")])
 def test_bad_times(times, message):
