@@ -1,7 +1,7 @@
 """Speed of core.morph_surface on the camel pair (issue 3 performance target).
 
 camel-01 -> camel-05 (21,887 vertices, 43,814 faces, open and dirty), 30 frames, default
-settings; once with an empty tetrahedralization cache and once cached. Prints the breakdown
+settings; once with an empty cache (unless --cache-dir is given) and once cached. Prints the breakdown
 (contacts, tetrahedralize, embed, fit target, solve, map back). Targets: < 40 s uncached,
 < 10 s cached, on 2 cores.
 
@@ -32,6 +32,9 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--resolution", type=float, default=None)
     ap.add_argument("--pair", choices=sorted(PAIRS), default="camel")
+    ap.add_argument("--cache-dir", default=None,
+                    help="use (and fill) this cache instead of a fresh temporary one")
+    ap.add_argument("--verbose", action="store_true", help="print progress messages")
     a = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"no data at {DATA}: nothing to measure")
@@ -41,13 +44,22 @@ def main(argv=None):
     times = np.linspace(0.0, 1.0, a.frames)
     print(f"{a.pair}: {len(src)} vertices, {len(faces)} faces, {a.frames} frames, "
           f"resolution {a.resolution or 'default'}")
-    with tempfile.TemporaryDirectory() as cache:
-        for label in ("uncached", "cached"):
+    last = [0.0]
+
+    def progress(f, m):
+        if a.verbose and time.perf_counter() - last[0] > 2.0:
+            last[0] = time.perf_counter()
+            print(f"  {f:5.3f} {m}", flush=True)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = a.cache_dir or tmp
+        for label in ("first", "cached"):
             t0 = time.perf_counter()
-            r = core.morph_surface(src, dst, faces, times, resolution=a.resolution, cache_dir=cache)
+            r = core.morph_surface(src, dst, faces, times, resolution=a.resolution, cache_dir=cache,
+                                   progress=progress)
             total = time.perf_counter() - t0
             parts = "  ".join(f"{k} {v:.2f}" for k, v in r.timings.items())
-            print(f"{label:9s} total {total:6.2f} s   {parts}")
+            print(f"{label:9s} total {total:6.2f} s   {parts}", flush=True)
         its = [s["iterations"] for s in r.stats]
         print(f"tet mesh: {len(r.tet_mesh[0])} vertices, {len(r.tet_mesh[1])} tets; fit: "
               f"{r.fit['iterations']} iterations, {r.fit['inverted_initial']} -> {r.fit['inverted']} "
