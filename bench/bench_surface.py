@@ -35,6 +35,9 @@ def main(argv=None):
     ap.add_argument("--cache-dir", default=None,
                     help="use (and fill) this cache instead of a fresh temporary one")
     ap.add_argument("--verbose", action="store_true", help="print progress messages")
+    ap.add_argument("--save", default=None,
+                    help="save the tet mesh, fitted target and tet anchors here (.npz) to "
+                         "reproduce the solve with core.morph_tets")
     a = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"no data at {DATA}: nothing to measure")
@@ -61,6 +64,14 @@ def main(argv=None):
             parts = "  ".join(f"{k} {v:.2f}" for k, v in r.timings.items())
             print(f"{label:9s} total {total:6.2f} s   {parts}", flush=True)
         its = [s["iterations"] for s in r.stats]
+        if a.save:
+            from strain_morph.core.strain import signed_volumes
+            tp, tt, tx = r.tet_mesh
+            keep = signed_volumes(tx, tt) * np.sign(signed_volumes(tp, tt)) > 0
+            np.savez(a.save, rest=tp, tets=tt[keep], target=tx, times=times,
+                     anchors=np.array(r.tet_anchors))
+            print(f"saved {a.save}: morph_tets(rest, tets, target, times, anchors=anchors) "
+                  "reproduces the solve")
         print(f"tet mesh: {len(r.tet_mesh[0])} vertices, {len(r.tet_mesh[1])} tets; fit: "
               f"{r.fit['iterations']} iterations, {r.fit['inverted_initial']} -> {r.fit['inverted']} "
               f"inverted, residual max {100 * r.fit['residual_max']:.2f}% rms "

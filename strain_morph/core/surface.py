@@ -81,8 +81,9 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
 
     Returns :class:`MorphResult`: frames (k, n, 3) float64; anchors (a, b, c) surface
     indices; stats per frame (from ``morph_tets``); ``fit`` (dict, see ``fit_target``)
-    ``tet_mesh`` (tet_points, tets, target_tet_points) and ``timings`` (seconds per phase:
-    contacts, tetrahedralize, embed, fit, solve, map_back) as extra attributes.
+    ``tet_mesh`` (tet_points, tets, target_tet_points), ``tet_anchors`` (the tet vertices
+    used as A, B, C) and ``timings`` (seconds per phase: contacts, tetrahedralize, embed, fit,
+    solve, map_back) as extra attributes.
     Frames at t = 0 and t = 1 are the inputs.
     """
     source, target, faces, times = _check_input(source, target, faces, times)
@@ -196,6 +197,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     result.fit = fit
     result.tet_mesh = (tet_points, tets, target_tets)
     result.timings = clock.laps
+    result.tet_anchors = tet_anchors
     return result
 
 
