@@ -193,7 +193,8 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
         progress(1.0, "done")
 
     result = MorphResult(times=r.times, frames=frames, stats=r.stats,
-                         warnings=warnings + list(r.warnings), anchors=tuple(int(a) for a in anchors))
+                         warnings=list(dict.fromkeys(warnings + list(r.warnings))),
+                         anchors=tuple(int(a) for a in anchors))
     result.fit = fit
     result.tet_mesh = (tet_points, tets, target_tets)
     result.timings = clock.laps
