@@ -24,8 +24,9 @@ from .rigid_frame import canonical_frame, check_reference_points, interpolated_m
 from .solver import StrainSolver
 from .strain import green_strain, signed_volumes
 
-#: Largest time step of the continuation; longer gaps are sub-stepped.
-MAX_STEP = 0.1
+#: Largest time step of the continuation; longer gaps are sub-stepped (a long first step from
+#: the source can land in another local minimum than the path through many frames).
+MAX_STEP = 1.0 / 24
 #: Smallest sub-step before a frame is accepted unconverged (with a warning).
 MIN_STEP = 1.0 / 4096
 

@@ -514,14 +514,21 @@ def find_contacts(points, faces, edge):
     cell = 0.5 * radius
     key = np.concatenate([np.floor((points - points.min(0)) / cell).astype(np.int64),
                           (normals > 0).astype(np.int64)], axis=1)
-    _, cl = np.unique(key, axis=0, return_inverse=True)
+    # one int64 per row (lexicographic, like unique(axis=0), which holds the GIL far longer)
+    dims = key.max(axis=0) + 1
+    if np.prod(dims.astype(float)) < 2.0**62:
+        _, cl = np.unique(np.ravel_multi_index(key.T, dims), return_inverse=True)
+    else:
+        _, cl = np.unique(key, axis=0, return_inverse=True)
     cl = cl.ravel()
     nc = int(cl.max()) + 1
     cnt = np.bincount(cl, minlength=nc)
     centre = np.stack([np.bincount(cl, points[:, k], nc) for k in range(3)], axis=1) / cnt[:, None]
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     ce = np.sort(cl[e], axis=1)
-    ce = np.unique(ce[ce[:, 0] != ce[:, 1]], axis=0)
+    ce = ce[ce[:, 0] != ce[:, 1]]
+    ce = np.unique(ce[:, 0] * nc + ce[:, 1])
+    ce = np.stack([ce // nc, ce % nc], axis=1)
     w = np.linalg.norm(centre[ce[:, 0]] - centre[ce[:, 1]], axis=1) + 1e-300
     graph = coo_matrix((np.r_[w, w], (np.r_[ce[:, 0], ce[:, 1]], np.r_[ce[:, 1], ce[:, 0]])),
                        shape=(nc, nc)).tocsr()
