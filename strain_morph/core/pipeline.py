@@ -61,6 +61,21 @@ def _as_points(a, name):
     return arr
 
 
+def check_times(times):
+    """Requested times as a (k,) float array; MorphError unless finite, non-empty and sorted."""
+    try:
+        times = np.asarray(times, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise MorphError("times must be a sequence of numbers") from exc
+    if len(times) == 0:
+        raise MorphError("no times requested")
+    if not np.all(np.isfinite(times)):
+        raise MorphError("times must be finite numbers")
+    if np.any(np.diff(times) < 0):
+        raise MorphError("times must be sorted in increasing order")
+    return times
+
+
 def _check_input(rest, tets, target, times):
     rest = _as_points(rest, "rest")
     target = _as_points(target, "target")
@@ -84,16 +99,7 @@ def _check_input(rest, tets, target, times):
     if np.any(s[:, 1:] == s[:, :-1]):
         bad = int(np.argwhere(np.any(s[:, 1:] == s[:, :-1], axis=1))[0, 0])
         raise MorphError(f"tetrahedron {bad} repeats a vertex: {tets[bad].tolist()}")
-    try:
-        times = np.asarray(times, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise MorphError("times must be a sequence of numbers") from exc
-    if len(times) == 0:
-        raise MorphError("no times requested")
-    if not np.all(np.isfinite(times)):
-        raise MorphError("times must be finite numbers")
-    if np.any(np.diff(times) < 0):
-        raise MorphError("times must be sorted in increasing order")
+    times = check_times(times)
     return rest, tets, target, times
 
 

@@ -41,7 +41,7 @@ from scipy.spatial import cKDTree
 from .anchors import choose_anchors
 from .embedding import apply_embedding, embed_points
 from .errors import Cancelled, MorphError
-from .pipeline import MorphResult, morph_tets
+from .pipeline import MorphResult, check_times, morph_tets
 from .strain import signed_volumes
 from .target_fit import fit_target, vertex_rotations
 from . import target_fit as _target_fit
@@ -334,16 +334,7 @@ def _check_input(source, target, faces, times):
         d = np.linalg.norm(X.max(0) - X.min(0))
         if not area > 1e-12 * max(d, 1e-300) ** 2 or d == 0:
             raise MorphError(f"the {name} mesh has zero area (all its triangles are degenerate)")
-    try:
-        times = np.asarray(times, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise MorphError("times must be a sequence of numbers") from exc
-    if len(times) == 0:
-        raise MorphError("no times requested")
-    if not np.all(np.isfinite(times)):
-        raise MorphError("times must be finite numbers")
-    if np.any(np.diff(times) < 0):
-        raise MorphError("times must be sorted in increasing order")
+    times = check_times(times)
     return source, target, faces, times
 
 

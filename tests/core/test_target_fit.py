@@ -8,23 +8,11 @@ from scipy.spatial.transform import Rotation
 
 from strain_morph.core import Cancelled
 from strain_morph.core import target_fit
+from strain_morph.core.meshes import box_tets
 from strain_morph.core.strain import signed_volumes
 from strain_morph.core.target_fit import closest_rotations, fit_target, tet_rotations, vertex_rotations
 
-_KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7],
-                  [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
-
-
-def grid(shape, size):
-    """Structured tet mesh of the box [0, size] (Kuhn subdivision): points (p, 3), tets (m, 4)."""
-    nx, ny, nz = shape
-    g = np.stack(np.meshgrid(*(np.linspace(0, s, k + 1) for s, k in zip(size, shape)),
-                             indexing="ij"), axis=-1)
-    pts = g.reshape(-1, 3)
-    vid = np.arange(len(pts)).reshape(nx + 1, ny + 1, nz + 1)
-    corners = np.stack([vid[i:i + nx, j:j + ny, k:k + nz].ravel()
-                        for i in (0, 1) for j in (0, 1) for k in (0, 1)], axis=1)
-    return pts, corners[:, _KUHN].reshape(-1, 4)
+grid = box_tets  # structured tet mesh of a box (Kuhn subdivision)
 
 
 def random_embedding(tet_points, tets, n, rng):
