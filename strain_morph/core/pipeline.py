@@ -28,7 +28,7 @@ from .strain import green_strain, signed_volumes
 #: the source can land in another local minimum than the path through many frames).
 MAX_STEP = 1.0 / 24
 #: Smallest sub-step before a frame is accepted unconverged (with a warning).
-MIN_STEP = 1.0 / 4096
+MIN_STEP = MAX_STEP / 8  # at most three halvings: bounds the time a hard frame can take
 
 
 @dataclass

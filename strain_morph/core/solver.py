@@ -83,7 +83,7 @@ class StrainSolver:
     constraints of 5.1 per connected piece).
     """
 
-    def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-8, max_iter=40,
+    def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-8, max_iter=30,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3):
         self.rest = np.asarray(rest, float)
         self.tets = np.asarray(tets, np.int64)
