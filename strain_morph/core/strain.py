@@ -47,7 +47,11 @@ def polar_rotation(A, iterations=8):
     for _ in range(iterations):
         Rinv_T = np.swapaxes(inv3(R), 1, 2)
         g = np.abs(det3(R)) ** (-1.0 / 3.0)  # determinant scaling speeds up the first steps
-        R = 0.5 * (g[:, None, None] * R + Rinv_T / g[:, None, None])
+        R_next = 0.5 * (g[:, None, None] * R + Rinv_T / g[:, None, None])
+        change = np.abs(R_next - R).max() if len(R) else 0.0
+        R = R_next
+        if change < 1e-12:
+            break
     return R
 
 
