@@ -257,8 +257,8 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
     def report(i, info):
         done[0] += 1
         if progress is not None:
-            progress(done[0] / k, f"frame {done[0]}/{k} (t = {times[i]:.3g}): "
-                                  f"{info['iterations']} iterations")
+            progress(done[0] / k, f"solved t = {times[i]:.3g} ({done[0]} of {k} solver times, "
+                                  f"{info['iterations']} Newton iterations)")
 
     def march(order):
         """Solve the times in ``order`` starting from the source at t = 0."""

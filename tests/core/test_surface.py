@@ -216,7 +216,7 @@ def test_closed_mesh_endpoints_progress_and_anchors(cache):
     fr = [f for f, _ in calls]
     assert fr == sorted(fr) and fr[0] >= 0.0 and fr[-1] == 1.0
     text = " ".join(m for _, m in calls)
-    assert "tetrahedralization" in text and "fitting" in text and "frame" in text
+    assert "tetrahedralization" in text and "fitting" in text and "solved t =" in text
     # automatic anchors are surface vertices, and passing them back gives the same morph
     assert len(r.anchors) == 3 and len(set(r.anchors)) == 3
     assert all(0 <= a < len(P) for a in r.anchors)
