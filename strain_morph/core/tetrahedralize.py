@@ -399,7 +399,12 @@ def _require_pytetwild():
 
 def _run_in_process(points, faces, params, report, cancel):
     _require_pytetwild()
-    import pytetwild
+    try:
+        import pytetwild
+    except ImportError as exc:  # present but its compiled part does not load (e.g. macOS < 15)
+        raise MorphError(f"pytetwild (fTetWild) is installed but cannot be loaded on this system "
+                         f"({exc}); it needs Linux x86-64, Windows x86-64 or macOS 15+ on Apple "
+                         "silicon") from None
 
     report(0.05, "tetrahedralization: running fTetWild (in process)")
     # fTetWild writes a debug file (__tracked_surface.stl) into the working directory: run it

@@ -553,3 +553,22 @@ def test_executable_that_is_not_python_falls_back_in_process(cache, monkeypatch)
     with pytest.warns(RuntimeWarning, match="not a Python interpreter"):
         tetrahedralize(v, f, cache_dir=cache)
     assert not started
+
+
+def test_pytetwild_that_cannot_load_is_a_clear_morph_error(monkeypatch):
+    import builtins
+
+    from strain_morph.core import MorphError
+    from strain_morph.core import tetrahedralize as tz
+
+    real_import = builtins.__import__
+
+    def fake_import(name, *args, **kwargs):
+        if name == "pytetwild":
+            raise ImportError("dlopen: incompatible macOS version")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.delitem(__import__("sys").modules, "pytetwild", raising=False)
+    monkeypatch.setattr(builtins, "__import__", fake_import)
+    with pytest.raises(MorphError, match="cannot be loaded on this system"):
+        tz._run_in_process(np.zeros((4, 3)), np.zeros((1, 3), int), {}, lambda f, m: None, None)
