@@ -48,16 +48,19 @@ class MorphResult:
     anchors: tuple = ()
 
 
-def _as_points(a, name):
+def check_points(a, name):
+    """Vertex positions as an (n, 3) float array, n > 0; MorphError naming ``name`` otherwise."""
     try:
         arr = np.asarray(a, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise MorphError(f"{name} must be an (n, 3) array of numbers") from exc
+        raise MorphError(f"{name} must be an (n, 3) array of vertex positions") from exc
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise MorphError(f"{name} must have shape (n, 3), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        bad = int(np.argwhere(~np.isfinite(arr))[0, 0])
-        raise MorphError(f"{name} has NaN or infinite coordinates (first at vertex {bad})")
+    if len(arr) == 0:
+        raise MorphError(f"{name} has no vertices")
+    bad = ~np.all(np.isfinite(arr), axis=1)
+    if np.any(bad):
+        raise MorphError(f"{name} has NaN or infinite coordinates (first at vertex {int(np.argmax(bad))})")
     return arr
 
 
@@ -77,10 +80,8 @@ def check_times(times):
 
 
 def _check_input(rest, tets, target, times):
-    rest = _as_points(rest, "rest")
-    target = _as_points(target, "target")
-    if len(rest) == 0:
-        raise MorphError("the tet mesh has no vertices")
+    rest = check_points(rest, "rest")
+    target = check_points(target, "target")
     if rest.shape != target.shape:
         raise MorphError(
             f"rest and target must have the same number of vertices ({len(rest)} != {len(target)})")

@@ -41,7 +41,7 @@ from scipy.spatial import cKDTree
 from .anchors import choose_anchors
 from .embedding import apply_embedding, embed_points
 from .errors import Cancelled, MorphError
-from .pipeline import MorphResult, check_times, morph_tets
+from .pipeline import MorphResult, check_points, check_times, morph_tets
 from .strain import signed_volumes
 from .target_fit import fit_target, vertex_rotations
 from . import target_fit as _target_fit
@@ -270,21 +270,6 @@ class _Clock:
 
 
 
-def _points(a, name):
-    try:
-        arr = np.asarray(a, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise MorphError(f"{name} must be an (n, 3) array of vertex positions") from exc
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise MorphError(f"{name} must have shape (n, 3), got {arr.shape}")
-    if len(arr) == 0:
-        raise MorphError(f"{name} has no vertices")
-    bad = ~np.all(np.isfinite(arr), axis=1)
-    if np.any(bad):
-        raise MorphError(f"{name} has NaN or infinite coordinates (first at vertex {int(np.argmax(bad))})")
-    return arr
-
-
 def _faces(f, n, name="faces"):
     arr = np.asarray(f)
     if arr.ndim != 2 or arr.shape[1] != 3:
@@ -310,8 +295,8 @@ def _faces(f, n, name="faces"):
 
 
 def _check_input(source, target, faces, times):
-    source = _points(source, "source")
-    target = _points(target, "target")
+    source = check_points(source, "source")
+    target = check_points(target, "target")
     if len(source) != len(target):
         raise MorphError(f"source and target have different vertex counts ({len(source)} != "
                          f"{len(target)}); they must be the same mesh in two shapes")
