@@ -134,13 +134,14 @@ def _pieces(n, tets):
     return connected_components(graph, directed=False)
 
 
-def _check_anchors(anchors, n):
+def check_anchors(anchors, n, what="vertex"):
+    """Three distinct in-range indices (A, B, C) as a tuple; MorphError otherwise."""
     try:
         a = np.asarray(anchors).reshape(-1)
     except (TypeError, ValueError) as exc:
-        raise MorphError("anchors must be three vertex indices (A, B, C)") from exc
-    if a.size != 3 or not (np.issubdtype(a.dtype, np.integer) or np.all(a == np.round(a))):
-        raise MorphError("anchors must be three vertex indices (A, B, C)")
+        raise MorphError(f"anchors must be three {what} indices (A, B, C)") from exc
+    if a.size != 3 or not np.issubdtype(a.dtype, np.number) or not np.all(a == np.round(a)):
+        raise MorphError(f"anchors must be three {what} indices (A, B, C)")
     a = a.astype(np.int64)
     if np.any((a < 0) | (a >= n)):
         raise MorphError(f"anchor indices {a.tolist()} are out of range 0..{n - 1}")
@@ -171,7 +172,7 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
         raise MorphError(f"rigid must be 'slerp' or 'paper', not {rigid!r}")
     n = len(rest)
     if anchors is not None:
-        anchors = _check_anchors(anchors, n)
+        anchors = check_anchors(anchors, n)
     tets = _orient(rest, target, tets)
 
     count, label = _pieces(n, tets)

@@ -41,7 +41,7 @@ from scipy.spatial import cKDTree
 from .anchors import choose_anchors
 from .embedding import apply_embedding, embed_points
 from .errors import Cancelled, MorphError
-from .pipeline import MorphResult, check_points, check_times, morph_tets
+from .pipeline import MorphResult, check_anchors, check_points, check_times, morph_tets
 from .strain import signed_volumes
 from .target_fit import fit_target, vertex_rotations
 from . import target_fit as _target_fit
@@ -89,7 +89,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     source, target, faces, times = _check_input(source, target, faces, times)
     n = len(source)
     if anchors is not None:
-        anchors = _check_surface_anchors(anchors, n)
+        anchors = check_anchors(anchors, n, "surface vertex")
     diag = float(np.linalg.norm(source.max(0) - source.min(0)))
     res = DEFAULT_RESOLUTION if resolution is None else resolution
 
@@ -321,21 +321,6 @@ def _check_input(source, target, faces, times):
             raise MorphError(f"the {name} mesh has zero area (all its triangles are degenerate)")
     times = check_times(times)
     return source, target, faces, times
-
-
-def _check_surface_anchors(anchors, n):
-    try:
-        a = np.asarray(anchors).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise MorphError("anchors must be three surface vertex indices (A, B, C)") from exc
-    if a.size != 3 or not np.issubdtype(a.dtype, np.number) or not np.all(a == np.round(a)):
-        raise MorphError("anchors must be three surface vertex indices (A, B, C)")
-    a = a.astype(np.int64)
-    if np.any((a < 0) | (a >= n)):
-        raise MorphError(f"anchor indices {a.tolist()} are out of range 0..{n - 1}")
-    if len(set(a.tolist())) < 3:
-        raise MorphError(f"anchors {a.tolist()} must be three different vertices")
-    return tuple(int(v) for v in a)
 
 
 def _continuation_times(times):
