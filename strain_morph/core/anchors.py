@@ -12,8 +12,8 @@ def choose_anchors(points, tets):
     points : (n, 3) float; tets : (m, 4) int (orientation does not matter).
     Returns (a, b, c) vertex indices, deterministic for the same input.
     A is the vertex nearest the volume-weighted centroid; B the vertex with the
-    largest |offset| along the first principal axis of the volume; C the
-    largest along the second. If C is (nearly) on the line AB, C is the vertex
+    largest |offset| along the first principal axis of the volume; C the one
+    nearest A among those within 5% of the largest |offset| along the second. If C is (nearly) on the line AB, C is the vertex
     farthest from that line instead.
     """
     points = np.asarray(points, float)
@@ -31,7 +31,12 @@ def choose_anchors(points, tets):
     P = points[used]
     a = int(used[np.argmin(np.linalg.norm(P - mean, axis=1))])
     b = int(used[np.argmax(np.abs((P - mean) @ e1))])
-    c = int(used[np.argmax(np.abs((P - mean) @ e2))])
+    along2 = np.abs((P - mean) @ e2)
+    # of the vertices about as far along the second axis as the farthest (a tie on
+    # a flat side), the one nearest A: a C far along the body from A would turn
+    # about the line AB as the body twists, and the frame degenerates when it crosses
+    near = np.flatnonzero(along2 >= 0.95 * along2.max())
+    c = int(used[near[np.argmin(np.linalg.norm(P[near] - points[a], axis=1))]])
     ab = points[b] - points[a]
     ac = points[c] - points[a]
     sine = np.linalg.norm(np.cross(ab, ac)) / max(np.linalg.norm(ab) * np.linalg.norm(ac), 1e-300)

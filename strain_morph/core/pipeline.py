@@ -28,6 +28,7 @@ from .strain import green_strain, signed_volumes
 #: the source can land in another local minimum than the path through many frames).
 MAX_STEP = 1.0 / 24
 #: Smallest sub-step before a frame is accepted unconverged (with a warning).
+LINE_SINE = 0.01  # C this close (in sine of the angle at A) to the line AB gets a warning
 MIN_STEP = MAX_STEP / 8  # at most three halvings: bounds the time a hard frame can take
 
 
@@ -243,12 +244,28 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
 
     c_of_piece = [pa[2] if pa is not None else -1 for pa in piece_anchors]
 
-    def keep_branch(X):
-        """Turn each piece whose C fell to y < 0 by 180 degrees about x (5.1: y > 0)."""
+    warned_line = set()
+
+    def keep_branch(X, t):
+        """Turn each piece whose C fell to y < 0 by 180 degrees about x (5.1: y > 0).
+
+        Also warns (once per piece) when C comes close to the line AB, where
+        the frame of 5.1 is nearly undefined and the morph may turn abruptly.
+        """
         for p, c in enumerate(c_of_piece):
-            if c >= 0 and X[c, 1] < 0:
+            if c < 0:
+                continue
+            if X[c, 1] < 0:
                 idx = label == p
                 X[idx, 1:] *= -1.0
+            a = piece_anchors[p][0]
+            if abs(X[c, 1]) < LINE_SINE * np.linalg.norm(X[c] - X[a]) and p not in warned_line:
+                warned_line.add(p)
+                warnings.append(
+                    f"at t = {t:.3g} the reference point C (vertex {c}) passes within "
+                    f"{np.degrees(LINE_SINE):.1f} degrees of the line through A and B; the rigid "
+                    "frame is nearly undefined there and the morph may turn abruptly. Choose "
+                    "a C farther from that line (e.g. beside A, across the body)")
         return X
 
     k = len(times)
@@ -264,20 +281,22 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
 
     def march(order):
         """Solve the times in ``order`` starting from the source at t = 0."""
-        t_prev, X_prev, t_pp, X_pp = 0.0, rest_c, None, None
+        history = [(0.0, rest_c)]  # (time, canonical positions) solved so far
         for i in order:
             t = float(times[i])
             if t == 0.0 or t == 1.0:  # W = 0 at the canonical source/target: exact minimisers
                 X = rest_c if t == 0.0 else target_c
                 info = dict(time=t, iterations=0, energy=0.0, converged=True, substeps=0,
                             min_volume_ratio=float(solver.volume_ratios(X).min()))
+                if t != history[-1][0]:
+                    history = (history + [(t, X)])[-3:]
+            elif t == history[-1][0]:  # a repeated time
+                X, info = history[-1][1], dict(stats[prev_i])
             else:
-                X, info = _advance(solver, strain1, interpolation, t_prev, X_prev, t_pp, X_pp, t,
+                X, info = _advance(solver, strain1, interpolation, history, t,
                                    place, keep_branch, cancel, warnings)
                 info["time"] = t
-            if X is not X_prev:
-                t_pp, X_pp = t_prev, X_prev
-            t_prev, X_prev = t, X
+            prev_i = i
             out[i] = X
             stats[i] = info
             report(i, info)
@@ -300,11 +319,38 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
                        anchors=tuple(main_anchors))
 
 
-def _advance(solver, strain1, method, t0, X0, t_pp, X_pp, t1, place, keep_branch, cancel, warnings):
-    """Continuation from (t0, X0) to t1 with sub-steps; returns (X, stats dict)."""
+def _extrapolate(history, t):
+    """Positions at time t by polynomial extrapolation through the last solutions.
+
+    history : list of (time, (n, 3) positions), oldest first, distinct times.
+    Returns candidates, highest order first (quadratic, then the secant).
+    """
+    out = []
+    for order in (3, 2):
+        if len(history) < order:
+            continue
+        pts = history[-order:]
+        X = np.zeros_like(pts[0][1])
+        for j, (tj, Xj) in enumerate(pts):
+            w = 1.0
+            for m, (tm, _) in enumerate(pts):
+                if m != j:
+                    w *= (t - tm) / (tj - tm)
+            X += w * Xj
+        out.append(X)
+    return out
+
+
+def _advance(solver, strain1, method, history, t1, place, keep_branch, cancel, warnings):
+    """Continuation from the last solution in ``history`` to t1 with sub-steps.
+
+    history : list of (time, positions) already solved on this march, oldest
+    first; the predictor extrapolates from its last three entries, and
+    sub-step solutions are appended to it. Returns (X, stats dict).
+    """
     total_it, substeps, ok = 0, 0, True
     info = None
-    t, X = t0, X0
+    t, X = history[-1]
     while t != t1:
         h = t1 - t
         if abs(h) > MAX_STEP:
@@ -313,10 +359,11 @@ def _advance(solver, strain1, method, t0, X0, t_pp, X_pp, t1, place, keep_branch
             tn = t1 if abs(t1 - t - h) < 1e-12 else t + h
             target = interpolate_strain(strain1, tn, method)
             guess = X
-            if t_pp is not None and t != t_pp:  # secant predictor along the path
-                trial = place(tn, X + (X - X_pp) * ((tn - t) / (t - t_pp)))
+            for trial in _extrapolate(history, tn):  # predictor along the path
+                trial = place(tn, trial)
                 if solver.volume_ratios(trial).min() > 0:
                     guess = trial
+                    break
             Xn, info = solver.solve(target, guess, cancel=cancel)
             if not info.converged and guess is not X:  # retry from the last solution
                 Xn, info = solver.solve(target, X, cancel=cancel)
@@ -327,8 +374,9 @@ def _advance(solver, strain1, method, t0, X0, t_pp, X_pp, t1, place, keep_branch
             solver.reset_preconditioner()
         if not info.converged:
             ok = False
-        t_pp, X_pp = t, X
-        t, X = tn, keep_branch(place(tn, Xn))
+        t, X = tn, keep_branch(place(tn, Xn), tn)
+        history.append((t, X))
+        del history[:-3]
         substeps += 1
     if not ok:
         warnings.append(f"frame at t = {t1:.4g} did not fully converge (energy {info.energy:.3g})")

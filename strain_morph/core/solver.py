@@ -17,23 +17,30 @@ makes the matrix positive semi-definite. The six gauge constraints of 5.1
 are identity rows. Assembly is one vectorised pass over all elements; the
 COO-to-CSR map of the 3x3 vertex blocks is built once.
 
-Linear solves: a sparse LU (SuperLU) of one Newton matrix is reused, turned
-by each vertex's rotation since it was factored, as the preconditioner of
-GMRES on later iterations and frames; when GMRES needs more than
-``krylov_max`` iterations the current matrix is factored instead.
+Linear solves: small systems get a sparse LU (SuperLU) every iteration. For
+large ones a single-precision LU of one Newton matrix is reused, turned by
+each vertex's rotation since it was factored, as the preconditioner of GMRES
+on later iterations and frames; when GMRES needs more than ``krylov_max``
+iterations the current matrix is factored instead.
 
 Line search: backtracking from a full step, accepting a step only when no
 tetrahedron inverts (det F > 0 everywhere) and W decreases (Armijo).
 
-Convergence: stop when the largest coordinate update is below
-``xtol * L`` (L = bounding-box diagonal of the rest shape), or when the
-Newton decrement ``-phi . dX`` (twice the predicted decrease of W) is below
-``ftol`` (1e-8) times the energy scale ``1/2 sum_e V_e |eps*_e|^2`` of the
-interpolated strain field, or when an accepted step decreased W by less
-than that. Near the soft modes that appear in some morphs (a twisted rod
-half way) W is flat and these relative tests end the iterations once
-further decrease is negligible; the warm start then keeps the frame next to
-the previous one, which is also what keeps the animation free of jumps.
+Convergence: the Newton decrement ``-phi . dX`` (twice the decrease of W the
+quadratic model predicts) is compared with
+
+    tol = ftol * E + wtol * W,     E = 1/2 sum_e V_e |eps*_e|^2
+
+(ftol = 1e-8 of the energy scale of the interpolated strain field, and
+wtol = 1e-3 of the energy still left, which is not zero where the
+interpolated strains are incompatible). Iterations stop when the decrement
+is below tol, when the largest coordinate update is below ``xtol * L``
+(L = bounding-box diagonal of the rest shape), or when an accepted step
+decreased W by less than ``ftol * E``. After a full Newton step the next
+decrement is first estimated with the factors at hand, ``phi . P phi``
+(P = the turned factored inverse); when that is below ``look * tol`` the frame
+is done without assembling and solving once more, which is the usual case
+with the warm start of the continuation.
 """
 
 from dataclasses import dataclass
@@ -81,18 +88,27 @@ class StrainSolver:
     tets : (m, 4) int, positively oriented in ``rest``;
     fixed : (f,) int, flat indices ``3 * vertex + axis`` held fixed (the six
     constraints of 5.1 per connected piece).
+    xtol, ftol, wtol, look : the convergence test of the module docstring;
+    max_iter : Newton iterations per call; modes : matrices tried in turn until
+    one gives a descent direction; reuse : keep factors across iterations;
+    krylov_max, krylov_rtol, gmres_rtol : GMRES restart length, the residual
+    that is good enough for a step, and GMRES's own target; factor_dtype :
+    precision of the reused factors (single precision halves their cost).
     """
 
-    def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-8, max_iter=30,
-                 modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3):
+    def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-8, wtol=1e-3, max_iter=30,
+                 modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
+                 gmres_rtol=3e-5, factor_dtype=np.float32, look=0.05):
         self.rest = np.asarray(rest, float)
         self.tets = np.asarray(tets, np.int64)
         n, m = len(self.rest), len(self.tets)
         self.G = shape_gradients(self.rest, self.tets)  # (m, 4, 3)
         self.vol = signed_volumes(self.rest, self.tets)  # (m,) > 0
+        self.sG = self.G * np.sqrt(self.vol)[:, None, None]  # so that B^T B carries V_e
         self.total_volume = float(self.vol.sum())
         self.L = float(np.linalg.norm(np.ptp(self.rest, axis=0)))
-        self.xtol, self.ftol, self.max_iter = xtol, ftol, max_iter
+        self.xtol, self.ftol, self.wtol, self.max_iter = xtol, ftol, wtol, max_iter
+        self.gmres_rtol, self.factor_dtype, self.look = gmres_rtol, factor_dtype, look
         self.modes, self.reuse = tuple(modes), reuse
         self.reuse_min_size = 3000  # below this a fresh LU is cheaper than Krylov iterations
         self.krylov_max, self.krylov_rtol = krylov_max, krylov_rtol
@@ -121,6 +137,7 @@ class StrainSolver:
         jj = np.arange(3)[None, None, :]
         pos = (self.indptr[3 * bi[:, None, None] + ii] + 3 * within[:, None, None] + jj)
         self.csr_pos = pos.ravel()
+        self.block_diag = pos[:, np.arange(3), np.arange(3)]  # (blocks, 3): diagonal of each block
         # CSR position of every entry of every element matrix, in its (m, 12, 12) layout
         blk = self.block_slot.reshape(m, 4, 4)
         self.entry_pos = pos[blk[:, :, None, :, None], ii[:, :, :, None, None].reshape(1, 1, 3, 1, 1),
@@ -137,6 +154,7 @@ class StrainSolver:
             self.indptr = self.indptr.astype(np.int32)
             self.indices = self.indices.astype(np.int32)
         self._lu = None
+        self._work = None
         self.factorizations = 0
 
     # -- one vectorised pass over all elements ---------------------------------
@@ -150,6 +168,16 @@ class StrainSolver:
         """det F of every element: deformed over rest volume, (m,)."""
         return det3(deformation_gradient(self.G, X[self.tets]))
 
+    def _gradient(self, F, GS):
+        grad = (GS @ np.swapaxes(F, 1, 2)) * self.vol[:, None, None]  # eq. (7): V_e F S g_k
+        phi = np.bincount(self.dof.ravel(), grad.ravel(), 3 * len(self.rest))
+        phi[self.fixed] = 0.0
+        return phi
+
+    def gradient(self, F, r):
+        """Gradient phi (3n,) of W, eq. (7), zero at the fixed dofs."""
+        return self._gradient(F, self.G @ voigt_to_tensor(r))
+
     def linearize(self, F, r, mode="newton"):
         """Gradient phi (3n,) of eq. (7) and the matrix of one Newton-type step (CSR, 3n x 3n).
 
@@ -158,45 +186,49 @@ class StrainSolver:
         get identity rows and columns and a zero gradient.
         """
         m = len(self.tets)
-        B = strain_jacobian(F, self.G).reshape(m, 6, 12)  # eq. (8)
-        grad = np.einsum("ec,ecp->ep", r * self.vol[:, None], B)
-        phi = np.bincount(self.dof.ravel(), grad.ravel(), 3 * len(self.rest))
-        sB = B * np.sqrt(self.vol)[:, None, None]
-        Ke = np.matmul(sB.transpose(0, 2, 1), sB)  # Gauss-Newton part (m, 12, 12)
+        S = voigt_to_tensor(r)  # residual as a stress-like tensor
+        GS = self.G @ S
+        phi = self._gradient(F, GS)
+        if self._work is None:  # reused buffers: fresh 100 MB arrays cost page faults every call
+            self._work = (np.empty((6, 4, 3, m)), np.empty((m, 12, 6)), np.empty((m, 12, 12)))
+        Bs, Bt, Ke = self._work
+        B = strain_jacobian(F, self.sG, out=Bs).reshape(m, 6, 12)  # eq. (8), scaled by sqrt(V_e)
+        Bt[...] = np.swapaxes(B, 1, 2)
+        np.matmul(Bt, np.swapaxes(Bt, 1, 2), out=Ke)  # Gauss-Newton part (m, 12, 12)
         if mode != "gauss-newton":
-            S = voigt_to_tensor(r)
             if mode == "projected":
-                S = _psd_part(S)
-            geo = (self.G @ S) @ self.G.transpose(0, 2, 1) * self.vol[:, None, None]  # (m, 4, 4)
-            Ke.reshape(m, 4, 3, 4, 3)[:, :, np.arange(3), :, np.arange(3)] += geo[None]  # geo (x) I3
+                GS = self.G @ _psd_part(S)
+            geo = (GS @ np.swapaxes(self.G, 1, 2)) * self.vol[:, None, None]  # (m, 4, 4)
         data = np.bincount(self.entry_pos.ravel(), Ke.ravel(), self.nnz)
+        if mode != "gauss-newton":  # geo (x) I3: summed per vertex block, added to its diagonal
+            data[self.block_diag] += np.bincount(self.block_slot, geo.ravel(), self.n_blocks)[:, None]
         data[self.clear] = 0.0
         data[self.unit] = 1.0
         N = 3 * len(self.rest)
         K = sp.csr_matrix((data, self.indices, self.indptr), shape=(N, N))
-        phi[self.fixed] = 0.0
         return phi, K
 
     # -- linear algebra ---------------------------------------------------------
-    def _factor(self, K, F):
-        self._lu = spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+    def _factor(self, K, F, dtype=np.float64):
+        # K is symmetric, so its CSR arrays are also its CSC arrays
+        Kc = sp.csc_matrix((K.data.astype(dtype), K.indices, K.indptr), shape=K.shape)
+        self._lu = spla.splu(Kc, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                              options={"SymmetricMode": True})
+        self._lu_dtype = dtype
         self._F_ref_inv = inv3(F)
         self.factorizations += 1
 
     def vertex_rotations(self, F):
         """Per-vertex rotations (n, 3, 3) from the factored state to the deformation F.
 
-        The rotation of each element, polar(F F_ref^-1), volume-averaged over the
-        elements around each vertex and projected back onto rotations. Fixed
-        vertices keep the identity so their Dirichlet rows stay decoupled.
+        The change of deformation since factoring, F F_ref^-1, volume-averaged
+        over the elements around each vertex and projected onto rotations (polar
+        decomposition). Fixed vertices keep the identity so their Dirichlet rows
+        stay decoupled.
         """
-        Re = polar_rotation(F @ self._F_ref_inv)
-        acc = np.empty((len(self.rest), 9))
-        w = np.repeat(self.vol, 4)
-        flat = np.repeat(Re.reshape(-1, 9), 4, axis=0) * w[:, None]
-        for c in range(9):
-            acc[:, c] = np.bincount(self.tets.ravel(), flat[:, c], len(self.rest))
+        n = len(self.rest)
+        dF = (F @ self._F_ref_inv).reshape(-1, 9) * self.vol[:, None]
+        acc = np.stack([np.bincount(self.tets.ravel(), np.repeat(dF[:, c], 4), n) for c in range(9)], axis=1)
         acc = acc.reshape(-1, 3, 3)
         acc[np.abs(det3(acc)) < 1e-300] = np.eye(3)
         Rv = polar_rotation(acc)
@@ -206,35 +238,51 @@ class StrainSolver:
     def _linear_solve(self, K, rhs, F):
         """Solve K x = rhs; returns (x, Krylov iterations).
 
-        The factors of an earlier matrix, turned by the rotation each vertex
-        has undergone since (``vertex_rotations``), precondition GMRES: the
-        strain Hessian of a piece that turned rigidly is the old one turned.
-        When GMRES needs more than ``krylov_max`` iterations, K is factored.
+        Small systems: a sparse LU of K. Large ones: single-precision factors
+        of an earlier matrix, turned by the rotation each vertex has undergone
+        since (``vertex_rotations``), precondition GMRES (the strain Hessian of
+        a piece that turned rigidly is the old one turned). When GMRES needs
+        more than ``krylov_max`` iterations, K is factored and GMRES repeated.
         """
-        if self._lu is not None and self.reuse and K.shape[0] > self.reuse_min_size:
-            Rv = self.vertex_rotations(F)
-            lu = self._lu
+        if not (self.reuse and K.shape[0] > self.reuse_min_size):
+            self._factor(K, F)
+            return self._lu.solve(rhs), 0
+        total = 0
+        for attempt in range(2):
+            if self._lu is not None:
+                x, count, ok = self._gmres(K, rhs, F)
+                total += count
+                if ok:
+                    return x, total
+            self._factor(K, F, self.factor_dtype)
+        return x, total
 
-            def prec(v):
-                w = np.einsum("nji,nj->ni", Rv, v.reshape(-1, 3))
-                y = lu.solve(w.ravel()).reshape(-1, 3)
-                return np.einsum("nij,nj->ni", Rv, y).ravel()
+    def _preconditioner(self, F):
+        """v -> the factored matrix's inverse applied to v, turned to the state F."""
+        Rv = self.vertex_rotations(F)
+        lu, dtype = self._lu, self._lu_dtype
 
-            M = spla.LinearOperator(K.shape, matvec=prec, dtype=float)
-            count = [0]
+        def prec(v):
+            w = np.einsum("nji,nj->ni", Rv, v.reshape(-1, 3))
+            y = lu.solve(w.ravel().astype(dtype)).reshape(-1, 3)
+            return np.einsum("nij,nj->ni", Rv, y).ravel()
 
-            def cb(_):
-                count[0] += 1
+        return prec
 
-            x, _ = spla.gmres(K, rhs, rtol=0.03 * self.krylov_rtol, restart=self.krylov_max, maxiter=1,
-                              M=M, callback=cb, callback_type="pr_norm")
-            # an inexact Newton step is enough (the line search checks the decrease of W):
-            # accept a descent direction whose residual is a fraction of the right-hand side
-            rel = np.linalg.norm(K @ x - rhs) / np.linalg.norm(rhs)
-            if rel <= self.krylov_rtol or (rel <= 0.1 and x @ rhs > 0):
-                return x, count[0]
-        self._factor(K, F)
-        return self._lu.solve(rhs), 0
+    def _gmres(self, K, rhs, F):
+        """GMRES preconditioned by the turned factors; returns (x, iterations, acceptable)."""
+        M = spla.LinearOperator(K.shape, matvec=self._preconditioner(F), dtype=float)
+        count = [0]
+
+        def cb(_):
+            count[0] += 1
+
+        x, _ = spla.gmres(K, rhs, rtol=self.gmres_rtol, restart=self.krylov_max, maxiter=1,
+                          M=M, callback=cb, callback_type="pr_norm")
+        # an inexact Newton step is enough (the line search checks the decrease of W):
+        # accept a descent direction whose residual is a fraction of the right-hand side
+        rel = np.linalg.norm(K @ x - rhs) / np.linalg.norm(rhs)
+        return x, count[0], rel <= self.krylov_rtol or (rel <= 0.1 and x @ rhs > 0)
 
     def reset_preconditioner(self):
         """Forget reused factors (call when the matrix changes a lot)."""
@@ -269,7 +317,7 @@ class StrainSolver:
             if not (np.isfinite(decrement) and decrement > 0):
                 converged = not np.any(phi)
                 break
-            if decrement <= self.ftol * scale:
+            if decrement <= self.ftol * scale + self.wtol * W:
                 converged = True
                 break
             dX = step.reshape(-1, 3)
@@ -289,6 +337,14 @@ class StrainSolver:
             if alpha * np.abs(step).max() <= self.xtol * self.L or decrease <= self.ftol * scale:
                 converged = True
                 break
+            if alpha == 1.0 and mode == "newton" and self._lu is not None:
+                # cheap look ahead: the next Newton decrement, estimated with the
+                # factors at hand instead of a new matrix and Krylov solve
+                phi = self.gradient(F, r)
+                estimate = float(phi @ self._preconditioner(F)(phi))
+                if 0.0 < estimate <= self.look * (self.ftol * scale + self.wtol * W):
+                    converged = True
+                    break
         ratio = float(det3(F).min())
         return X, SolveInfo(iterations=it, energy=W, converged=converged,
                             min_volume_ratio=ratio, factorizations=self.factorizations - f0,

@@ -93,7 +93,7 @@ def deformation_gradient(G, P):
     G : (m, 4, 3) shape gradients; P : (m, 4, 3) deformed vertex positions.
     Returns F : (m, 3, 3) with ``F[e, i, j] = d x'_i / d x_j``.
     """
-    return np.einsum("eki,ekj->eij", P, G)
+    return np.matmul(np.swapaxes(P, 1, 2), G)
 
 
 def strain_of(F):
@@ -102,7 +102,7 @@ def strain_of(F):
     F : (m, 3, 3). Returns (m, 6) ``[eps_x, eps_y, eps_z, g_yz, g_zx, g_xy]``
     where ``eps_a = (|F e_a|^2 - 1) / 2`` and ``g_ab = (F e_a) . (F e_b)``.
     """
-    C = np.einsum("eia,eib->eab", F, F)  # right Cauchy-Green tensor
+    C = np.matmul(np.swapaxes(F, 1, 2), F)  # right Cauchy-Green tensor
     e = C[:, VOIGT[:, 0], VOIGT[:, 1]]
     e[:, :3] -= 1.0
     e[:, :3] *= 0.5
@@ -139,21 +139,25 @@ def strain_to_tensor(v):
     return voigt_to_tensor(w)
 
 
-def strain_jacobian(F, G):
+def strain_jacobian(F, G, out=None):
     """The strain matrix B of eq. (8): d eps_c / d x'_{k,i} for every element.
 
-    F : (m, 3, 3) deformation gradients; G : (m, 4, 3) shape gradients.
-    Returns B : (m, 6, 4, 3). Tension rows are ``g_ka F_ia``; shear rows are
-    ``g_ka F_ib + g_kb F_ia`` for the pair (a, b).
+    F : (m, 3, 3) deformation gradients; G : (m, 4, 3) shape gradients;
+    out : optional (6, 4, 3, m) float buffer to write into.
+    Returns B : (m, 6, 4, 3) (a strided view; the element axis is innermost in
+    memory so each of the nine products below is one long vector operation).
+    Tension rows are ``g_ka F_ia``; shear rows are ``g_ka F_ib + g_kb F_ia``
+    for the pair (a, b).
     """
-    a, b = VOIGT[:, 0], VOIGT[:, 1]
-    Ga = G[:, :, a]  # (m, 4, 6)
-    Gb = G[:, :, b]
-    Fa = F[:, :, a]  # (m, 3, 6)
-    Fb = F[:, :, b]
-    B = np.einsum("ekc,eic->ecki", Ga, Fb) + np.einsum("ekc,eic->ecki", Gb, Fa)
-    B[:, :3] *= 0.5  # a == b counts the same term twice
-    return B
+    m = len(F)
+    Gs = np.ascontiguousarray(np.moveaxis(G, 0, -1))  # (4, 3, m): G[k, a]
+    Fs = np.ascontiguousarray(np.moveaxis(F, 0, -1))  # (3, 3, m): F[i, a]
+    B = np.empty((6, 4, 3, m)) if out is None else out
+    for c, (a, b) in enumerate(VOIGT):
+        np.multiply(Gs[:, a, None], Fs[None, :, b], out=B[c])
+        if a != b:
+            B[c] += Gs[:, b, None] * Fs[None, :, a]
+    return np.moveaxis(B, -1, 0)
 
 
 def green_strain(rest, tets, points):

@@ -230,3 +230,17 @@ def test_bad_input_is_a_morph_error_naming_the_problem(change, message):
     with pytest.raises(MorphError, match=message):
         morph_tets(args["rest"], args["tets"], args["target"], args["times"], **kw)
     assert issubclass(MorphError, ValueError)
+
+
+def test_warns_when_c_crosses_the_line_ab():
+    """A at the rod's centre, B and C on corners of opposite ends: C is almost on
+    the line AB, and as the rod twists it crosses it (the frame of 5.1 is
+    undefined there). The user is told which point to move."""
+    P, T = ROD
+    at = lambda p: int(np.argmin(np.linalg.norm(P - p, axis=1)))  # noqa: E731
+    anchors = (at([5.0, 0.5, 0.5]), at([10.0, 0.0, 0.0]), at([0.0, 0.0, 1.0]))
+    r = morph_tets(P, T, twist(P, np.pi), np.linspace(0, 1, 7), anchors=anchors)
+    assert any("passes within" in w and f"vertex {anchors[2]}" in w for w in r.warnings), r.warnings
+    # the automatic choice puts C beside A, away from the line: no such warning
+    r = morph_tets(P, T, twist(P, np.pi), np.linspace(0, 1, 7))
+    assert not any("passes within" in w for w in r.warnings), r.warnings

@@ -1,0 +1,163 @@
+"""StrainSolver (paper 5.3): derivatives against finite differences, the
+Dirichlet rows of the gauge, the reused-factor path against a direct solve, and
+the convergence tests."""
+
+import numpy as np
+import pytest
+
+from strain_morph.core import Cancelled
+from strain_morph.core.meshes import box_tets, twist
+from strain_morph.core.pipeline import _orient
+from strain_morph.core.solver import StrainSolver
+from strain_morph.core.strain import green_strain
+
+
+def bar(shape=(4, 2, 2), size=(2.0, 1.0, 1.0)):
+    P, T = box_tets(shape, size)
+    return P, _orient(P, P, T)
+
+
+GAUGE = [0, 1, 2, 3 * 4 + 1, 3 * 4 + 2, 3 * 5 + 2]
+
+
+def _state(seed=0):
+    """A bar, a target strain field from a twist, and a perturbed, non-inverted position."""
+    P, T = bar()
+    rng = np.random.default_rng(seed)
+    target = green_strain(P, T, twist(P, 0.8))
+    X = twist(P, 0.3) + 0.01 * rng.standard_normal(P.shape)
+    return P, T, target, X
+
+
+def test_gradient_matches_finite_differences_of_energy():
+    P, T, target, X = _state()
+    s = StrainSolver(P, T, [])
+    F, r, W = s.energy_terms(X, target)
+    phi, _ = s.linearize(F, r)
+    h = 1e-6
+    fd = np.empty(X.size)
+    for k in range(X.size):
+        d = np.zeros(X.size)
+        d[k] = h
+        fd[k] = (s.energy_terms(X + d.reshape(X.shape), target)[2]
+                 - s.energy_terms(X - d.reshape(X.shape), target)[2]) / (2 * h)
+    np.testing.assert_allclose(phi, fd, rtol=1e-6, atol=1e-9 * np.abs(fd).max())
+
+
+@pytest.mark.parametrize("mode", ["newton", "gauss-newton", "projected"])
+def test_newton_matrix(mode):
+    """"newton" is the exact Hessian (FD of the gradient); the others are PSD and
+    differ from it exactly by (a part of) the geometric term."""
+    P, T, target, X = _state(1)
+    s = StrainSolver(P, T, [])
+    F, r, _ = s.energy_terms(X, target)
+    _, K = s.linearize(F, r, mode)
+    K = K.toarray()
+    np.testing.assert_allclose(K, K.T, atol=1e-12 * np.abs(K).max())
+    if mode == "newton":
+        h = 1e-6
+        H = np.empty((X.size, X.size))
+        for k in range(X.size):
+            d = np.zeros(X.size)
+            d[k] = h
+            gp = s.linearize(*s.energy_terms(X + d.reshape(X.shape), target)[:2])[0]
+            gm = s.linearize(*s.energy_terms(X - d.reshape(X.shape), target)[:2])[0]
+            H[:, k] = (gp - gm) / (2 * h)
+        np.testing.assert_allclose(K, H, atol=1e-6 * np.abs(H).max())
+    else:
+        assert np.linalg.eigvalsh(K).min() > -1e-10 * np.abs(K).max()
+
+
+def test_fixed_dofs_are_identity_rows_with_zero_gradient():
+    P, T, target, X = _state(2)
+    s = StrainSolver(P, T, GAUGE)
+    F, r, _ = s.energy_terms(X, target)
+    phi, K = s.linearize(F, r)
+    K = K.toarray()
+    for d in GAUGE:
+        e = np.zeros(len(K))
+        e[d] = 1.0
+        np.testing.assert_array_equal(K[d], e)
+        np.testing.assert_array_equal(K[:, d], e)
+        assert phi[d] == 0.0
+
+
+def test_compatible_target_is_reached_exactly():
+    """Strain of a real deformation: W goes to ~0 and the positions are that deformation."""
+    P, T = bar((6, 2, 2), (3.0, 1.0, 1.0))
+    goal = twist(P, 0.6)
+    goal = goal - goal[0]  # gauge: vertex 0 at the origin ...
+    s = StrainSolver(P, T, [0, 1, 2])
+    # ... and only translations fixed: the rotation is free, so compare shapes via strain
+    X, info = s.solve(green_strain(P, T, goal), P)
+    assert info.converged
+    assert info.energy < 1e-16
+    np.testing.assert_allclose(green_strain(P, T, X), green_strain(P, T, goal), atol=1e-7)
+    assert info.min_volume_ratio > 0
+
+
+def test_reused_factor_path_matches_direct_solve():
+    """Above the size threshold the solver preconditions GMRES with older,
+    turned, single-precision factors; it must reach the same minimum as a
+    fresh double-precision LU every iteration. (Positions are compared through
+    their strain: half way through a twist W has a nearly flat direction, a
+    slight sideways bend, along which two converged solutions may differ.)"""
+    P, T = bar((24, 4, 4), (6.0, 1.0, 1.0))  # 3 * 625 dofs
+    fixed = [0, 1, 2, 3 * 24 + 1, 3 * 24 + 2, 3 * 26 + 2]
+    goal = twist(P, 1.5)
+    # wtol=0: only the strict stop rules, so that this compares the linear algebra
+    direct = StrainSolver(P, T, fixed, reuse=False, wtol=0.0)
+    reused = StrainSolver(P, T, fixed, wtol=0.0)
+    reused.reuse_min_size = 0
+    X_d, X_r = P.copy(), P.copy()
+    for t in np.linspace(0.1, 0.9, 9):
+        target = t * green_strain(P, T, goal)
+        X_d, info_d = direct.solve(target, X_d)
+        X_r, info_r = reused.solve(target, X_r)
+        assert info_d.converged and info_r.converged
+        assert abs(info_r.energy - info_d.energy) <= 1e-3 * info_d.energy
+        e_d, e_r = green_strain(P, T, X_d), green_strain(P, T, X_r)
+        assert np.linalg.norm(e_r - e_d) <= 0.02 * np.linalg.norm(target)
+    assert reused.factorizations < direct.factorizations / 3  # the reuse is real
+
+
+def test_line_search_never_inverts_and_reports_volume_ratio():
+    P, T = bar()
+    s = StrainSolver(P, T, GAUGE)
+    target = np.zeros((len(T), 6))
+    target[:, 0] = -0.45  # compress x to sqrt(0.1) of its length: far from the start
+    X, info = s.solve(target, P)
+    ratios = s.volume_ratios(X)
+    assert ratios.min() > 0
+    assert info.min_volume_ratio == pytest.approx(ratios.min())
+
+
+def test_cancel_is_checked_every_iteration():
+    import threading
+
+    P, T, target, X = _state(3)
+    s = StrainSolver(P, T, GAUGE)
+    ev = threading.Event()
+    ev.set()
+    with pytest.raises(Cancelled):
+        s.solve(target, X, cancel=ev)
+
+
+def test_default_stop_rule_is_close_to_the_strict_minimum():
+    """wtol and the look-ahead end a frame when the Newton model says less than
+    about wtol/2 of W is left to gain; along a twist the frames must then sit
+    within a fraction of a percent of the energy the strict rules reach."""
+    P, T = bar((24, 4, 4), (6.0, 1.0, 1.0))
+    fixed = [0, 1, 2, 3 * 24 + 1, 3 * 24 + 2, 3 * 26 + 2]
+    goal = green_strain(P, T, twist(P, 1.5))
+    strict = StrainSolver(P, T, fixed, wtol=0.0, look=0.0)
+    default = StrainSolver(P, T, fixed)
+    X_s, X_d = P.copy(), P.copy()
+    its_s = its_d = 0
+    for t in np.linspace(0.05, 0.95, 19):
+        X_s, info_s = strict.solve(t * goal, X_s)
+        X_d, info_d = default.solve(t * goal, X_d)
+        its_s, its_d = its_s + info_s.iterations, its_d + info_d.iterations
+        assert info_d.converged
+        assert info_d.energy <= 1.005 * info_s.energy + 1e-14
+    assert its_d < its_s  # and the relative rules are what saves iterations
