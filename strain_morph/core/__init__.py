@@ -3,7 +3,7 @@
 Public names::
 
     morph_tets(rest, tets, target, times, ...)     -> MorphResult
-    morph_surface(source, target, faces, times, ...) -> MorphResult
+    morph_surface(source, target, faces, times, ...) -> SurfaceMorphResult
     green_strain(rest, tets, points)               -> (m, 6)
     choose_anchors(points, tets)                   -> (a, b, c)
     MorphError, Cancelled
@@ -13,7 +13,7 @@ from .anchors import choose_anchors
 from .errors import Cancelled, MorphError
 from .strain import green_strain
 from .pipeline import MorphResult, morph_tets
-from .surface import morph_surface
+from .surface import SurfaceMorphResult, morph_surface
 
 __all__ = [
     "Cancelled",
@@ -23,4 +23,5 @@ __all__ = [
     "green_strain",
     "morph_surface",
     "morph_tets",
+    "SurfaceMorphResult",
 ]

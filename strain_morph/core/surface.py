@@ -31,6 +31,7 @@ import os
 import tempfile
 import time
 import warnings as _warnings
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -41,11 +42,30 @@ from scipy.spatial import cKDTree
 from .anchors import choose_anchors
 from .embedding import apply_embedding, embed_points
 from .errors import Cancelled, MorphError
-from .pipeline import MorphResult, check_anchors, check_points, check_times, morph_tets
+from .pipeline import MorphResult, _pieces, check_anchors, check_points, check_times, morph_tets
 from .strain import signed_volumes
 from .target_fit import fit_target, vertex_rotations
 from . import target_fit as _target_fit
 from .tetrahedralize import DEFAULT_RESOLUTION, default_cache_dir, tetrahedralize
+
+
+@dataclass
+class SurfaceMorphResult(MorphResult):
+    """Frames of a surface morph: :class:`MorphResult` plus how it was made.
+
+    anchors : (a, b, c) surface vertices used; tet_mesh : (points (p, 3),
+    tets (m, 4), fitted target points (p, 3)) of the tet mesh the solve ran
+    on; tet_anchors : its (a, b, c); fit : figures of the target fit
+    ("iterations", "inverted_initial", "inverted", "residual_max",
+    "residual_rms", ...); timings : seconds per phase ("contacts",
+    "tetrahedralize", "embed", "fit", "solve", "map_back").
+    """
+
+    tet_mesh: tuple = ()
+    tet_anchors: tuple = ()
+    fit: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+
 
 #: Progress split: tetrahedralization, target fit, solve (the rest is mapping back).
 _STAGES = {"tet": (0.0, 0.30), "fit": (0.30, 0.45), "solve": (0.45, 0.98)}
@@ -149,6 +169,17 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
         # vertices still move with the rest of the mesh)
         warnings.append(f"{int(np.sum(~keep))} tetrahedra of the fitted target tet mesh were inverted "
                         "and left out of the solve; a higher resolution may avoid this")
+    # tets the fit unfolded have a made-up target shape: aiming the strain at it can crush
+    # them on the way (measured on the camel), so they ride along with their neighbours
+    repaired = np.asarray(fit.get("repaired_tets", []), np.int64)
+    if len(repaired):
+        trial = keep.copy()
+        trial[repaired] = False
+        n_tp = len(tet_points)
+        # ... unless that cuts the mesh apart or leaves a vertex in no tet
+        if _pieces(n_tp, tets[trial])[0] == _pieces(n_tp, tets[keep])[0] and \
+                len(np.unique(tets[trial])) == len(np.unique(tets[keep])):
+            keep = trial
 
     if anchors is None:
         anchors = _automatic_anchors(tet_points, tets, tet_index, source)
@@ -192,28 +223,26 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     if progress is not None:
         progress(1.0, "done")
 
-    result = MorphResult(times=r.times, frames=frames, stats=r.stats,
-                         warnings=list(dict.fromkeys(warnings + list(r.warnings))),
-                         anchors=tuple(int(a) for a in anchors))
-    result.fit = fit
-    result.tet_mesh = (tet_points, tets, target_tets)
-    result.timings = clock.laps
-    result.tet_anchors = tet_anchors
-    return result
+    return SurfaceMorphResult(times=r.times, frames=frames, stats=r.stats,
+                              warnings=list(dict.fromkeys(warnings + list(r.warnings))),
+                              anchors=tuple(int(a) for a in anchors),
+                              tet_mesh=(tet_points, tets, target_tets),
+                              tet_anchors=tuple(int(a) for a in tet_anchors), fit=fit,
+                              timings=clock.laps)
 
 
 # ----------------------------------------------------------------------------------- input
 
 
 #: Bump when contacts, embedding or fit change their output for the same input.
-_PREP_VERSION = 1
+_PREP_VERSION = 3
 
 
 def _fit_settings():
     f = _target_fit
     return (_PREP_VERSION, f.SURFACE_WEIGHT, f.OUTSIDE_FALLOFF, f.MAX_ITERATIONS, f.MIN_ITERATIONS,
             f.ROUND_ITERATIONS, f.TOLERANCE, f.MAX_ROUNDS, f.WEIGHT_DROP, f.RINGS,
-            f.MIN_VOLUME_RATIO, f.MAX_DISTORTION)
+            f.MIN_VOLUME_RATIO, f.MAX_DISTORTION, f.UNTANGLE_RINGS)
 
 
 class _Store:

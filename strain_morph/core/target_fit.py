@@ -15,8 +15,9 @@ where the coarse tets cannot follow the target the fit leaves a residual, which
 ``surface`` carries in a local frame that turns with the tets (``vertex_rotations``).
 
 Inverted or crushed tetrahedra in the fit are counted; the surface weights around them
-are lowered round by round (the fit gets more rigid there, the residual takes over);
-``info["inverted"]`` says how many are left after the last round.
+are lowered round by round (the fit gets more rigid there, the residual takes over).
+Tets still inverted after the last round are repaired by :func:`untangle`, which moves
+only the vertices around them; ``info["inverted"]`` says how many are left after that.
 """
 
 import numpy as np
@@ -24,7 +25,7 @@ from scipy.sparse import coo_matrix, csr_matrix, diags
 from scipy.sparse.linalg import splu
 
 from .errors import Cancelled, MorphError
-from .strain import deformation_gradient, shape_gradients, signed_volumes
+from .strain import det3, deformation_gradient, shape_gradients, signed_volumes
 
 #: Surface weight relative to the rigidity term: with 1, all surface points off by one mean
 #: tet edge cost as much as 100% strain in every tet. Soft on purpose: tighter fits follow
@@ -47,6 +48,8 @@ RINGS = 1
 #: Surface weights ramp up over these stages (fractions of the full weight) before the
 #: inversion check: the fit first follows the target loosely and rigidly, then closer.
 RAMP = (1.0,)
+#: Vertex rings around still-folded tets that :func:`untangle` may move (grown if needed).
+UNTANGLE_RINGS = 1
 #: A fitted tet counts as inverted when its volume ratio is below this.
 MIN_VOLUME_RATIO = 0.1
 #: ... or when its deformation gradient's singular values differ by more than this factor.
@@ -251,7 +254,10 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
     weight ramp, before any weight was lowered), "min_volume_ratio",
     "residual_max" / "residual_rms" (distance of the embedded surface to the target, in
     units of the target's bounding-box diagonal), "relaxed_points" (surface points whose
-    weight was lowered).
+    weight was lowered), "untangled" (tets still inverted after the last round, which
+    :func:`untangle` then repaired; "inverted" counts what even that left),
+    "repaired_tets" (indices of the tets whose shape the repair changed: their target
+    shape is made up, not fitted, so the strain solve should not aim at it).
     """
     X0 = np.asarray(tet_points, dtype=float)
     tets = np.asarray(tets, dtype=np.int64)
@@ -342,6 +348,14 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
         relaxed |= pts
         weights[pts] /= WEIGHT_DROP
     ratio = signed_volumes(X, tets) * sign / avol
+    folded = int(np.sum(ratio <= 0))
+    repaired = []
+    if folded:  # what lowering the weights could not unfold: untangle locally, surface aside
+        X_fit = X
+        X, _ = untangle(X, X0, tets, ratio <= 0, rings=UNTANGLE_RINGS)
+        ratio = signed_volumes(X, tets) * sign / avol
+        moved = np.any(X != X_fit, axis=1)
+        repaired = np.flatnonzero(moved[tets].any(axis=1) | (ratio <= 0)).tolist()
     res = np.linalg.norm(B @ X - Y, axis=1) / diag_len
     if progress is not None:
         progress(1.0, f"fitted the target tet mesh ({total_iter} iterations)")
@@ -354,5 +368,89 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
         "residual_max": float(res.max()) if n else 0.0,
         "residual_rms": float(np.sqrt(np.mean(res**2))) if n else 0.0,
         "relaxed_points": int(relaxed.sum()),
+        "untangled": folded,
+        "repaired_tets": repaired,
     }
     return X, info
+
+
+def untangle(X, rest, tets, bad, *, rings=2, eps=0.05, rounds=4, max_iter=300):
+    """Move the vertices around the tets in ``bad`` until none of them is inverted.
+
+    X : (p, 3) positions with some inverted tets; rest : (p, 3) the source tet
+    vertices (the shape of each tet in ``rest`` is its ideal shape); tets : (m, 4);
+    bad : (m,) bool, the tets to repair. The vertices of the tets within
+    ``rings - 1`` vertex rings of ``bad`` move, all others stay. They minimise
+    the regularised shape and volume distortion of the tets they touch (Escobar
+    et al. 2003, "Simultaneous untangling and smoothing of tetrahedral meshes"):
+
+        sum_e w_e [ |F_e|^2 / (3 h(J_e)^(2/3)) + (J_e - 1)^2 / 2 ],
+        h(J) = (J + sqrt(J^2 + 4 delta^2)) / 2,
+
+    J_e = det F_e relative to the source orientation; delta, positive while
+    some J_e < eps, lets the minimisation pass through inverted states and
+    becomes 0 (a barrier) once all are above. Each round grows the moving
+    region by one ring. Returns (X (p, 3), number of tets (anywhere) still
+    with J <= 0).
+    """
+    from scipy.optimize import minimize
+
+    X = np.array(X, float)
+    rest = np.asarray(rest, float)
+    tets = np.asarray(tets, np.int64)
+    p, m = len(X), len(tets)
+    G = shape_gradients(rest, tets)
+    sign = np.sign(signed_volumes(rest, tets))
+    edges = rest[tets[:, [1, 2, 3, 2, 3, 3]]] - rest[tets[:, [0, 0, 0, 1, 1, 2]]]
+    w = np.linalg.norm(edges, axis=2).mean(axis=1) ** 3
+    target = np.asarray(bad, bool).copy()
+
+    def jacobians(Y):
+        return det3(deformation_gradient(G, Y[tets])) * sign
+
+    for rnd in range(rounds):
+        if not np.any(jacobians(X)[target] <= 0):
+            break
+        region = _tet_neighbourhood(tets, target, p, rings=rings + rnd - 1) if rings + rnd > 1 else target
+        free = np.unique(tets[region])
+        is_free = np.zeros(p, bool)
+        is_free[free] = True
+        touched = np.flatnonzero(is_free[tets].any(axis=1))
+        T, Gt, wt, st = tets[touched], G[touched], w[touched], sign[touched]
+        wt = wt / wt.sum()
+        delta = [0.0]
+
+        def energy(z):
+            Y = X.copy()
+            Y[free] = z.reshape(-1, 3)
+            F = deformation_gradient(Gt, Y[T])
+            C, det = _cofactor(F)
+            J = det * st
+            root = np.sqrt(J * J + 4.0 * delta[0] ** 2)
+            h = 0.5 * (J + root)
+            if np.any(h <= 0):
+                return np.inf, np.zeros_like(z)
+            nf = np.einsum("eij,eij->e", F, F)
+            hp = h ** (-2.0 / 3.0)
+            e_shape = nf * hp / 3.0
+            E = float(wt @ (e_shape + 0.5 * (J - 1.0) ** 2))
+            dh = 0.5 * (1.0 + J / np.where(root > 0, root, 1.0))
+            dEdJ = -(2.0 / 3.0) * e_shape / h * dh + (J - 1.0)
+            dEdF = (2.0 / 3.0) * hp[:, None, None] * F + (dEdJ * st)[:, None, None] * C
+            dEdF *= wt[:, None, None]
+            gk = np.einsum("eij,ekj->eki", dEdF, Gt)  # dE/dx_k = dE/dF g_k
+            grad = np.zeros((p, 3))
+            for c in range(3):
+                grad[:, c] = np.bincount(T.ravel(), gk[:, :, c].ravel(), p)
+            return E, grad[free].ravel()
+
+        for _ in range(5):
+            Jmin = float(jacobians(X)[touched].min())
+            delta[0] = np.sqrt(eps * (eps - Jmin)) if Jmin < eps else 0.0
+            res = minimize(energy, X[free].ravel(), jac=True, method="L-BFGS-B",
+                           options={"maxiter": max_iter})
+            if np.isfinite(res.fun):
+                X[free] = res.x.reshape(-1, 3)
+            if jacobians(X)[touched].min() > 0 and delta[0] == 0.0:
+                break
+    return X, int(np.sum(jacobians(X) <= 0))

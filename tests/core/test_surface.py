@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 from strain_morph import core
 from strain_morph.core import Cancelled, MorphError
 from strain_morph.core import surface as S
+from strain_morph.core.strain import signed_volumes
 
 RES = 10  # coarse tets keep fTetWild fast
 
@@ -363,10 +364,12 @@ def test_dirty_camel_morphs(cache):
     r = core.morph_surface(P, Q, F, [0.0, 0.5, 1.0], resolution=12, cache_dir=cache)
     assert np.all(np.isfinite(r.frames))
     assert np.abs(r.frames[-1] - Q).max() <= 1e-6 * diagonal(P)
-    # a few tets the fit cannot untangle (at this coarse resolution: hips, thin legs) may be
-    # left out of the solve, at most 1% of them, and then the result says so
-    assert r.fit["inverted"] <= 0.01 * len(r.tet_mesh[1])
-    assert (r.fit["inverted"] > 0) == any("inverted" in w for w in r.warnings)
+    # tets the ARAP rounds leave folded (at this coarse resolution: hips, thin legs) are
+    # unfolded: the target tet mesh has none
+    assert r.fit["inverted"] == 0
+    tp, tt, tx = r.tet_mesh
+    assert np.all(signed_volumes(tx, tt) * np.sign(signed_volumes(tp, tt)) > 0)
+    assert not any("inverted" in w for w in r.warnings)
 
 
 @pytest.mark.parametrize("times", [np.arange(7) / 6.0, np.linspace(0.0, 1.0, 30), [0.5], [-0.5, 0.0, 1.5],

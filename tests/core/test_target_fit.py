@@ -167,3 +167,26 @@ def test_cancel_and_progress():
     with pytest.raises(Cancelled):
         fit_target(X0, tets, ti, b, src * 1.1, progress=cancel_on_second, cancel=ev2)
     assert len(calls) == 2  # stopped at the next iteration
+
+
+def test_untangle_repairs_a_fold_and_moves_only_its_neighbourhood():
+    """An interior vertex pushed through its neighbours folds six tets; untangle
+    unfolds them all and leaves vertices away from the fold where they were."""
+    from strain_morph.core.meshes import box_tets
+    from strain_morph.core.pipeline import _orient
+    from strain_morph.core.target_fit import untangle
+
+    P, T = box_tets((6, 6, 6), (1.0, 1.0, 1.0))
+    T = _orient(P, P, T)
+    Q = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    X = P @ Q.T * 1.3 + 2.0  # any similarity of the source is a valid start
+    inner = np.flatnonzero(np.all((P > 0.2) & (P < 0.8), axis=1))
+    v = inner[len(inner) // 2]
+    X[v] += 0.45 * 1.3 * Q[:, 0]
+    bad = signed_volumes(X, T) * np.sign(signed_volumes(P, T)) <= 0
+    assert bad.sum() > 0
+    Y, left = untangle(X, P, T, bad)
+    assert left == 0
+    assert np.all(signed_volumes(Y, T) * np.sign(signed_volumes(P, T)) > 0)
+    far = np.linalg.norm(P - P[v], axis=1) > 0.6
+    np.testing.assert_array_equal(Y[far], X[far])
