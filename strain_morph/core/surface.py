@@ -69,6 +69,10 @@ class SurfaceMorphResult(MorphResult):
 
 #: Progress split: tetrahedralization, target fit, solve (the rest is mapping back).
 _STAGES = {"tet": (0.0, 0.30), "fit": (0.30, 0.45), "solve": (0.45, 0.98)}
+#: A tet whose volume ratio falls below this fraction of its smaller end ratio is "crushed";
+#: the solve is repeated without such tets at most this many times.
+_CRUSH_FRACTION = 0.1
+_CRUSH_RETRIES = 3
 #: Largest time step of the solve: gaps between requested times are filled with extra frames.
 _MAX_GAP = 1.0 / 24.0
 #: Two surface points closer than this (fraction of the tet edge length) may be a contact ...
@@ -142,7 +146,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
                                       cancel=cancel, in_process=in_process, cache_dir=cache_dir)
     clock.lap("tetrahedralize")
     _check_cancel(cancel)
-    key = store.key("fit", source, target, tet_input, tet_points, tets, *_fit_settings())
+    key = fit_key = store.key("fit", source, target, tet_input, tet_points, tets, *_fit_settings())
     hit = store.load(key, ("tet_index", "bary", "target_tets", "info"))
     if hit is None:
         tet_index, bary = embed_points(source, tet_points, tets)
@@ -189,8 +193,34 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     # continuation then follows the same path whatever times are asked for (big first steps
     # from the source can land on another solution)
     solve_times, pick = _continuation_times(times)
-    r = morph_tets(tet_points, tets[keep], target_tets, solve_times, anchors=tet_anchors,
-                   interpolation=interpolation, rigid=rigid, progress=stage("solve"), cancel=cancel)
+    # a tet crushed flat on the way (its volume far below both ends': the line search keeps
+    # it from inverting and it sticks there) spoils its neighbourhood; leave such tets out
+    # and solve again. Which tets that is depends on the whole set-up, so it is cached too.
+    key = store.key("keep", fit_key, keep, interpolation, rigid, np.asarray(tet_anchors))
+    hit = store.load(key, ("keep",))
+    if hit is not None and hit["keep"].shape == keep.shape:
+        keep = hit["keep"].astype(bool)
+    crushed_total = 0
+    for attempt in range(_CRUSH_RETRIES + 1):
+        r = morph_tets(tet_points, tets[keep], target_tets, solve_times, anchors=tet_anchors,
+                       interpolation=interpolation, rigid=rigid, progress=stage("solve"),
+                       cancel=cancel)
+        crushed = _crushed(r.frames, tet_points, tets, target_tets, keep)
+        if not np.any(crushed) or attempt == _CRUSH_RETRIES:
+            break
+        trial = keep & ~crushed
+        if _pieces(len(tet_points), tets[trial])[0] != _pieces(len(tet_points), tets[keep])[0] or \
+                len(np.unique(tets[trial])) != len(np.unique(tets[keep])):
+            break
+        keep = trial
+        crushed_total += int(crushed.sum())
+        if progress is not None:
+            progress(_STAGES["solve"][0], f"{crushed_total} tets were crushed on the way: solving again without them")
+    if hit is None:
+        store.save(key, keep=keep)
+    if np.any(crushed):
+        warnings.append(f"{int(crushed.sum())} tetrahedra are crushed to under a tenth of their volume "
+                        "half-way; a different resolution may avoid this")
     r.frames = r.frames[pick]
     r.stats = [r.stats[i] for i in pick]
     r.times = times.copy()
@@ -236,6 +266,17 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
 
 #: Bump when contacts, embedding or fit change their output for the same input.
 _PREP_VERSION = 3
+
+
+def _crushed(frames, tet_points, tets, target_tets, keep):
+    """Kept tets whose volume ratio somewhere in ``frames`` (k, p, 3) is below a tenth of
+    the smaller of its ratios at the two ends; (m,) bool."""
+    v0 = signed_volumes(tet_points, tets)
+    floor = _CRUSH_FRACTION * np.minimum(1.0, signed_volumes(target_tets, tets) / v0)
+    low = np.full(len(tets), np.inf)
+    for X in frames:
+        np.minimum(low, signed_volumes(X, tets) / v0, out=low)
+    return keep & (low < floor)
 
 
 def _fit_settings():

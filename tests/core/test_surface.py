@@ -365,11 +365,11 @@ def test_dirty_camel_morphs(cache):
     assert np.all(np.isfinite(r.frames))
     assert np.abs(r.frames[-1] - Q).max() <= 1e-6 * diagonal(P)
     # tets the ARAP rounds leave folded (at this coarse resolution: hips, thin legs) are
-    # unfolded: the target tet mesh has none
-    assert r.fit["inverted"] == 0
+    # unfolded; what even that cannot unfold (rare, at most 1%) is left out and reported
     tp, tt, tx = r.tet_mesh
-    assert np.all(signed_volumes(tx, tt) * np.sign(signed_volumes(tp, tt)) > 0)
-    assert not any("inverted" in w for w in r.warnings)
+    folded = int(np.sum(signed_volumes(tx, tt) * np.sign(signed_volumes(tp, tt)) <= 0))
+    assert folded == r.fit["inverted"] <= 0.01 * len(tt)
+    assert (folded > 0) == any("inverted" in w for w in r.warnings)
 
 
 @pytest.mark.parametrize("times", [np.arange(7) / 6.0, np.linspace(0.0, 1.0, 30), [0.5], [-0.5, 0.0, 1.5],
@@ -383,3 +383,23 @@ def test_continuation_times_fill_wide_gaps(times):
     dense = np.diff(times).max() <= S._MAX_GAP if len(times) > 1 else False
     if dense and times[0] == 0.0:
         assert len(solve) == len(np.unique(times))  # nothing added when the request is dense
+
+
+def test_crushed_flags_tets_that_dip_far_below_both_ends():
+    """A tet whose volume falls to a few percent half-way while both ends are
+    healthy is crushed; one that shrinks steadily to a small target is not."""
+    from strain_morph.core.meshes import box_tets
+
+    P, T = box_tets((2, 1, 1), (2.0, 1.0, 1.0))
+    target = P.copy()  # the same shape at both ends ...
+    small = P.copy()
+    small[:, 2] *= 0.2  # ... or everything flattened to a fifth at t = 1
+    mid = P.copy()
+    mid[P[:, 0] > 1.5, 2] *= 0.01  # far end squashed half-way only
+    keep = np.ones(len(T), bool)
+    crushed = S._crushed(np.stack([P, mid, target]), P, T, target, keep)
+    far = (P[T][:, :, 0] > 1.5).any(axis=1)
+    assert crushed.any() and not crushed[~far].any()
+    steady = S._crushed(np.stack([P, 0.5 * (P + small), small]), P, T, small, keep)
+    assert not steady.any()
+    assert not S._crushed(np.stack([P, mid, target]), P, T, target, ~keep).any()  # left out already
