@@ -175,15 +175,9 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
                         "and left out of the solve; a higher resolution may avoid this")
     # tets the fit unfolded have a made-up target shape: aiming the strain at it can crush
     # them on the way (measured on the camel), so they ride along with their neighbours
-    repaired = np.asarray(fit.get("repaired_tets", []), np.int64)
-    if len(repaired):
-        trial = keep.copy()
-        trial[repaired] = False
-        n_tp = len(tet_points)
-        # ... unless that cuts the mesh apart or leaves a vertex in no tet
-        if _pieces(n_tp, tets[trial])[0] == _pieces(n_tp, tets[keep])[0] and \
-                len(np.unique(tets[trial])) == len(np.unique(tets[keep])):
-            keep = trial
+    repaired = np.zeros(len(tets), bool)
+    repaired[np.asarray(fit.get("repaired_tets", []), np.int64)] = True
+    keep = _without(keep, repaired, tets, len(tet_points))
 
     if anchors is None:
         anchors = _automatic_anchors(tet_points, tets, tet_index, source)
@@ -208,9 +202,8 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
         crushed = _crushed(r.frames, tet_points, tets, target_tets, keep)
         if not np.any(crushed) or attempt == _CRUSH_RETRIES:
             break
-        trial = keep & ~crushed
-        if _pieces(len(tet_points), tets[trial])[0] != _pieces(len(tet_points), tets[keep])[0] or \
-                len(np.unique(tets[trial])) != len(np.unique(tets[keep])):
+        trial = _without(keep, crushed, tets, len(tet_points))
+        if trial is keep:
             break
         keep = trial
         crushed_total += int(crushed.sum())
@@ -266,6 +259,16 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
 
 #: Bump when contacts, embedding or fit change their output for the same input.
 _PREP_VERSION = 3
+
+
+def _without(keep, drop, tets, n):
+    """``keep & ~drop`` (both (m,) bool), unless leaving those tets out cuts the mesh into
+    more pieces or leaves a vertex in no tet: then ``keep`` itself, unchanged."""
+    trial = keep & ~drop
+    if not np.any(keep & drop) or _pieces(n, tets[trial])[0] != _pieces(n, tets[keep])[0] or \
+            len(np.unique(tets[trial])) != len(np.unique(tets[keep])):
+        return keep
+    return trial
 
 
 def _crushed(frames, tet_points, tets, target_tets, keep):

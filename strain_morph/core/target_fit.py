@@ -21,6 +21,7 @@ only the vertices around them; ``info["inverted"]`` says how many are left after
 """
 
 import numpy as np
+from scipy.optimize import minimize
 from scipy.sparse import coo_matrix, csr_matrix, diags
 from scipy.sparse.linalg import splu
 
@@ -393,8 +394,6 @@ def untangle(X, rest, tets, bad, *, rings=2, eps=0.05, rounds=4, max_iter=300):
     region by one ring. Returns (X (p, 3), number of tets (anywhere) still
     with J <= 0).
     """
-    from scipy.optimize import minimize
-
     X = np.array(X, float)
     rest = np.asarray(rest, float)
     tets = np.asarray(tets, np.int64)
