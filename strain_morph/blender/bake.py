@@ -11,6 +11,8 @@ previous bake. Works with Blender 4.2's ``Action.fcurves`` and with the layered
 actions of 4.4+/5.0 (chosen by capability, not version).
 """
 
+import hashlib
+
 import bpy
 import numpy as np
 
@@ -19,6 +21,27 @@ from .properties import set_anchors
 PREFIX = "SM_"
 
 _LINEAR = None
+
+
+def basis_hash(obj):
+    """Content hash of ``obj``'s Basis: its reference shape key, or its vertices without keys.
+
+    Hex sha256 of the vertex count and the coordinates as float32 bytes; a bake
+    compares it with the hash taken when its inputs were read, so a Basis edited
+    during the solve is never overwritten by stale keys.
+    """
+    mesh = obj.data
+    key = mesh.shape_keys
+    n = len(mesh.vertices)
+    co = np.empty(n * 3, np.float32)
+    if key is not None and key.reference_key is not None and len(key.reference_key.data) == n:
+        key.reference_key.data.foreach_get("co", co)
+    else:
+        mesh.vertices.foreach_get("co", co)
+    h = hashlib.sha256()
+    h.update(np.int64(n).tobytes())
+    h.update(co.tobytes())
+    return h.hexdigest()
 
 
 def _linear():
