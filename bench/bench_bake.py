@@ -51,7 +51,7 @@ def main():
     n = len(mesh.vertices)
 
     t0 = time.perf_counter()
-    inputs = job.gather(src, tgt, frames=args.frames, start_frame=1, anchors=None,
+    inputs = job.gather(src, tgt, frames=args.frames, frame_start=1, anchors=None,
                         interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
     t_gather = time.perf_counter() - t0
     rng = np.random.default_rng(0)
@@ -88,7 +88,7 @@ def main():
 
 def polled(src, tgt, frames):
     """Run the job as the modal timer would; returns (job, seconds, longest gap, its message)."""
-    inputs = job.gather(src, tgt, frames=frames, start_frame=1, anchors=None,
+    inputs = job.gather(src, tgt, frames=frames, frame_start=1, anchors=None,
                         interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
     t0 = last = time.monotonic()
     longest, where = 0.0, ""

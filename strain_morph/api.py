@@ -56,7 +56,7 @@ def bake(source_obj, target_obj, frames=30, start_frame=1, anchors=None, interpo
     ``source_obj.strain_morph``.
     """
     _registered(source_obj)
-    inputs = _job.gather(source_obj, target_obj, frames=frames, start_frame=start_frame,
+    inputs = _job.gather(source_obj, target_obj, frames=frames, frame_start=start_frame,
                          anchors=anchors, interpolation=interpolation, rigid=rigid, space=space,
                          resolution=resolution)
     if _job.job_for(source_obj) is not None:

@@ -224,7 +224,7 @@ BLENDER_SCRIPT = textwrap.dedent(r'''
         frames = 3
         try:
             bake["result"] = sorted(bpy.ops.strain_morph.bake(
-                source=src.name, target=tgt.name, frames=frames, start_frame=1))
+                source=src.name, target=tgt.name, frames=frames, frame_start=1))
         except Exception:
             bake["result"] = ["EXCEPTION"]
             bake["traceback"] = traceback.format_exc()

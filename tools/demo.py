@@ -314,7 +314,7 @@ def bake_pair(source, target, faces, frames, out_blend, solver_resolution=None, 
     for ob in (src, tgt):
         ob.select_set(True)
     bpy.context.view_layer.objects.active = src
-    kwargs = dict(source=src.name, target=tgt.name, frames=frames, start_frame=1,
+    kwargs = dict(source=src.name, target=tgt.name, frames=frames, frame_start=1,
                   interpolation=interpolation.upper())
     if solver_resolution is not None:
         kwargs["resolution"] = solver_resolution

@@ -163,7 +163,7 @@ def write_bake(obj, inputs, result):
     linear = _linear()
     for i, kb in enumerate(created):
         fc = _new_fcurve(key, data_path(kb.name))
-        pts = keyframes(i, k, inputs.start_frame)
+        pts = keyframes(i, k, inputs.frame_start)
         fc.keyframe_points.clear()
         fc.keyframe_points.add(len(pts))
         fc.keyframe_points.foreach_set("co", pts.ravel())
@@ -194,7 +194,7 @@ def store_settings(obj, inputs, created, used_anchors=None):
     else:
         set_anchors(props, s["anchors"])
     props.frames = s["frames"]
-    props.start_frame = s["start_frame"]
+    props.frame_start = s["frame_start"]
     props.interpolation = s["interpolation"]
     props.rigid = s["rigid"]
     props.space = s["space"]
@@ -212,7 +212,7 @@ def summary(inputs, created, used_anchors=None):
         anchors = "auto " + "/".join(str(int(a)) for a in used_anchors)
     else:
         anchors = "auto"
-    last = inputs.start_frame + len(created) - 1
-    return (f"{len(created)} keys on frames {inputs.start_frame}-{last} from '{s['target']}' "
+    last = inputs.frame_start + len(created) - 1
+    return (f"{len(created)} keys on frames {inputs.frame_start}-{last} from '{s['target']}' "
             f"({s['interpolation'].lower()}, {s['rigid'].lower()}, {s['space'].lower()}, "
             f"anchors {anchors})")

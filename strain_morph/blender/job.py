@@ -149,9 +149,12 @@ class MorphInputs:
     interpolation: str
     rigid: str
     resolution: float | None
-    start_frame: int
+    frame_start: int
     to_local: np.ndarray | None
     settings: dict = field(default_factory=dict)
+    name: str = "Morph"
+    target_key: str | None = None
+    basis_hash: str | None = None
 
     def solve_kwargs(self):
         return dict(anchors=self.anchors, interpolation=self.interpolation, rigid=self.rigid,
@@ -175,8 +178,17 @@ def _apply(matrix, points):
     return points @ matrix[:3, :3].T + matrix[:3, 3]
 
 
-def gather(source, target, *, frames, start_frame, anchors, interpolation, rigid, space,
-           resolution):
+def _basis_hash(source):
+    """``bake.basis_hash(source)``: the content hash the writer checks before baking."""
+    from . import bake
+
+    fn = getattr(bake, "basis_hash", None)
+    return fn(source) if fn is not None else None
+
+
+def gather(source, target, *, target_key=None, name="Morph", frame_start=1, frames=30,
+           anchors=None, interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=None,
+           use_evaluated=True):
     """Validate the pair and copy the morph's inputs out of Blender.
 
     anchors : (a, b, c) vertex indices or None (automatic); interpolation
@@ -248,7 +260,7 @@ def gather(source, target, *, frames, start_frame, anchors, interpolation, rigid
                 check(*pts[list(anchors)], what=what)
 
     res = float(resolution) if resolution else None
-    settings = dict(target=target.name, frames=frames, start_frame=int(start_frame),
+    settings = dict(target=target.name, frames=frames, frame_start=int(frame_start),
                     anchors=anchors or (-1, -1, -1), interpolation=interpolation,
                     rigid=rigid, space=space, resolution=int(round(res)) if res else None)
     return MorphInputs(
@@ -256,7 +268,8 @@ def gather(source, target, *, frames, start_frame, anchors, interpolation, rigid
         source=src, target=tgt, faces=triangles(source.data),
         times=np.linspace(0.0, 1.0, frames), anchors=anchors,
         interpolation=interpolation.lower(), rigid=rigid.lower(), resolution=res,
-        start_frame=int(start_frame), to_local=to_local, settings=settings)
+        frame_start=int(frame_start), to_local=to_local, settings=settings, name=str(name),
+        target_key=target_key, basis_hash=_basis_hash(source))
 
 
 def gather_for_anchors(source, *, resolution):
@@ -278,7 +291,7 @@ def gather_for_anchors(source, *, resolution):
     return MorphInputs(
         source_name=source.name, source_uid=source.session_uid, target_name=source.name,
         source=src, target=src, faces=triangles(source.data), times=np.zeros(1), anchors=None,
-        interpolation="linear", rigid="slerp", resolution=res, start_frame=0, to_local=None,
+        interpolation="linear", rigid="slerp", resolution=res, frame_start=0, to_local=None,
         settings={})
 
 

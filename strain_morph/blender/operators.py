@@ -184,7 +184,7 @@ class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
     frames: IntProperty(
         name="Frames", options={'SKIP_SAVE'}, default=30, min=2,
         description="Number of baked frames, counting the source and the target")
-    start_frame: IntProperty(
+    frame_start: IntProperty(
         name="Start Frame", options={'SKIP_SAVE'}, default=1,
         description="Timeline frame of the first baked shape key")
     anchors: IntVectorProperty(
@@ -238,7 +238,7 @@ class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
             raise core.MorphError(f"'{source.name}' is already being morphed; wait or cancel")
         return job_runner.gather(
             source, target, frames=self._value(props, "frames"),
-            start_frame=self._value(props, "start_frame"), anchors=anchors,
+            frame_start=self._value(props, "frame_start"), anchors=anchors,
             interpolation=self._value(props, "interpolation"), rigid=self._value(props, "rigid"),
             space=self._value(props, "space"), resolution=self._value(props, "resolution"))
 

@@ -61,7 +61,7 @@ class STRAINMORPH_PT_main(bpy.types.Panel):
             box.label(text="Unset (-1): chosen automatically when baking")
 
         col = layout.column()
-        col.prop(props, "start_frame")
+        col.prop(props, "frame_start")
         col.prop(props, "frames")
         col.prop(props, "interpolation")
         col.prop(props, "rigid")

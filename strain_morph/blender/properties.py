@@ -57,7 +57,7 @@ class StrainMorphSettings(bpy.types.PropertyGroup):
     anchor_a: IntProperty(name="A", default=-1, min=-1, description=ANCHOR_HELP["A"])
     anchor_b: IntProperty(name="B", default=-1, min=-1, description=ANCHOR_HELP["B"])
     anchor_c: IntProperty(name="C", default=-1, min=-1, description=ANCHOR_HELP["C"])
-    start_frame: IntProperty(
+    frame_start: IntProperty(
         name="Start Frame", default=1,
         description="Timeline frame of the first baked shape key, which is the source itself")
     frames: IntProperty(

@@ -27,7 +27,7 @@ def known_frames(inputs, seed=0):
 
 
 def gather(src, tgt, **kw):
-    args = dict(frames=5, start_frame=10, anchors=None, interpolation="LINEAR", rigid="SLERP",
+    args = dict(frames=5, frame_start=10, anchors=None, interpolation="LINEAR", rigid="SLERP",
                 space="LOCAL", resolution=0)
     args.update(kw)
     return job.gather(src, tgt, **args)
@@ -62,11 +62,11 @@ def test_keys_names_values_and_blending(pair, helpers):
 
 def test_settings_are_stored_on_the_object(pair):
     src, tgt = pair
-    inputs = gather(src, tgt, frames=4, start_frame=3, anchors=(0, 5, 9),
+    inputs = gather(src, tgt, frames=4, frame_start=3, anchors=(0, 5, 9),
                     interpolation="LENGTH", rigid="PAPER", space="WORLD", resolution=500)
     bake.write_bake(src, inputs, known_frames(inputs))
     p = src.strain_morph
-    assert (p.target, get_anchors(p), p.frames, p.start_frame) == (tgt, (0, 5, 9), 4, 3)
+    assert (p.target, get_anchors(p), p.frames, p.frame_start) == (tgt, (0, 5, 9), 4, 3)
     assert (p.interpolation, p.rigid, p.space, p.resolution) == ("LENGTH", "PAPER", "WORLD", 500)
     assert [k.name for k in p.baked_keys] == ["SM_0001", "SM_0002", "SM_0003", "SM_0004"]
     assert "4 keys on frames 3-6" in p.bake_info and "'Target'" in p.bake_info
@@ -110,7 +110,7 @@ def test_user_keys_and_animation_survive_bake_and_rebake(pair, helpers):
     assert src.data.shape_keys.animation_data.action == action      # our curves joined theirs
     assert len(bake.fcurve_collection(src.data.shape_keys)) == 2 + 5
 
-    inputs = gather(src, tgt, frames=3, start_frame=50)
+    inputs = gather(src, tgt, frames=3, frame_start=50)
     keys2 = bake.write_bake(src, inputs, known_frames(inputs, seed=1))
     again = helpers.snapshot()
     assert _user_part(again, src) == _user_part(before, src)
@@ -156,7 +156,7 @@ def test_world_space_frames_are_written_in_object_coordinates(pair, helpers):
 
 def test_saved_file_keeps_keys_animation_and_settings(pair, helpers, tmp_path):
     src, tgt = pair
-    inputs = gather(src, tgt, frames=4, start_frame=2, anchors=(1, 7, 12), interpolation="LENGTH")
+    inputs = gather(src, tgt, frames=4, frame_start=2, anchors=(1, 7, 12), interpolation="LENGTH")
     result = known_frames(inputs)
     bake.write_bake(src, inputs, result)
     bpy.context.scene.frame_set(3)          # key values are animated: compare at one frame

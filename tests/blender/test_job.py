@@ -19,7 +19,7 @@ from strain_morph.blender.properties import get_anchors, set_anchors
 
 
 def _inputs(src, tgt, frames=6):
-    return job.gather(src, tgt, frames=frames, start_frame=1, anchors=None,
+    return job.gather(src, tgt, frames=frames, frame_start=1, anchors=None,
                       interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
 
 
@@ -183,7 +183,7 @@ def test_operator_falls_back_to_panel_settings(pair, helpers, monkeypatch):
     monkeypatch.setattr(core, "morph_surface", fake)
     src, tgt = pair
     p = src.strain_morph
-    p.frames, p.start_frame, p.interpolation, p.rigid, p.resolution = 3, 7, "LENGTH", "PAPER", 300
+    p.frames, p.frame_start, p.interpolation, p.rigid, p.resolution = 3, 7, "LENGTH", "PAPER", 300
     set_anchors(p, (0, 9, 20))
     bpy.ops.strain_morph.bake()
     assert fake.calls[-1] == dict(anchors=(0, 9, 20), interpolation="length", rigid="paper",

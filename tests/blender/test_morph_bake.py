@@ -33,7 +33,7 @@ def _diag(co):
 
 def test_operator_bake_equals_the_solved_frames(pair, helpers, recorder):
     src, tgt = pair
-    assert bpy.ops.strain_morph.bake(frames=5, start_frame=3, interpolation="LENGTH") == \
+    assert bpy.ops.strain_morph.bake(frames=5, frame_start=3, interpolation="LENGTH") == \
         {'FINISHED'}
     (args, kwargs, r), = recorder
     assert kwargs["interpolation"] == "length" and len(args[3]) == 5
@@ -89,7 +89,7 @@ def test_api_bake_world_space_rigid_target_gives_rigid_frames(pair, helpers, rec
 
 
 def _inputs(src, tgt, frames=6):
-    return job.gather(src, tgt, frames=frames, start_frame=1, anchors=None,
+    return job.gather(src, tgt, frames=frames, frame_start=1, anchors=None,
                       interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
 
 

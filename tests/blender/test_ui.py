@@ -223,7 +223,7 @@ def draw_panel():
 def test_panel_shows_pair_settings_and_bake(pair):
     log = draw_panel()
     props = [e[1] for e in log if e[0] == "prop"]
-    for name in ("source", "target", "anchor_a", "anchor_b", "anchor_c", "start_frame", "frames",
+    for name in ("source", "target", "anchor_a", "anchor_b", "anchor_c", "frame_start", "frames",
                  "interpolation", "rigid", "space", "resolution"):
         assert name in props
     ops = [e[1] for e in log if e[0] == "operator"]
@@ -247,7 +247,7 @@ def test_panel_shows_progress_while_running(pair, helpers, monkeypatch):
     from strain_morph import core
     monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.05))
     src, tgt = pair
-    j = job.start(job.gather(src, tgt, frames=20, start_frame=1, anchors=None,
+    j = job.start(job.gather(src, tgt, frames=20, frame_start=1, anchors=None,
                              interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0))
     try:
         log = draw_panel()
