@@ -5,9 +5,11 @@
    (the user's for the piece that holds them, automatic for the others) and
    its canonical frames in source and target (5.1);
 3. compute the target strain in the source's canonical axes (eq. 1-3);
-4. for each requested time, interpolate the strain (eq. 4 or 20-22) and solve
-   for the canonical positions (eq. 5-8), marching from t = 0 with warm starts
-   and a secant predictor, sub-stepping when a step is large or fails;
+4. interpolate the strain (eq. 4 or 20-22) and solve for the canonical positions
+   (eq. 5-8), marching from t = 0 over a fixed grid of times with warm starts and a
+   quadratic predictor (sub-stepping where a step fails); a requested time between
+   grid points is solved from the grid point before it, so no frame depends on
+   which other times were requested;
 5. add the interpolated rigid motion back (eq. 9-12, or slerp).
 """
 
@@ -24,12 +26,14 @@ from .rigid_frame import canonical_frame, check_reference_points, interpolated_m
 from .solver import StrainSolver
 from .strain import green_strain, signed_volumes
 
-#: Largest time step of the continuation; longer gaps are sub-stepped (a long first step from
-#: the source can land in another local minimum than the path through many frames).
+#: Spacing of the continuation grid (a long first step from the source can land in another
+#: local minimum than the path through many frames).
 MAX_STEP = 1.0 / 24
-#: Smallest sub-step before a frame is accepted unconverged (with a warning).
-LINE_SINE = 0.01  # C this close (in sine of the angle at A) to the line AB gets a warning
-MIN_STEP = MAX_STEP / 8  # at most three halvings: bounds the time a hard frame can take
+#: Smallest sub-step before a frame is accepted unconverged (with a warning): at most three
+#: halvings, which bounds the time a hard frame can take.
+MIN_STEP = MAX_STEP / 8
+#: C this close (in sine of the angle at A) to the line AB gets a warning.
+LINE_SINE = 0.01
 
 
 @dataclass
@@ -202,7 +206,7 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
         if anchors is not None and label[anchors[0]] == p:
             abc = anchors
         else:
-            abc = choose_anchors(rest, tets[sel])
+            abc = choose_anchors(rest, tets[sel], target)
         check_reference_points(*rest[list(abc)], what="source")
         check_reference_points(*target[list(abc)], what="target")
         piece_anchors.append(abc)
@@ -279,30 +283,57 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
             progress(done[0] / k, f"solved t = {times[i]:.3g} ({done[0]} of {k} solver times, "
                                   f"{info['iterations']} Newton iterations)")
 
-    def march(order):
-        """Solve the times in ``order`` starting from the source at t = 0."""
-        history = [(0.0, rest_c)]  # (time, canonical positions) solved so far
+    def march(order, sign):
+        """Solve the times in ``order`` (moving away from t = 0 in direction ``sign``).
+
+        The continuation runs on the fixed grid t = sign * j * MAX_STEP from the source; a
+        requested time between two grid points is solved from the grid before it without
+        entering the march. Every frame therefore depends on its own time only, never on
+        which other times were requested.
+        """
+        history = [(0.0, rest_c)]  # (time, canonical positions) of the grid solved so far
+        grid_info = dict(iterations=0, energy=0.0, converged=True, substeps=0,
+                         min_volume_ratio=float(solver.volume_ratios(rest_c).min()))
+        j, pending, prev_i = 0, 0, None
         for i in order:
             t = float(times[i])
-            if t == 0.0 or t == 1.0:  # W = 0 at the canonical source/target: exact minimisers
-                X = rest_c if t == 0.0 else target_c
-                info = dict(time=t, iterations=0, energy=0.0, converged=True, substeps=0,
-                            min_volume_ratio=float(solver.volume_ratios(X).min()))
-                if t != history[-1][0]:
-                    history = (history + [(t, X)])[-3:]
-            elif t == history[-1][0]:  # a repeated time
-                X, info = history[-1][1], dict(stats[prev_i])
+            if prev_i is not None and t == times[prev_i]:  # a repeated time
+                out[i], stats[i] = out[prev_i], dict(stats[prev_i])
+                report(i, stats[i])
+                continue
+            on_grid = abs(t / MAX_STEP - round(t / MAX_STEP)) < 1e-9
+            last = round(abs(t) / MAX_STEP) if on_grid else int(np.floor(abs(t) / MAX_STEP))
+            while j < last:  # the grid up to the last point at or before t
+                j += 1
+                g = sign * j * MAX_STEP
+                grid_info = _grid_point(1.0 if abs(g - 1.0) < 1e-12 else g, history)
+                pending += grid_info["iterations"]
+            if on_grid:
+                X, info = history[-1][1], dict(grid_info, iterations=pending)
             else:
-                X, info = _advance(solver, strain1, interpolation, history, t,
+                X, info = _advance(solver, strain1, interpolation, list(history), t,
                                    place, keep_branch, cancel, warnings)
-                info["time"] = t
-            prev_i = i
+                info["iterations"] += pending
+            info["time"] = t
+            pending, prev_i = 0, i
             out[i] = X
             stats[i] = info
             report(i, info)
 
-    march([i for i in range(k) if times[i] >= 0])
-    march([i for i in range(k - 1, -1, -1) if times[i] < 0])
+    def _grid_point(g, history):
+        """Solve grid time ``g`` from ``history`` and append it (exact at 0 and 1)."""
+        if g == 1.0:  # W = 0 at the canonical target: the exact minimiser
+            X = target_c
+            info = dict(iterations=0, energy=0.0, converged=True, substeps=0,
+                        min_volume_ratio=float(solver.volume_ratios(X).min()))
+            history.append((g, X))
+            del history[:-3]
+            return info
+        return _advance(solver, strain1, interpolation, history, g, place, keep_branch,
+                        cancel, warnings)[1]
+
+    march([i for i in range(k) if times[i] >= 0], 1.0)
+    march([i for i in range(k - 1, -1, -1) if times[i] < 0], -1.0)
 
     for p in range(count):  # 5.4: add the rigid motion back
         idx = label == p

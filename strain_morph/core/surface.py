@@ -73,8 +73,6 @@ _STAGES = {"tet": (0.0, 0.30), "fit": (0.30, 0.45), "solve": (0.45, 0.98)}
 #: the solve is repeated without such tets at most this many times.
 _CRUSH_FRACTION = 0.1
 _CRUSH_RETRIES = 3
-#: Largest time step of the solve: gaps between requested times are filled with extra frames.
-_MAX_GAP = 1.0 / 24.0
 #: Two surface points closer than this (fraction of the tet edge length) may be a contact ...
 _CONTACT_RADIUS = 0.3
 #: ... if their surface graph distance exceeds this many times the tet edge length
@@ -180,13 +178,9 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     keep = _without(keep, repaired, tets, len(tet_points))
 
     if anchors is None:
-        anchors = _automatic_anchors(tet_points, tets, tet_index, source)
+        anchors = _automatic_anchors(tet_points, tets, tet_index, source, target_tets)
     tet_anchors = _tet_anchors(anchors, tet_index, bary, tets)
 
-    # solve on the requested times plus enough in between that no step exceeds _MAX_GAP: the
-    # continuation then follows the same path whatever times are asked for (big first steps
-    # from the source can land on another solution)
-    solve_times, pick = _continuation_times(times)
     # a tet crushed flat on the way (its volume far below both ends': the line search keeps
     # it from inverting and it sticks there) spoils its neighbourhood; leave such tets out
     # and solve again. Which tets that is depends on the whole set-up, so it is cached too.
@@ -196,7 +190,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
         keep = hit["keep"].astype(bool)
     crushed_total = 0
     for attempt in range(_CRUSH_RETRIES + 1):
-        r = morph_tets(tet_points, tets[keep], target_tets, solve_times, anchors=tet_anchors,
+        r = morph_tets(tet_points, tets[keep], target_tets, times, anchors=tet_anchors,
                        interpolation=interpolation, rigid=rigid, progress=stage("solve"),
                        cancel=cancel)
         crushed = _crushed(r.frames, tet_points, tets, target_tets, keep)
@@ -214,9 +208,6 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     if np.any(crushed):
         warnings.append(f"{int(crushed.sum())} tetrahedra are crushed to under a tenth of their volume "
                         "half-way; a different resolution may avoid this")
-    r.frames = r.frames[pick]
-    r.stats = [r.stats[i] for i in pick]
-    r.times = times.copy()
     clock.lap("solve")
     _check_cancel(cancel)
     if progress is not None:
@@ -396,24 +387,6 @@ def _check_input(source, target, faces, times):
     return source, target, faces, times
 
 
-def _continuation_times(times):
-    """Times to solve: ``times`` and 0, with gaps wider than _MAX_GAP split evenly.
-
-    Returns (solve_times (s,), pick (k,)) with solve_times[pick] == times.
-    """
-    knots = np.unique(np.concatenate([times, [0.0]]))
-    gaps = np.diff(knots)
-    parts = np.maximum(1, np.ceil(gaps / _MAX_GAP - 1e-9)).astype(np.int64)
-    # gap i gets knots[i] + gaps[i] * j / parts[i] for j = 1 .. parts[i] - 1
-    rep = np.repeat(np.arange(len(gaps)), parts - 1)
-    start = np.cumsum(parts - 1) - (parts - 1)
-    j = np.arange(len(rep)) - start[rep] + 1
-    extra = knots[rep] + gaps[rep] * j / parts[rep]
-    solve = np.unique(np.concatenate([knots, extra]))
-    pick = np.searchsorted(solve, times)
-    return solve, pick
-
-
 def _check_cancel(cancel):
     if cancel is not None and cancel.is_set():
         raise Cancelled("cancelled")
@@ -466,7 +439,7 @@ def _tet_anchors(anchors, tet_index, bary, tets):
     return tuple(int(v) for v in tv)
 
 
-def _automatic_anchors(tet_points, tets, tet_index, source):
+def _automatic_anchors(tet_points, tets, tet_index, source, target_tets):
     """Surface anchors from the engine's automatic choice on the largest piece of the tet mesh."""
     p = len(tet_points)
     g = coo_matrix((np.ones(3 * len(tets)), (np.repeat(tets[:, 0], 3), tets[:, 1:].ravel())), shape=(p, p))
@@ -474,7 +447,7 @@ def _automatic_anchors(tet_points, tets, tet_index, source):
     _, label = connected_components(g, directed=False)
     tet_label = label[tets[:, 0]]
     main = int(np.argmax(np.bincount(tet_label)))
-    abc = choose_anchors(tet_points, tets[tet_label == main])
+    abc = choose_anchors(tet_points, tets[tet_label == main], target_tets)
     on_main = np.flatnonzero(tet_label[tet_index] == main)
     if len(on_main) < 3:
         on_main = np.arange(len(source))

@@ -244,3 +244,19 @@ def test_warns_when_c_crosses_the_line_ab():
     # the automatic choice puts C beside A, away from the line: no such warning
     r = morph_tets(P, T, twist(P, np.pi), np.linspace(0, 1, 7))
     assert not any("passes within" in w for w in r.warnings), r.warnings
+
+
+@pytest.mark.parametrize("interpolation", ["linear", "length"])
+def test_a_frame_does_not_depend_on_the_other_requested_times(interpolation):
+    # the continuation runs on a fixed grid: the frame at t is the same whether 6, 11 or 41
+    # frames are asked for, or t alone, or t among extrapolated times
+    P, T = ROD
+    target = twist(bend(P, np.pi / 3), np.pi)
+    ref = morph_tets(P, T, target, [0.3, 0.5, 0.75], interpolation=interpolation).frames
+    for times in (np.linspace(0, 1, 6), np.linspace(0, 1, 11), np.linspace(0, 1, 41), [0.3],
+                  [-0.2, 0.3, 0.5, 0.75, 1.2]):
+        r = morph_tets(P, T, target, times, interpolation=interpolation)
+        for t, X in zip(r.times, r.frames):
+            for t_ref, X_ref in zip((0.3, 0.5, 0.75), ref):
+                if t == t_ref:
+                    assert np.array_equal(X, X_ref), (times, t)

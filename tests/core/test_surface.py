@@ -372,19 +372,6 @@ def test_dirty_camel_morphs(cache):
     assert (folded > 0) == any("inverted" in w for w in r.warnings)
 
 
-@pytest.mark.parametrize("times", [np.arange(7) / 6.0, np.linspace(0.0, 1.0, 30), [0.5], [-0.5, 0.0, 1.5],
-                                   [0.0, 0.0, 1.0]])
-def test_continuation_times_fill_wide_gaps(times):
-    times = np.asarray(times, float)
-    solve, pick = S._continuation_times(times)
-    assert np.array_equal(solve[pick], times)
-    assert 0.0 in solve and np.all(np.diff(solve) > 0)
-    assert np.diff(solve).max() <= S._MAX_GAP + 1e-12
-    dense = np.diff(times).max() <= S._MAX_GAP if len(times) > 1 else False
-    if dense and times[0] == 0.0:
-        assert len(solve) == len(np.unique(times))  # nothing added when the request is dense
-
-
 def test_crushed_flags_tets_that_dip_far_below_both_ends():
     """A tet whose volume falls to a few percent half-way while both ends are
     healthy is crushed; one that shrinks steadily to a small target is not."""
