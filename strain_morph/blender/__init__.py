@@ -7,10 +7,10 @@ Only imported by :func:`strain_morph.register` (and :mod:`strain_morph.api`), so
 import bpy
 from bpy.app.handlers import persistent
 
-from . import draw, job, operators, panel, properties
+from . import anchor_ops, draw, job, modal, operators, panel, prefs, properties
 
 #: Modules whose ``classes`` are registered in this order (and unregistered in reverse).
-UI_MODULES = (properties, operators, panel)
+UI_MODULES = (properties, prefs, operators, anchor_ops, panel)
 
 
 @persistent
@@ -24,15 +24,20 @@ def register():
         for cls in module.classes:
             bpy.utils.register_class(cls)
     properties.attach()
+    panel.register_menus()
     bpy.app.handlers.load_pre.append(_stop_jobs_on_load)
     draw.register()
 
 
 def unregister():
+    # Blender frees the modal handlers without calling their cancel(): undo their
+    # timers, status text, header text and cursor here, then stop the workers.
+    modal.clear_all()
     job.stop_all()
     draw.unregister()
     if _stop_jobs_on_load in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.remove(_stop_jobs_on_load)
+    panel.unregister_menus()
     properties.detach()
     for module in reversed(UI_MODULES):
         for cls in reversed(module.classes):

@@ -6,11 +6,13 @@ registered there.
 
 import bpy
 
-from .operators import context_source
+from .selection import context_source
 from .properties import get_anchors
 from .panel import CATEGORY
 
 COLOR = (1.0, 0.55, 0.1, 1.0)
+POINT_SIZE = 12.0    # pixels at a UI scale of 1
+FONT_SIZE = 18.0
 _handle = None
 
 
@@ -28,6 +30,12 @@ def marker_points(obj, depsgraph=None):
     n = len(mesh.vertices)
     return [(label, matrix @ mesh.vertices[i].co)
             for label, i in zip("ABC", get_anchors(obj.strain_morph)) if 0 <= i < n]
+
+
+def marker_sizes(preferences):
+    """(point size, font size, label offset) in pixels, scaled by the Resolution Scale."""
+    scale = float(getattr(preferences.system, "ui_scale", 1.0) or 1.0)
+    return POINT_SIZE * scale, FONT_SIZE * scale, 0.75 * POINT_SIZE * scale
 
 
 def panel_open(area):
@@ -73,7 +81,8 @@ def _draw():
     except (ValueError, SystemError):
         shader = gpu.shader.from_builtin('UNIFORM_COLOR')
     batch = batch_for_shader(shader, 'POINTS', {"pos": [xy for _, xy in screen]})
-    gpu.state.point_size_set(12.0)
+    point_size, font_size, offset = marker_sizes(context.preferences)
+    gpu.state.point_size_set(point_size)
     gpu.state.blend_set('ALPHA')
     shader.bind()
     shader.uniform_float("color", COLOR)
@@ -81,10 +90,10 @@ def _draw():
     gpu.state.point_size_set(1.0)
     gpu.state.blend_set('NONE')
     font = 0
-    blf.size(font, 18)
+    blf.size(font, font_size)
     blf.color(font, *COLOR)
     for label, (x, y) in screen:
-        blf.position(font, x + 9, y + 9, 0)
+        blf.position(font, x + offset, y + offset, 0)
         blf.draw(font, label)
 
 

@@ -32,97 +32,9 @@ BAKE = "bake"          # solve and bake shape keys
 ANCHORS = "anchors"    # only find the engine's automatic A, B, C
 
 
-# ---------------------------------------------------------------------------
-# Reading meshes (main thread)
-
-def vertex_positions(mesh):
-    """(n, 3) float64 vertex coordinates of ``mesh`` (its Basis when it has shape keys)."""
-    buf = np.empty(len(mesh.vertices) * 3, np.float32)
-    mesh.vertices.foreach_get("co", buf)
-    return buf.reshape(-1, 3).astype(np.float64)
-
-
-def polygon_layout(mesh):
-    """(loop_total (p,) int, loop_vertex (l,) int): the mesh's faces as vertex lists."""
-    totals = np.empty(len(mesh.polygons), np.int32)
-    mesh.polygons.foreach_get("loop_total", totals)
-    loops = np.empty(len(mesh.loops), np.int32)
-    mesh.loops.foreach_get("vertex_index", loops)
-    return totals, loops
-
-
-def triangles(mesh):
-    """(t, 3) int64 triangles of ``mesh``'s faces (Blender's loop triangles)."""
-    mesh.calc_loop_triangles()
-    buf = np.empty(len(mesh.loop_triangles) * 3, np.int32)
-    mesh.loop_triangles.foreach_get("vertices", buf)
-    return buf.reshape(-1, 3).astype(np.int64)
-
-
-def pair_problem(source, target):
-    """One line saying why ``source`` cannot morph into ``target``, or None if they fit.
-
-    Checks types, emptiness and identical topology (vertex count, face count,
-    vertices of every face in order). Cheap enough for a panel redraw.
-    """
-    if source is None:
-        return "Make the source mesh the active object"
-    if source.type != 'MESH':
-        return f"Source '{source.name}' is not a mesh"
-    if target is None:
-        return "Select a second mesh as the target, or set the Target field"
-    if target.type != 'MESH':
-        return f"Target '{target.name}' is not a mesh"
-    if target == source:
-        return "Source and target are the same object; choose another target"
-    for obj in (source, target):
-        if len(obj.data.vertices) == 0:
-            return f"'{obj.name}' has no vertices"
-        if len(obj.data.polygons) == 0:
-            return f"'{obj.name}' has no faces"
-    sm, tm = source.data, target.data
-    if len(sm.vertices) != len(tm.vertices):
-        return (f"'{source.name}' has {len(sm.vertices)} vertices, '{target.name}' has "
-                f"{len(tm.vertices)}: the target must be an edited copy of the source")
-    if len(sm.polygons) != len(tm.polygons) or len(sm.loops) != len(tm.loops):
-        return (f"'{source.name}' has {len(sm.polygons)} faces, '{target.name}' has "
-                f"{len(tm.polygons)}: the target must be an edited copy of the source")
-    if sm == tm:
-        return None
-    s_tot, s_loops = polygon_layout(sm)
-    t_tot, t_loops = polygon_layout(tm)
-    bad = np.flatnonzero(s_tot != t_tot)
-    if len(bad) == 0:
-        diff = np.flatnonzero(s_loops != t_loops)
-        if len(diff) == 0:
-            return None
-        starts = np.cumsum(s_tot) - s_tot
-        bad = [int(np.searchsorted(starts, diff[0], side="right") - 1)]
-    return (f"Face {int(bad[0])} uses different vertices in '{source.name}' and "
-            f"'{target.name}': the meshes must share their faces")
-
-
-_pair_cache = {}
-
-
-def pair_problem_cached(source, target, max_age=1.0):
-    """:func:`pair_problem` for panel redraws and polls: reused for ``max_age`` seconds.
-
-    Keyed by both meshes and their element counts, so adding or removing elements is
-    seen at once; the bake itself always runs the full check (:func:`gather`).
-    """
-    if source is None or target is None or source.type != 'MESH' or target.type != 'MESH':
-        return pair_problem(source, target)
-    key = tuple((o.session_uid, o.data.session_uid, len(o.data.vertices), len(o.data.polygons),
-                 len(o.data.loops)) for o in (source, target))
-    now = time.monotonic()
-    hit = _pair_cache.get(key)
-    if hit is not None and now - hit[0] < max_age:
-        return hit[1]
-    problem = pair_problem(source, target)
-    _pair_cache.clear()
-    _pair_cache[key] = (now, problem)
-    return problem
+from .reading import (apply as _apply, basis_positions, check_different, check_finite,  # noqa: F401
+                      matrix as _matrix, mode_name, pair_problem, pair_problem_cached,
+                      polygon_layout, scale_warnings, seen_mesh, triangles, vertex_positions)
 
 
 # ---------------------------------------------------------------------------
@@ -135,7 +47,11 @@ class MorphInputs:
     source, target : (n, 3) float64 in the morph space; faces : (f, 3) int64;
     times : (k,) float64; to_local : (4, 4) float64 taking the morph space to
     the source object's coordinates, or None when they coincide; settings :
-    the panel values to store on the object after the bake.
+    the panel values to store on the object after the bake; name : the bake's
+    name; target_key : the source's shape key used as the target, or None;
+    basis_hash : ``bake.basis_hash`` of the source when read (checked before
+    writing); warnings : non-fatal findings for the user; cache_dir : the
+    tetrahedralization cache folder, None for the core's default.
     """
 
     source_name: str
@@ -155,10 +71,15 @@ class MorphInputs:
     name: str = "Morph"
     target_key: str | None = None
     basis_hash: str | None = None
+    warnings: list = field(default_factory=list)
+    cache_dir: str | None = None
 
     def solve_kwargs(self):
-        return dict(anchors=self.anchors, interpolation=self.interpolation, rigid=self.rigid,
-                    resolution=self.resolution)
+        kwargs = dict(anchors=self.anchors, interpolation=self.interpolation, rigid=self.rigid,
+                      resolution=self.resolution)
+        if self.cache_dir:
+            kwargs["cache_dir"] = self.cache_dir
+        return kwargs
 
 
 def _reference_point_check():
@@ -170,12 +91,11 @@ def _reference_point_check():
     return check_reference_points
 
 
-def _matrix(m):
-    return np.array([list(row) for row in m], dtype=np.float64)
+def _cache_dir():
+    """The tetrahedralization cache folder from the add-on preferences, or None (the core's)."""
+    from .prefs import cache_dir
 
-
-def _apply(matrix, points):
-    return points @ matrix[:3, :3].T + matrix[:3, 3]
+    return cache_dir()
 
 
 def _basis_hash(source):
@@ -186,70 +106,27 @@ def _basis_hash(source):
     return fn(source) if fn is not None else None
 
 
-def gather(source, target, *, target_key=None, name="Morph", frame_start=1, frames=30,
-           anchors=None, interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=None,
-           use_evaluated=True):
-    """Validate the pair and copy the morph's inputs out of Blender.
+def _check_choice(value, allowed, what):
+    value = str(value).upper()
+    if value not in allowed:
+        raise core.MorphError(f"{what} must be {' or '.join(allowed)}, not {value!r}")
+    return value
 
-    anchors : (a, b, c) vertex indices or None (automatic); interpolation
-    'LINEAR' | 'LENGTH'; rigid 'SLERP' | 'PAPER'; space 'LOCAL' | 'WORLD';
-    resolution : solver mesh edges along the bounding-box diagonal, 0 or None
-    for the engine's default. Raises :class:`core.MorphError`
-    with a message for the user; reads only, never writes.
-    """
-    problem = pair_problem(source, target)
-    if problem:
-        raise core.MorphError(problem)
-    if source.mode != 'OBJECT' or target.mode != 'OBJECT':
-        raise core.MorphError("Leave Edit Mode before baking")
-    frames = int(frames)
-    if frames < 2:
-        raise core.MorphError(f"Frames must be at least 2 (the source and the target), not {frames}")
-    interpolation, rigid, space = str(interpolation).upper(), str(rigid).upper(), str(space).upper()
-    if interpolation not in ("LINEAR", "LENGTH"):
-        raise core.MorphError(f"Interpolation must be LINEAR or LENGTH, not {interpolation!r}")
-    if rigid not in ("SLERP", "PAPER"):
-        raise core.MorphError(f"Rigid motion must be SLERP or PAPER, not {rigid!r}")
-    if space not in ("LOCAL", "WORLD"):
-        raise core.MorphError(f"Space must be LOCAL or WORLD, not {space!r}")
-    key = source.data.shape_keys
-    if key is not None and not key.use_relative:
-        raise core.MorphError(f"The shape keys of '{source.name}' are set to Absolute; "
-                              "switch them to Relative to bake")
 
-    src = vertex_positions(source.data)
-    tgt = vertex_positions(target.data)
-    to_local = None
-    if space == "WORLD":
-        view_layer = getattr(bpy.context, "view_layer", None)
-        if view_layer is not None:
-            view_layer.update()  # matrix_world after a script moved the objects
-        src_world = _matrix(source.matrix_world)
-        if abs(np.linalg.det(src_world[:3, :3])) < 1e-12:
-            raise core.MorphError(f"'{source.name}' has a zero scale; fix its transform or use "
-                                  "Local space")
-        src = _apply(src_world, src)
-        tgt = _apply(_matrix(target.matrix_world), tgt)
-        to_local = np.linalg.inv(src_world)
-    for obj, pts in ((source, src), (target, tgt)):
-        if not np.isfinite(pts).all():
-            raise core.MorphError(f"'{obj.name}' has vertex coordinates that are not finite "
-                                  "(NaN or infinity)")
-
+def _check_anchors(anchors, src, tgt):
     n = len(src)
     if anchors is not None:
         anchors = tuple(int(a) for a in anchors)
         if len(anchors) != 3:
             raise core.MorphError("Give three reference points A, B, C")
         if all(a < 0 for a in anchors):
-            anchors = None
-        elif any(a < 0 for a in anchors):
+            return None
+        if any(a < 0 for a in anchors):
             raise core.MorphError("Set all three reference points A, B, C, or none of them "
                                   "for the automatic choice")
-    if anchors is not None:
-        for name, a in zip("ABC", anchors):
+        for label, a in zip("ABC", anchors):
             if a >= n:
-                raise core.MorphError(f"Reference point {name} is vertex {a}, but the mesh has "
+                raise core.MorphError(f"Reference point {label} is vertex {a}, but the mesh has "
                                       f"only {n} vertices (0 to {n - 1}); pick it again, or "
                                       "clear A, B, C for the automatic choice")
         if len(set(anchors)) < 3:
@@ -258,18 +135,95 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
         if check is not None:
             for what, pts in (("source", src), ("target", tgt)):
                 check(*pts[list(anchors)], what=what)
+    return anchors
+
+
+def gather(source, target, *, target_key=None, name="Morph", frame_start=1, frames=30,
+           anchors=None, interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=None,
+           use_evaluated=True):
+    """Validate the pair and copy the morph's inputs out of Blender.
+
+    The source is read from its Basis; the target as seen (evaluated through the
+    depsgraph: modifiers, armature pose, shape-key mix) unless ``use_evaluated``
+    is False, which reads its raw mesh. ``target_key`` names a shape key of the
+    source to morph into instead of a target object (``target`` is then ignored).
+    name : the bake's name; anchors : (a, b, c) vertex indices or None (automatic);
+    interpolation 'LINEAR' | 'LENGTH'; rigid 'SLERP' | 'PAPER'; space 'LOCAL' |
+    'WORLD'; resolution : solver mesh edges along the bounding-box diagonal, 0 or
+    None for the engine's default. Raises :class:`core.MorphError` with a message
+    for the user; reads only, never writes. Non-fatal findings (non-uniform scale
+    in Local space) are in ``MorphInputs.warnings``.
+    """
+    target_key = str(target_key) if target_key else None
+    if target_key:
+        target = None
+    problem = pair_problem(source, target, target_key)
+    if problem:
+        raise core.MorphError(problem)
+    for obj in (source, target):
+        if obj is not None and obj.mode != 'OBJECT':
+            raise core.MorphError(f"'{obj.name}' is in {mode_name(obj.mode)}; switch to Object "
+                                  "Mode to bake")
+    from . import bake
+
+    check_name = getattr(bake, "check_name", None)
+    if check_name is not None:
+        check_name(source, name)        # refused before the solve, not after it
+    elif not str(name).strip():
+        raise core.MorphError("Give the bake a name")
+    frames = int(frames)
+    if frames < 2:
+        raise core.MorphError(f"Frames must be at least 2 (the source and the target), not {frames}")
+    interpolation = _check_choice(interpolation, ("LINEAR", "LENGTH"), "Interpolation")
+    rigid = _check_choice(rigid, ("SLERP", "PAPER"), "Rigid motion")
+    space = _check_choice(space, ("LOCAL", "WORLD"), "Space")
+    key = source.data.shape_keys
+    if key is not None and not key.use_relative:
+        raise core.MorphError(f"The shape keys of '{source.name}' are set to Absolute; "
+                              "switch them to Relative to bake")
+
+    if space == "WORLD":
+        view_layer = getattr(bpy.context, "view_layer", None)
+        if view_layer is not None:
+            view_layer.update()  # matrix_world after a script moved the objects
+    src = basis_positions(source)
+    src_world = _matrix(source.matrix_world)
+    if target_key:
+        from .reading import key_positions
+
+        tgt, tgt_world = key_positions(key.key_blocks[target_key]), src_world
+        target_label = f"its shape key '{target_key}'"
+    else:
+        tgt, tgt_world, problem = seen_mesh(target, use_evaluated)
+        if problem:
+            raise core.MorphError(problem)
+        target_label = f"'{target.name}'"
+    to_local = None
+    if space == "WORLD":
+        if abs(np.linalg.det(src_world[:3, :3])) < 1e-12:
+            raise core.MorphError(f"'{source.name}' has a zero scale; fix its transform or use "
+                                  "Local space")
+        src, tgt = _apply(src_world, src), _apply(tgt_world, tgt)
+        to_local = np.linalg.inv(src_world)
+    check_finite(source.name, src)
+    check_finite(target.name if target is not None else f"{source.name}: {target_key}", tgt)
+    check_different(src, tgt, source.name, target_label, space)
+    anchors = _check_anchors(anchors, src, tgt)
 
     res = float(resolution) if resolution else None
-    settings = dict(target=target.name, frames=frames, frame_start=int(frame_start),
-                    anchors=anchors or (-1, -1, -1), interpolation=interpolation,
-                    rigid=rigid, space=space, resolution=int(round(res)) if res else None)
+    target_name = target.name if target is not None else source.name
+    settings = dict(target=target_name, target_key=target_key or "", name=name, frames=frames,
+                    frame_start=int(frame_start), anchors=anchors or (-1, -1, -1),
+                    interpolation=interpolation, rigid=rigid, space=space,
+                    resolution=int(round(res)) if res else None, use_evaluated=bool(use_evaluated))
     return MorphInputs(
-        source_name=source.name, source_uid=source.session_uid, target_name=target.name,
+        source_name=source.name, source_uid=source.session_uid, target_name=target_name,
         source=src, target=tgt, faces=triangles(source.data),
         times=np.linspace(0.0, 1.0, frames), anchors=anchors,
         interpolation=interpolation.lower(), rigid=rigid.lower(), resolution=res,
-        frame_start=int(frame_start), to_local=to_local, settings=settings, name=str(name),
-        target_key=target_key, basis_hash=_basis_hash(source))
+        frame_start=int(frame_start), to_local=to_local, settings=settings, name=name,
+        target_key=target_key, basis_hash=_basis_hash(source),
+        warnings=scale_warnings(source, target, space), cache_dir=_cache_dir())
 
 
 def gather_for_anchors(source, *, resolution):
@@ -283,16 +237,14 @@ def gather_for_anchors(source, *, resolution):
         raise core.MorphError("Make the source mesh the active object")
     if len(source.data.vertices) < 3 or len(source.data.polygons) == 0:
         raise core.MorphError(f"'{source.name}' needs faces and at least three vertices")
-    src = vertex_positions(source.data)
-    if not np.isfinite(src).all():
-        raise core.MorphError(f"'{source.name}' has vertex coordinates that are not finite "
-                              "(NaN or infinity)")
+    src = basis_positions(source)
+    check_finite(source.name, src)
     res = float(resolution) if resolution else None
     return MorphInputs(
         source_name=source.name, source_uid=source.session_uid, target_name=source.name,
         source=src, target=src, faces=triangles(source.data), times=np.zeros(1), anchors=None,
         interpolation="linear", rigid="slerp", resolution=res, frame_start=0, to_local=None,
-        settings={})
+        settings={}, cache_dir=_cache_dir())
 
 
 def chosen_anchors(result):
@@ -407,6 +359,12 @@ class Job:
         """Ask the worker to stop; it does within about a second (poll until not RUNNING)."""
         self._cancel.set()
 
+    def discard(self):
+        """Drop a result that is ready but not yet written (cancelled while it waited)."""
+        with self._lock:
+            if self.state == DONE:
+                self.state, self.result = CANCELLED, None
+
     @property
     def cancelling(self):
         return self._cancel.is_set()
@@ -431,6 +389,11 @@ def job_for(obj):
     if obj is None:
         return None
     return _jobs.get(obj.session_uid)
+
+
+def running_jobs():
+    """Every registered job (solving, or solved and waiting to be baked)."""
+    return list(_jobs.values())
 
 
 def job_for_uid(uid):
@@ -466,34 +429,56 @@ def stop_all(timeout=5.0):
     return len(jobs)
 
 
-def source_object(inputs, need_object_mode=True):
-    """The source object of ``inputs`` if it still exists unchanged enough to bake onto."""
+def find_source(inputs):
+    """The source object of ``inputs`` (by session id, so a rename does not lose it), or None."""
     obj = bpy.data.objects.get(inputs.source_name)
     if obj is None or obj.session_uid != inputs.source_uid:
         obj = next((o for o in bpy.data.objects if o.session_uid == inputs.source_uid), None)
+    return obj
+
+
+def source_object(inputs, need_object_mode=True):
+    """The source object of ``inputs`` if it still exists unchanged enough to bake onto."""
+    obj = find_source(inputs)
     if obj is None or obj.type != 'MESH':
         raise core.MorphError(f"'{inputs.source_name}' was removed during the solve; nothing baked")
     if len(obj.data.vertices) != len(inputs.source):
         raise core.MorphError(f"'{obj.name}' changed its vertex count during the solve; "
                               "nothing baked")
     if need_object_mode and obj.mode != 'OBJECT':
-        raise core.MorphError(f"'{obj.name}' is in Edit Mode; nothing baked. Leave Edit Mode "
-                              "and bake again")
+        raise core.MorphError(f"'{obj.name}' is in {mode_name(obj.mode)}; nothing baked. "
+                              "Switch to Object Mode and bake again")
     return obj
+
+
+def waiting_for(job):
+    """The mode name (e.g. 'Sculpt Mode') a solved bake waits for its source to leave, or None.
+
+    A result is never written while its source is in Edit or Sculpt Mode (leaving the
+    mode would overwrite the keys); it waits, and is baked once the mode is left.
+    """
+    if job.kind != BAKE or job.poll() != DONE:
+        return None
+    obj = find_source(job.inputs)
+    if obj is None or obj.mode == 'OBJECT':
+        return None
+    return mode_name(obj.mode)
 
 
 def finish(job, report):
     """Conclude a job that is no longer RUNNING, on the main thread.
 
-    DONE: bake onto the source (or, for an ANCHORS job, set its A, B, C) and report; ERROR: one ``report({'ERROR'}, ...)``;
-    CANCELLED: nothing changes. Returns the operator result set
-    ({'FINISHED'} or {'CANCELLED'}) and the list of created shape keys.
+    DONE: bake onto the source (or, for an ANCHORS job, set its A, B, C) and report;
+    ERROR: one ``report({'ERROR'}, ...)``; CANCELLED: nothing changes. Returns the
+    operator result set ({'FINISHED'} or {'CANCELLED'}) and the list of created
+    shape keys. Callers wait while :func:`waiting_for` names a mode.
     """
     from . import bake
 
     forget(job)
     if job.state == CANCELLED:
-        report({'WARNING'}, "Strain Morph cancelled; nothing was baked")
+        report({'WARNING'}, f"Strain Morph of '{job.inputs.source_name}' cancelled; "
+                            "nothing was baked")
         return {'CANCELLED'}, []
     if job.state == ERROR:
         if job.details:
@@ -504,18 +489,23 @@ def finish(job, report):
         raise RuntimeError(f"finish() called on a job that is {job.state}")
     try:
         obj = source_object(job.inputs, need_object_mode=job.kind == BAKE)
+        if job.kind == ANCHORS:
+            from .properties import set_anchors
+
+            set_anchors(obj.strain_morph, job.result)
+            report({'INFO'}, "Automatic reference points A, B, C: vertices "
+                             + ", ".join(str(a) for a in job.result))
+            return {'FINISHED'}, []
+        keys = bake.write_bake(obj, job.inputs, job.result)
     except core.MorphError as e:
         report({'ERROR'}, str(e))
         return {'CANCELLED'}, []
-    if job.kind == ANCHORS:
-        from .properties import set_anchors
+    report_done(obj, job.inputs, job.result, report)
+    return {'FINISHED'}, keys
 
-        set_anchors(obj.strain_morph, job.result)
-        report({'INFO'}, "Automatic reference points A, B, C: vertices "
-                         + ", ".join(str(a) for a in job.result))
-        return {'FINISHED'}, []
-    keys = bake.write_bake(obj, job.inputs, job.result)
-    for w in job.result.warnings:
+
+def report_done(obj, inputs, result, report):
+    """The warnings of a finished bake and its one-line summary."""
+    for w in list(inputs.warnings) + list(result.warnings):
         report({'WARNING'}, str(w))
     report({'INFO'}, "Baked " + obj.strain_morph.bake_info)
-    return {'FINISHED'}, keys

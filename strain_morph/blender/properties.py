@@ -2,26 +2,33 @@
 
 The panel edits these; the bake operator falls back to them for every option a
 script does not pass; a bake writes the settings it used back here, so a file
-remembers how its morph was made and a re-bake reproduces it.
+remembers how its morph was made and a re-bake reproduces it. The running job's
+progress is not stored here (it lives in Python, see ``job``), so watching a
+solve never marks the file modified.
+
+The two object pickers (``Object.strain_morph_target``, ``Scene.strain_morph_source``)
+list meshes only. They are properties of Object and Scene themselves, not of a
+PropertyGroup: a PropertyGroup class with a Python callback (get=, update=, poll=)
+or method makes the bpy module of Blender 4.2 crash when the interpreter exits,
+while a pointer with a module-level poll function attached directly to a type
+does not.
 """
 
 import bpy
-from bpy.props import (CollectionProperty, EnumProperty, FloatProperty, IntProperty,
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, IntProperty,
                        PointerProperty, StringProperty)
 
 INTERPOLATION_ITEMS = [
-    ("LINEAR", "Linear",
-     "Blend the strain linearly in time (paper eq. 4); simple and robust"),
+    ("LINEAR", "Linear", "Blend the strain linearly in time; simple and robust"),
     ("LENGTH", "Length-Preserving",
-     "Blend stretches so lengths change linearly in time (paper eq. 20-22); keeps limbs from "
-     "shrinking mid-way"),
+     "Change lengths linearly in time, which keeps limbs from shrinking mid-way"),
 ]
 RIGID_ITEMS = [
     ("SLERP", "Slerp",
      "Turn the shape by the shortest rotation (quaternion slerp) and move reference point A "
      "in a straight line"),
-    ("PAPER", "Paper",
-     "Interpolate the paper's axis, angle and twist linearly (eq. 9-12)"),
+    ("PAPER", "Axis and Twist",
+     "Blend the rotation's axis, angle and twist linearly in time"),
 ]
 SPACE_ITEMS = [
     ("LOCAL", "Local",
@@ -42,24 +49,62 @@ ANCHOR_HELP = {
 }
 
 
-class StrainMorphBakedKey(bpy.types.PropertyGroup):
-    """Name of one shape key made by the last bake (so a re-bake replaces exactly these)."""
+# ---------------------------------------------------------------------------
+# Bake records: one per named bake on an object (written and read by bake.py)
 
-    name: StringProperty(name="Name", description="Name of a shape key made by the last bake")
+class StrainMorphBakedKey(bpy.types.PropertyGroup):
+    """Name of one shape key made by a bake (so a re-bake replaces exactly these)."""
+
+    name: StringProperty(name="Name", description="Name of a shape key made by this bake")
+
+
+class StrainMorphBake(bpy.types.PropertyGroup):
+    """One named bake on an object: its shape keys, its slider and how it was made."""
+
+    name: StringProperty(
+        name="Name", description="Name of the bake, also the name of its slider property")
+    keys: CollectionProperty(
+        type=StrainMorphBakedKey, name="Shape Keys",
+        description="Shape keys of this bake in frame order, the first being the source")
+    frame_start: IntProperty(
+        name="Start Frame", description="Timeline frame where the slider of this bake is 0")
+    frames: IntProperty(
+        name="Frames", description="Number of baked frames, counting the source and the target")
+    target: StringProperty(
+        name="Target", description="Name of the object this bake morphs into, if any")
+    target_key: StringProperty(
+        name="Target Key", description="Name of the shape key this bake morphs into, if any")
+    info: StringProperty(
+        name="Summary", description="Summary of the settings this bake used")
+    owns_action: BoolProperty(
+        name="Owns Action",
+        description="Whether the object's action was made for the bakes and goes with the last")
+
+# ---------------------------------------------------------------------------
 
 
 class StrainMorphSettings(bpy.types.PropertyGroup):
     """Morph settings of one source object."""
 
-    target: PointerProperty(
-        type=bpy.types.Object, name="Target",
-        description="The mesh to morph into; leave empty to use the other selected mesh")
+    target_key: StringProperty(
+        name="Target Shape Key", default="",
+        description="A shape key of the source to morph into instead of a target object; "
+                    "the key itself is left as it is")
+    name: StringProperty(
+        name="Name", default="Morph",
+        description="Name of the bake: its keys and its slider property on the source are "
+                    "named after it, and bakes with other names are kept")
+    use_evaluated: BoolProperty(
+        name="Evaluated Target", default=True,
+        description="Morph into the target as the viewport shows it (modifiers, armature "
+                    "pose, shape keys); off uses its mesh without them")
     anchor_a: IntProperty(name="A", default=-1, min=-1, description=ANCHOR_HELP["A"])
     anchor_b: IntProperty(name="B", default=-1, min=-1, description=ANCHOR_HELP["B"])
     anchor_c: IntProperty(name="C", default=-1, min=-1, description=ANCHOR_HELP["C"])
     frame_start: IntProperty(
         name="Start Frame", default=1,
-        description="Timeline frame of the first baked shape key, which is the source itself")
+        description="Timeline frame where the morph starts at the source; until set, the "
+                    "scene's start frame")
     frames: IntProperty(
         name="Frames", default=30, min=2, soft_max=500,
         description="Number of baked frames, counting the source and the target")
@@ -76,21 +121,12 @@ class StrainMorphSettings(bpy.types.PropertyGroup):
         name="Resolution", default=20, min=2, max=1000, soft_max=100,
         description="Solver mesh edges along the object's bounding-box diagonal; higher "
                     "follows thin parts better but solves slower")
-    baked_keys: CollectionProperty(
-        type=StrainMorphBakedKey, name="Baked Keys",
-        description="Shape keys made by the last bake, replaced by the next bake")
+    bakes: CollectionProperty(
+        type=StrainMorphBake, name="Bakes",
+        description="The named bakes on this object, each with its own shape keys and slider")
     bake_info: StringProperty(
         name="Last Bake", default="",
         description="Summary of the settings the last bake used")
-    # Written by the running job's modal timer and reset when it ends. No class here has
-    # Python callbacks (get=, update=, poll=) or methods: with any of them registered, even
-    # once, the bpy module of Blender 4.2 crashes when the interpreter exits.
-    job_progress: FloatProperty(
-        name="Progress", subtype='FACTOR', min=0.0, max=1.0, default=0.0,
-        description="Progress of the running solve for this object, 0 when none runs")
-    job_status: StringProperty(
-        name="Status", default="",
-        description="What the running solve for this object is doing, empty when none runs")
 
 
 def get_anchors(props):
@@ -103,16 +139,17 @@ def set_anchors(props, values):
     props.anchor_a, props.anchor_b, props.anchor_c = (int(v) for v in values)
 
 
-class StrainMorphSceneSettings(bpy.types.PropertyGroup):
-    """Scene-wide choice of the source object."""
-
-    source: PointerProperty(
-        type=bpy.types.Object, name="Source",
-        description="The mesh that morphs (and receives the shape keys); leave empty to use "
-                    "the active object")
+def is_mesh_object(_owner, obj):
+    """Poll of the object pickers: meshes only."""
+    return obj.type == 'MESH'
 
 
-classes = (StrainMorphBakedKey, StrainMorphSettings, StrainMorphSceneSettings)
+classes = (StrainMorphBakedKey, StrainMorphBake, StrainMorphSettings)
+
+
+def effective_frame_start(props, scene):
+    """The start frame of a bake: the object's setting once set, else the scene's start."""
+    return props.frame_start if props.is_property_set("frame_start") else scene.frame_start
 
 
 def attach():
@@ -120,12 +157,17 @@ def attach():
     bpy.types.Object.strain_morph = PointerProperty(
         type=StrainMorphSettings, name="Strain Morph",
         description="Strain Morph settings of this object")
-    bpy.types.Scene.strain_morph = PointerProperty(
-        type=StrainMorphSceneSettings, name="Strain Morph",
-        description="Strain Morph choice of source object")
+    bpy.types.Object.strain_morph_target = PointerProperty(
+        type=bpy.types.Object, name="Target", poll=is_mesh_object,
+        description="The mesh to morph into; leave empty to use the other selected mesh")
+    bpy.types.Scene.strain_morph_source = PointerProperty(
+        type=bpy.types.Object, name="Source", poll=is_mesh_object,
+        description="The mesh that morphs (and receives the shape keys); leave empty to use "
+                    "the active object")
 
 
 def detach():
     """Remove what :func:`attach` added (before the classes are unregistered)."""
-    del bpy.types.Scene.strain_morph
+    del bpy.types.Scene.strain_morph_source
+    del bpy.types.Object.strain_morph_target
     del bpy.types.Object.strain_morph

@@ -14,7 +14,7 @@ import pytest
 
 import strain_morph
 from strain_morph import core
-from strain_morph.blender import job, operators
+from strain_morph.blender import bake, job, modal, operators
 from strain_morph.blender.properties import get_anchors, set_anchors
 
 
@@ -51,25 +51,29 @@ def test_worker_runs_off_the_main_thread_and_result_is_baked(pair, helpers, monk
                                atol=1e-6)
 
 
-def test_progress_is_visible_from_the_main_thread(pair, helpers, monkeypatch):
+def _id_props(obj):
+    group = obj.get("strain_morph")
+    return group.to_dict() if group is not None else None
+
+
+def test_progress_is_visible_from_the_main_thread_and_not_saved(pair, helpers, monkeypatch):
     monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.02))
     src, tgt = pair
+    stored = _id_props(src)
     j = job.start(_inputs(src, tgt))
     seen = []
 
     def look(j):
-        operators.publish(j)                             # what the modal timer does
-        seen.append((j.fraction, src.strain_morph.job_progress, src.strain_morph.job_status))
+        seen.append((j.fraction, operators.status_line(j)))     # what the status bar shows
         return False
 
     helpers.drive(j, until=look)
-    fractions = [f for f, _, _ in seen]
+    fractions = [f for f, _ in seen]
     assert fractions == sorted(fractions) and fractions[-1] > 0.5 and fractions[0] < 0.5
-    assert all(p == pytest.approx(f) for f, p, _ in seen)
-    assert any("frame" in status for _, _, status in seen)
-    operators.publish(j, ended=True)
+    assert all("'Source'" in line and "frame" in line for _, line in seen[5:])
+    # the progress lives in Python, not in the object's (saved) properties
+    assert _id_props(src) == stored
     job.finish(j, Reports())
-    assert (src.strain_morph.job_progress, src.strain_morph.job_status) == (0.0, "")
 
 
 def test_cancel_half_way_leaves_the_scene_unchanged(pair, helpers, monkeypatch):
@@ -175,7 +179,7 @@ def test_background_operator_is_synchronous_and_prints_progress(pair, helpers, m
     out = capsys.readouterr().out
     assert "Strain Morph:" in out and "100.0%" in out
     assert fake.calls[0]["thread"] == "MainThread"
-    assert len(src.strain_morph.baked_keys) == 4
+    assert len(bake.key_names(src, "Morph")) == 4
 
 
 def test_operator_falls_back_to_panel_settings(pair, helpers, monkeypatch):
@@ -185,32 +189,27 @@ def test_operator_falls_back_to_panel_settings(pair, helpers, monkeypatch):
     p = src.strain_morph
     p.frames, p.frame_start, p.interpolation, p.rigid, p.resolution = 3, 7, "LENGTH", "PAPER", 300
     set_anchors(p, (0, 9, 20))
+    p.name = "Grow"
     bpy.ops.strain_morph.bake()
     assert fake.calls[-1] == dict(anchors=(0, 9, 20), interpolation="length", rigid="paper",
                                   resolution=300, thread="MainThread")
-    assert [k.name for k in p.baked_keys] == ["SM_0001", "SM_0002", "SM_0003"]
-    assert src.data.shape_keys.key_blocks["SM_0001"].id_data.animation_data is not None
+    assert bake.bakes(src) == ["Grow"] and len(bake.key_names(src, "Grow")) == 3
     # explicit operator arguments win, and are stored for the next bake
     bpy.ops.strain_morph.bake(frames=2, anchors=(1, 2, 30), interpolation="LINEAR")
     assert fake.calls[-1]["anchors"] == (1, 2, 30) and fake.calls[-1]["rigid"] == "paper"
     assert (p.frames, get_anchors(p), p.interpolation) == (2, (1, 2, 30), "LINEAR")
-    assert [k.name for k in p.baked_keys] == ["SM_0001", "SM_0002"]
+    assert bake.bakes(src) == ["Grow"] and len(bake.key_names(src, "Grow")) == 2
 
 
-def test_api_bake_returns_the_keys(pair, helpers, monkeypatch):
-    from strain_morph import api
-
+def test_start_frame_is_the_scenes_until_set(pair, helpers, monkeypatch):
     monkeypatch.setattr(core, "morph_surface", helpers.fake_morph())
     src, tgt = pair
-    calls = []
-    keys = api.bake(src, tgt, frames=3, start_frame=5, interpolation="length",
-                    progress=lambda f, m: calls.append(f))
-    assert [k.name for k in keys] == ["SM_0001", "SM_0002", "SM_0003"]
-    assert calls and api.baked_keys(src) == keys
-    api.remove_bake(src)
-    assert api.baked_keys(src) == []
-    with pytest.raises(api.MorphError, match="same object"):
-        api.bake(src, src)
+    bpy.context.scene.frame_start = 12
+    assert bpy.ops.strain_morph.bake(frames=3) == {'FINISHED'}
+    np.testing.assert_allclose(helpers.evaluated_positions(src, 14), helpers.positions(tgt.data),
+                               atol=1e-6)
+    np.testing.assert_allclose(helpers.evaluated_positions(src, 12), helpers.positions(src.data),
+                               atol=1e-6)
 
 
 def test_auto_anchor_job_sets_the_engines_choice(pair, helpers, monkeypatch):
@@ -239,21 +238,33 @@ def test_auto_anchor_job_without_a_choice_reports_an_error(pair, helpers, monkey
     assert get_anchors(src.strain_morph) == (-1, -1, -1)
 
 
-def _modal_op(j):
-    """The bake operator's modal methods bound to a stand-in instance already running ``j``."""
+def _modal_op(j=None):
+    """The bake operator's modal methods bound to a stand-in instance (running ``j`` if given)."""
     import types
 
     cls = operators.STRAINMORPH_OT_bake
-    op = types.SimpleNamespace(_job=j, _timer=None, reports=Reports())
+    op = types.SimpleNamespace(_job=j, _area=None, reports=Reports())
     op.report = op.reports
-    for name in ("modal", "cancel", "_status", "_cleanup"):
+    for name in ("modal", "cancel", "begin", "_status", "_end"):
         setattr(op, name, getattr(cls, name).__get__(op))
+    if j is not None:
+        modal.begin(op, None)
     return op
 
 
 class _Event:
-    def __init__(self, type, value='NOTHING'):
+    def __init__(self, type, value='NOTHING', x=0, y=0):
         self.type, self.value = type, value
+        self.mouse_x, self.mouse_y = x, y
+
+
+def _tick_until_done(op, timeout=20):
+    result, t0 = {'PASS_THROUGH'}, time.monotonic()
+    while result == {'PASS_THROUGH'}:
+        time.sleep(0.02)
+        result = op.modal(bpy.context, _Event('TIMER'))
+        assert time.monotonic() - t0 < timeout
+    return result
 
 
 def test_modal_timer_drives_the_job_to_a_bake(pair, helpers, monkeypatch):
@@ -261,31 +272,9 @@ def test_modal_timer_drives_the_job_to_a_bake(pair, helpers, monkeypatch):
     src, tgt = pair
     op = _modal_op(job.start(_inputs(src, tgt)))
     assert op.modal(bpy.context, _Event('MOUSEMOVE')) == {'PASS_THROUGH'}
-    result, t0 = {'PASS_THROUGH'}, time.monotonic()
-    while result == {'PASS_THROUGH'}:
-        time.sleep(0.02)
-        result = op.modal(bpy.context, _Event('TIMER'))
-        assert time.monotonic() - t0 < 20
-    assert result == {'FINISHED'}
-    assert len(src.strain_morph.baked_keys) == 6 and op.reports.of('ERROR') == []
-    assert job.job_for(src) is None
-
-
-def test_modal_escape_cancels_and_bakes_nothing(pair, helpers, monkeypatch):
-    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.02))
-    src, tgt = pair
-    before = helpers.snapshot()
-    j = job.start(_inputs(src, tgt))
-    op = _modal_op(j)
-    time.sleep(0.1)
-    assert op.modal(bpy.context, _Event('ESC', 'PRESS')) == {'RUNNING_MODAL'}
-    t0 = time.monotonic()
-    result = {'PASS_THROUGH'}
-    while result == {'PASS_THROUGH'}:
-        time.sleep(0.02)
-        result = op.modal(bpy.context, _Event('TIMER'))
-    assert result == {'CANCELLED'} and time.monotonic() - t0 < 1.0
-    assert helpers.snapshot() == before and job.job_for(src) is None
+    assert _tick_until_done(op) == {'FINISHED'}
+    assert len(bake.key_names(src, "Morph")) == 6 and op.reports.of('ERROR') == []
+    assert job.job_for(src) is None and modal.live_count() == 0
 
 
 def test_modal_notices_a_job_stopped_from_outside(pair, helpers, monkeypatch):
@@ -295,4 +284,4 @@ def test_modal_notices_a_job_stopped_from_outside(pair, helpers, monkeypatch):
     op = _modal_op(j)
     job.stop_all()                                   # what closing the file does
     assert op.modal(bpy.context, _Event('TIMER')) == {'CANCELLED'}
-    assert not j._thread.is_alive()
+    assert not j._thread.is_alive() and modal.live_count() == 0

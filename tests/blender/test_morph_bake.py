@@ -38,7 +38,7 @@ def test_operator_bake_equals_the_solved_frames(pair, helpers, recorder):
     (args, kwargs, r), = recorder
     assert kwargs["interpolation"] == "length" and len(args[3]) == 5
     keys = [kb.name for kb in src.data.shape_keys.key_blocks]
-    assert keys == ["Basis", "SM_0001", "SM_0002", "SM_0003", "SM_0004", "SM_0005"]
+    assert keys == ["Basis"] + [f"Morph {i:04d}" for i in range(1, 6)]
     source, target = helpers.positions(src.data), helpers.positions(tgt.data)
     tol = 1e-6 * _diag(source) + 1e-6          # float32 shape keys
     for i in range(5):
@@ -62,7 +62,7 @@ def test_api_bake_world_space_rigid_target_gives_rigid_frames(pair, helpers, rec
     tgt.rotation_euler = (math.radians(30), math.radians(-20), math.radians(75))
     bpy.context.view_layer.update()
     keys = api.bake(src, tgt, frames=4, space="WORLD")
-    assert [k.name for k in keys] == ["SM_0001", "SM_0002", "SM_0003", "SM_0004"]
+    assert [k.name for k in keys] == [f"Morph {i:04d}" for i in range(1, 5)]
     rest = helpers.positions(src.data)
     diag = _diag(rest)
     m_src = np.array(src.matrix_world)

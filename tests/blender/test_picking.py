@@ -6,7 +6,7 @@ import bpy
 import numpy as np
 import pytest
 
-from strain_morph.blender import operators
+from strain_morph.blender import anchor_ops as operators
 from strain_morph.blender.picking import nearest_vertex_on_ray
 from strain_morph.blender.properties import get_anchors, set_anchors
 

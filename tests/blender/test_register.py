@@ -17,17 +17,20 @@ def _state():
     return dict(
         classes=[cls.is_registered for cls in _classes()],
         object_prop=hasattr(bpy.types.Object, "strain_morph"),
-        scene_prop=hasattr(bpy.types.Scene, "strain_morph"),
+        pickers=(hasattr(bpy.types.Object, "strain_morph_target"),
+                 hasattr(bpy.types.Scene, "strain_morph_source")),
         handlers=len(bpy.app.handlers.load_pre),
     )
 
 
 def test_register_unregister_twice_leaves_nothing_behind():
     registered = _state()                      # the session fixture registered the add-on
-    assert all(registered["classes"]) and registered["object_prop"] and registered["scene_prop"]
+    assert all(registered["classes"]) and registered["object_prop"]
+    assert registered["pickers"] == (True, True)
     strain_morph.unregister()
     gone = _state()
-    assert not any(gone["classes"]) and not gone["object_prop"] and not gone["scene_prop"]
+    assert not any(gone["classes"]) and not gone["object_prop"]
+    assert gone["pickers"] == (False, False)
     assert gone["handlers"] == registered["handlers"] - 1
     strain_morph.register()
     assert _state() == registered
@@ -35,7 +38,7 @@ def test_register_unregister_twice_leaves_nothing_behind():
     assert _state() == gone
     strain_morph.register()
     assert _state() == registered
-    assert bpy.ops.strain_morph.bake.get_rna_type().name == "Morph & Bake"
+    assert bpy.ops.strain_morph.bake.get_rna_type().name == "Strain Morph: Morph & Bake"
 
 
 def test_every_property_has_a_one_sentence_description():

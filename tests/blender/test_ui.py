@@ -14,7 +14,7 @@ import pytest
 from bpy_extras import view3d_utils
 from mathutils import Vector
 
-from strain_morph.blender import draw, job, operators, panel
+from strain_morph.blender import anchor_ops, draw, job, modal, panel, selection
 from strain_morph.blender.properties import get_anchors, set_anchors
 
 
@@ -36,10 +36,10 @@ class Event:
 
 def make_picker(context, first=0, single=False):
     """The pick operator's methods bound to a stand-in instance."""
-    cls = operators.STRAINMORPH_OT_pick_anchors
+    cls = anchor_ops.STRAINMORPH_OT_pick_anchors
     op = types.SimpleNamespace(first=first, single=single, reports=[])
     op.report = lambda kind, msg: op.reports.append((kind, msg))
-    for name in ("begin", "modal", "_pick", "_header", "_finish"):
+    for name in ("begin", "modal", "cancel", "_pick", "_header", "_finish"):
         setattr(op, name, getattr(cls, name).__get__(op))
     op.begin(context)
     return op
@@ -191,7 +191,7 @@ def test_markers_only_while_the_sidebar_is_open():
 # --- panel drawing ------------------------------------------------------------------
 
 class FakeLayout:
-    """Records what a panel draws (labels, props, operators) into one shared list."""
+    """Records what a panel draws (labels, props, operators with their settings) into one list."""
 
     def __init__(self, log):
         self.log = log
@@ -201,60 +201,149 @@ class FakeLayout:
             return lambda *a, **k: FakeLayout(self.log)
         if name == "operator":
             def operator(idname, **k):
-                self.log.append(("operator", idname, k.get("text")))
-                return types.SimpleNamespace()
+                op = types.SimpleNamespace()
+                self.log.append(("operator", idname, k.get("text"), op))
+                return op
             return operator
-        if name in ("label", "prop", "progress"):
-            return lambda *a, **k: self.log.append((name, a[1] if name == "prop" else None,
-                                                    k.get("text")))
+        if name in ("label", "prop", "progress", "prop_search"):
+            return lambda *a, **k: self.log.append(
+                (name, a[1] if name in ("prop", "prop_search") else None, k.get("text")))
+        if name == "separator":
+            return lambda *a, **k: None
         raise AttributeError(name)
 
     def __setattr__(self, name, value):
         object.__setattr__(self, name, value)
 
 
+PANELS = (panel.STRAINMORPH_PT_main, panel.STRAINMORPH_PT_reference_points,
+          panel.STRAINMORPH_PT_settings)
+
+
 def draw_panel():
     log = []
     fake = types.SimpleNamespace(layout=FakeLayout(log))
-    panel.STRAINMORPH_PT_main.draw(fake, bpy.context)
+    for cls in PANELS:
+        if cls is PANELS[0] or cls.poll(bpy.context):
+            cls.draw(fake, bpy.context)
     return log
 
 
+def labels(log):
+    return [e[2] for e in log if e[0] == "label"]
+
+
+def operators_drawn(log, idname):
+    return [e[3] for e in log if e[0] == "operator" and e[1] == idname]
+
+
 def test_panel_shows_pair_settings_and_bake(pair):
+    bpy.context.scene.frame_start = 5
     log = draw_panel()
     props = [e[1] for e in log if e[0] == "prop"]
-    for name in ("source", "target", "anchor_a", "anchor_b", "anchor_c", "frame_start", "frames",
-                 "interpolation", "rigid", "space", "resolution"):
+    for name in ("strain_morph_source", "strain_morph_target", "name", "anchor_a", "anchor_b",
+                 "anchor_c", "frames", "interpolation", "rigid", "space", "resolution",
+                 "use_evaluated"):
         assert name in props
     ops = [e[1] for e in log if e[0] == "operator"]
     assert "strain_morph.bake" in ops and ops.count("strain_morph.pick_anchors") == 4
     assert "strain_morph.anchors_from_selection" in ops and "strain_morph.anchors_auto" in ops
-    assert "Selected: Target" in [e[2] for e in log if e[0] == "label"]
+    assert "Selected: Target" in labels(log)
+    # the start is the scene's until set; the end frame is shown
+    assert "Start Frame: 5 (the scene's)" in labels(log) and "End Frame: 34" in labels(log)
+    pair[0].strain_morph.frame_start = 2
+    log = draw_panel()
+    assert "frame_start" in [e[1] for e in log if e[0] == "prop"]
+    assert "End Frame: 31" in labels(log)
+
+
+def test_advanced_settings_are_closed_sub_panels():
+    for cls in PANELS[1:]:
+        assert cls.bl_parent_id == "STRAINMORPH_PT_main" and 'DEFAULT_CLOSED' in cls.bl_options
+
+
+def test_shape_key_target_field_searches_the_sources_keys(pair):
+    src, _ = pair
+    assert "target_key" not in [e[1] for e in draw_panel() if e[0] == "prop_search"]
+    src.shape_key_add(name="Basis", from_mix=False)
+    src.shape_key_add(name="Smile", from_mix=False)
+    assert "target_key" in [e[1] for e in draw_panel() if e[0] == "prop_search"]
+    src.strain_morph.target_key = "Smile"
+    log = draw_panel()
+    assert "strain_morph_target" not in [e[1] for e in log if e[0] == "prop"]
+    # Smile equals the Basis here: the one-line reason says so
+    assert selection.context_problem(bpy.context) is None
+    src.strain_morph.target_key = "Nope"
+    assert "no shape key named 'Nope'" in " ".join(labels(draw_panel()))
 
 
 def test_panel_says_why_in_one_line(pair, helpers):
     src, _ = pair
     other = helpers.link("Other", helpers.bar_mesh("OtherMesh", cuts=3))
-    src.strain_morph.target = other
-    labels = [e[2] for e in draw_panel() if e[0] == "label"]
-    reason = [t for t in labels if "vertices" in t]
+    src.strain_morph_target = other
+    reason = [t for t in labels(draw_panel()) if "vertices" in t]
     assert len(reason) == 1
     # ... and the bake button's poll carries the same reason in the UI (not in background)
-    assert operators.context_problem(bpy.context) == reason[0]
+    assert selection.context_problem(bpy.context) == reason[0]
 
 
-def test_panel_shows_progress_while_running(pair, helpers, monkeypatch):
+def test_shared_mesh_offers_make_single_user(pair, helpers):
+    src, tgt = pair
+    tgt.data = src.data
+    log = draw_panel()
+    assert any("share the mesh" in t for t in labels(log))
+    op, = operators_drawn(log, "strain_morph.make_single_user")
+    assert op.object == "Target"
+
+
+def test_panel_warns_about_scale_and_modifiers(pair):
+    src, tgt = pair
+    tgt.scale = (1.0, 2.0, 1.0)
+    src.modifiers.new("Bevel", 'BEVEL')
+    bpy.context.view_layer.update()
+    text = labels(draw_panel())
+    assert any("'Target' has a non-uniform scale" in t for t in text)
+    assert any("Modifiers on 'Source' (Bevel) act on top of the morph" in t for t in text)
+    src.strain_morph.space = "WORLD"
+    assert not any("non-uniform" in t for t in labels(draw_panel()))
+
+
+def test_panel_shows_every_running_job_whatever_is_active(pair, helpers, monkeypatch):
     from strain_morph import core
     monkeypatch.setattr(core, "morph_surface", helpers.fake_morph(delay=0.05))
     src, tgt = pair
-    j = job.start(job.gather(src, tgt, frames=20, frame_start=1, anchors=None,
-                             interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0))
+    j = job.start(job.gather(src, tgt, frames=20))
     try:
+        other = helpers.link("Unrelated", helpers.bar_mesh("UnrelatedMesh", cuts=1))
+        helpers.select(other)                   # the user clicks another object
         log = draw_panel()
-        kinds = [e[0] for e in log]
-        assert "progress" in kinds or any("%" in (e[2] or "") for e in log if e[0] == "label")
-        ops = [e[1] for e in log if e[0] == "operator"]
-        assert "strain_morph.cancel" in ops and "strain_morph.bake" not in ops
+        assert any(e[0] == "progress" and "'Source'" in e[2] for e in log)
+        op, = operators_drawn(log, "strain_morph.cancel")
+        assert op.source == "Source"
+        with bpy.context.temp_override(active_object=other):
+            assert bpy.ops.strain_morph.cancel(source="Source") == {'FINISHED'}
+        assert j.cancelling
     finally:
         j.cancel()
         j.join(2)
+
+
+def test_panel_lists_the_bakes_with_remove_buttons(pair, helpers, monkeypatch):
+    from strain_morph import core
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph())
+    src, _ = pair
+    assert bpy.ops.strain_morph.bake(frames=3, name="Grow") == {'FINISHED'}
+    assert bpy.ops.strain_morph.bake(frames=3, name="Shrink") == {'FINISHED'}
+    log = draw_panel()
+    assert [op.name for op in operators_drawn(log, "strain_morph.remove_bake")] == \
+        ["Grow", "Shrink"]
+    assert "Grow" in labels(log) and "Shrink" in labels(log)
+
+
+def test_markers_scale_with_the_interface():
+    def sizes(scale):
+        return draw.marker_sizes(types.SimpleNamespace(system=types.SimpleNamespace(ui_scale=scale)))
+
+    assert sizes(2.0) == tuple(2 * v for v in sizes(1.0))
+    assert sizes(0.0) == sizes(1.0)          # background Blender reports no scale
+    assert sizes(bpy.context.preferences.system.ui_scale)[0] > 0

@@ -4,7 +4,7 @@ import bpy
 import numpy as np
 import pytest
 
-from strain_morph.blender import operators
+from strain_morph.blender import selection as operators
 from strain_morph.blender.properties import set_anchors
 
 
@@ -120,7 +120,8 @@ def test_bad_anchors(pair, helpers, anchors, match):
 
 def test_edit_mode_refused(pair, helpers):
     bpy.ops.object.mode_set(mode='EDIT')
-    assert operators.context_problem(bpy.context) == "Switch to Object Mode to bake"
+    assert operators.context_problem(bpy.context) == \
+        "'Source' is in Edit Mode; switch to Object Mode to bake"
     with pytest.raises(RuntimeError, match="Object Mode"):
         bpy.ops.strain_morph.bake()
     bpy.ops.object.mode_set(mode='OBJECT')
@@ -132,8 +133,8 @@ def test_panel_line_names_the_problem(pair, helpers):
     third = helpers.link("Third", helpers.bar_mesh("ThirdMesh", cuts=1))
     helpers.select(src, tgt, third)
     assert "only the source and one target" in operators.context_problem(bpy.context)
-    src.strain_morph.target = third                  # an explicit field wins over selection
+    src.strain_morph_target = third                  # an explicit field wins over selection
     assert "vertices" in operators.context_problem(bpy.context)
-    src.strain_morph.target = tgt
+    src.strain_morph_target = tgt
     assert operators.context_problem(bpy.context) is None
     assert operators.context_target(bpy.context, src) == tgt
