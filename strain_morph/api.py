@@ -1,4 +1,5 @@
-"""Python API for pipelines: morph one Blender mesh object into another and bake it.
+"""Python API for pipelines: morph one Blender mesh into another (or into one of its shape keys)
+and bake it as a named bake driven by one slider.
 
 Needs Blender (``bpy``) and the add-on registered: it is when the extension is
 enabled; with the ``bpy`` module from PyPI call ``strain_morph.register()`` once.
@@ -9,75 +10,106 @@ Example (inside Blender, or ``blender -b scene.blend --python-expr ...``)::
     import bpy
     from strain_morph import api          # bl_ext.<repo>.strain_morph in an installed extension
 
-    keys = api.bake(bpy.data.objects["Cat"], bpy.data.objects["Cat.posed"],
-                    frames=40, start_frame=1, interpolation="LENGTH", space="LOCAL")
-    print([k.name for k in keys])          # ['SM_0001', ..., 'SM_0040']
+    cat = bpy.data.objects["Cat"]
+    keys = api.bake(cat, bpy.data.objects["Cat.posed"], name="Pose", frames=40,
+                    interpolation="LENGTH")
+    print([k.name for k in keys])          # ['Pose 0001', ..., 'Pose 0040']
+    cat["Pose"] = 0.37                     # the slider: 0 is the source, 1 the target
+    api.bake(cat, target_key="Smile", name="Smile morph", frames=20)
+    api.bakes(cat)                         # ['Pose', 'Smile morph']
+    api.remove_bake(cat, name="Pose")      # its keys, drivers, slider and animation
 
-The call is synchronous (it runs on the calling thread and returns when the keys
-are written). Errors are :class:`strain_morph.core.MorphError` (a ValueError)
-with a message a user can act on; on error nothing in the scene changes.
+The calls are synchronous (they run on the calling thread and return when the
+keys are written). Errors are :class:`strain_morph.core.MorphError` (a
+ValueError) with a message a user can act on; on error nothing in the scene
+changes.
 """
 
-import bpy  # noqa: F401  (this module is the bpy-facing API)
+import bpy
 
 from . import core
 from .blender import bake as _bake
 from .blender import job as _job
 
-__all__ = ["bake", "remove_bake", "baked_keys", "MorphError"]
+__all__ = ["bake", "remove_bake", "bakes", "baked_keys", "MorphError"]
 
 MorphError = core.MorphError
 
 
 def _registered(obj):
+    if obj is None:
+        raise core.MorphError("Give a source mesh object")
     if not hasattr(obj, "strain_morph"):
         raise core.MorphError("The Strain Morph add-on is not registered: enable the extension, "
                               "or call strain_morph.register() when using the bpy module")
 
 
-def bake(source_obj, target_obj, frames=30, start_frame=1, anchors=None, interpolation="LINEAR",
-         rigid="SLERP", space="LOCAL", resolution=None, progress=None):
-    """Morph ``source_obj`` into ``target_obj`` and bake the frames as shape keys.
+def _scene_start(obj):
+    scene = getattr(bpy.context, "scene", None)
+    if scene is None or (obj.users_scene and scene not in obj.users_scene):
+        scene = obj.users_scene[0] if obj.users_scene else scene
+    return scene.frame_start if scene is not None else 1
 
-    source_obj, target_obj : mesh objects with the same vertices and faces
-    (e.g. a mesh and an edited copy). frames : int >= 2, the number of baked
-    frames including the source (first) and the target (last). start_frame :
-    timeline frame of the first key. anchors : (a, b, c) vertex indices of the
-    reference points A, B, C, or None for the automatic choice (A near the
-    centre, B and C far along the shape's two main axes; paper 5.1).
-    interpolation : "LINEAR" | "LENGTH"; rigid : "SLERP" | "PAPER";
-    space : "LOCAL" | "WORLD" (case does not matter); resolution : rough vertex
-    count of the solver's volume mesh, None for automatic. progress : optional
+
+def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame_start=None,
+         frames=30, anchors=None, interpolation="LINEAR", rigid="SLERP", space="LOCAL",
+         resolution=None, use_evaluated=True, progress=None):
+    """Morph ``source`` into ``target`` (or into its shape key ``target_key``) and bake it.
+
+    source : the mesh object that morphs; its Basis is the start. target : a mesh
+    object with the same vertices and faces (e.g. an edited or posed copy), as
+    seen in the viewport (modifiers, armature pose, shape keys) unless
+    ``use_evaluated`` is False; or None with ``target_key``, the name of a shape
+    key of ``source`` to morph into. name : the bake's name: its slider
+    ``source[name]`` and its shape keys ``"<name> 0001"``...; re-baking a name
+    replaces that bake only. frame_start : the frame where the slider is 0
+    (None: the scene's start frame); the slider is keyed linearly to 1 at
+    ``frame_start + frames - 1``. frames : int >= 2, the number of baked frames
+    including the source (first) and the target (last). anchors : (a, b, c) vertex
+    indices of the reference points A, B, C, or None for the automatic choice.
+    interpolation : "LINEAR" | "LENGTH"; rigid : "SLERP" | "PAPER"; space :
+    "LOCAL" | "WORLD" (case does not matter); resolution : solver mesh edges
+    along the bounding-box diagonal, None for automatic. progress : optional
     callable(fraction, message); by default progress lines go to stdout.
 
-    Returns the created ``bpy.types.ShapeKey`` list in frame order (named
-    ``SM_0001``...). A previous bake on ``source_obj`` is replaced; the Basis and
-    other shape keys are untouched. The settings are stored on
-    ``source_obj.strain_morph``.
+    Returns the created ``bpy.types.ShapeKey`` list in frame order. The Basis,
+    the other bakes and the user's own shape keys are untouched. The settings are
+    stored on ``source.strain_morph``.
     """
-    _registered(source_obj)
-    inputs = _job.gather(source_obj, target_obj, frames=frames, frame_start=start_frame,
-                         anchors=anchors, interpolation=interpolation, rigid=rigid, space=space,
-                         resolution=resolution)
-    if _job.job_for(source_obj) is not None:
-        raise core.MorphError(f"'{source_obj.name}' is already being morphed; wait or cancel")
+    _registered(source)
+    if frame_start is None:
+        frame_start = _scene_start(source)
+    inputs = _job.gather(source, target, target_key=target_key, name=name,
+                         frame_start=frame_start, frames=frames, anchors=anchors,
+                         interpolation=interpolation, rigid=rigid, space=space,
+                         resolution=resolution, use_evaluated=use_evaluated)
+    _bake.check_name(source, inputs.name)
+    if _job.job_for(source) is not None:
+        raise core.MorphError(f"'{source.name}' is already being morphed; wait or cancel")
     if progress is None:
         result = _job.solve_blocking(inputs)
     else:
         result = core.morph_surface(inputs.source, inputs.target, inputs.faces, inputs.times,
                                     progress=progress, **inputs.solve_kwargs())
         result = _job.check_result(inputs, result)
-    return _bake.write_bake(source_obj, inputs, result)
+    return _bake.write_bake(source, inputs, result)
 
 
-def remove_bake(obj):
-    """Remove the shape keys and F-curves of ``obj``'s last bake; nothing else."""
-    _registered(obj)
-    _bake.remove_bake(obj)
+def remove_bake(source, name=_bake.DEFAULT_NAME):
+    """Remove bake ``name`` of ``source``: its shape keys, their drivers, its slider property
+    and its animation; nothing else. MorphError when there is no such bake."""
+    _registered(source)
+    _bake.remove_bake(source, name)
 
 
-def baked_keys(obj):
-    """The shape keys of ``obj``'s last bake, in frame order."""
-    _registered(obj)
-    key = obj.data.shape_keys
-    return [key.key_blocks[n] for n in _bake.previous_keys(obj)]
+def bakes(source):
+    """Names of the bakes on ``source``, in the order they were first made."""
+    _registered(source)
+    return _bake.bakes(source)
+
+
+def baked_keys(source, name=_bake.DEFAULT_NAME):
+    """The shape keys of bake ``name`` on ``source``, in frame order (empty if none)."""
+    _registered(source)
+    key = source.data.shape_keys
+    return [key.key_blocks[n] for n in _bake.key_names(source, name)]

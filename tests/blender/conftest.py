@@ -114,15 +114,44 @@ def select(active, *others):
     view_layer.objects.active = active
 
 
+def _curves(id_data):
+    from strain_morph.blender.bake import fcurve_collection
+
+    fcs = fcurve_collection(id_data)
+    curves = []
+    for fc in fcs if fcs is not None else ():
+        pts = np.empty(len(fc.keyframe_points) * 2, np.float32)
+        fc.keyframe_points.foreach_get("co", pts)
+        curves.append((fc.data_path, pts.tobytes()))
+    return sorted(curves)
+
+
+def _drivers(id_data):
+    ad = id_data.animation_data
+    if ad is None:
+        return []
+    return sorted((fc.data_path, fc.driver.expression,
+                   tuple((v.name, v.type, v.targets[0].id.name if v.targets[0].id else None,
+                          v.targets[0].data_path) for v in fc.driver.variables))
+                  for fc in ad.drivers)
+
+
 def snapshot():
-    """Everything a bake may change: shape keys (names, values, data), actions, F-curves."""
+    """Everything a bake may change: shape keys (names, values, data), actions, F-curves,
+    drivers, the objects' custom properties and animation, the bake records."""
     out = {"objects": sorted(o.name for o in bpy.data.objects),
            "actions": sorted(a.name for a in bpy.data.actions),
            "keys": {}}
-    from strain_morph.blender.bake import fcurve_collection
     from strain_morph.blender.properties import get_anchors
 
     for o in bpy.data.objects:
+        # custom properties only (Blender 4.2 also lists add-on properties among the keys)
+        custom = [k for k in o.keys() if o.bl_rna.properties.get(k) is None]
+        out.setdefault("object", {})[o.name] = (
+            sorted((k, float(o[k]), sorted(o.id_properties_ui(k).as_dict().items()))
+                   for k in custom if isinstance(o[k], (int, float))),
+            sorted(custom), _curves(o),
+            o.animation_data is not None and o.animation_data.action is not None)
         if o.type != 'MESH':
             continue
         key = o.data.shape_keys
@@ -134,17 +163,11 @@ def snapshot():
             buf = np.empty(len(kb.data) * 3, np.float32)
             kb.data.foreach_get("co", buf)
             blocks.append((kb.name, round(kb.value, 6), kb.relative_key.name, buf.tobytes()))
-        fcs = fcurve_collection(key)
-        curves = []
-        if fcs is not None:
-            for fc in fcs:
-                pts = np.empty(len(fc.keyframe_points) * 2, np.float32)
-                fc.keyframe_points.foreach_get("co", pts)
-                curves.append((fc.data_path, pts.tobytes()))
-        out["keys"][o.name] = (blocks, sorted(curves))
+        out["keys"][o.name] = (blocks, _curves(key), _drivers(key), o.active_shape_key_index)
         out.setdefault("settings", {})[o.name] = (
             tuple(get_anchors(o.strain_morph)), o.strain_morph.frames,
-            [k.name for k in o.strain_morph.baked_keys], o.strain_morph.bake_info)
+            [(b.name, [k.name for k in b.keys]) for b in o.strain_morph.bakes],
+            o.strain_morph.bake_info)
     return out
 
 
@@ -154,6 +177,48 @@ def evaluated_positions(obj, frame, subframe=0.0):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     mesh = obj.evaluated_get(depsgraph).data
     return positions(mesh)
+
+
+def known_frames(inputs, seed=0):
+    """A MorphResult of k distinct frames for ``inputs``: the linear blend plus a per-frame
+    random wobble (not a blend), the first the source and the last the target exactly.
+
+    For tests of the writer, whose job is to put exactly these frames on the timeline.
+    """
+    rng = np.random.default_rng(seed)
+    t = inputs.times[:, None, None]
+    frames = (1 - t) * inputs.source + t * inputs.target
+    wobble = rng.normal(scale=0.05, size=frames.shape)
+    wobble[0] = wobble[-1] = 0.0
+    return MorphResult(times=inputs.times, frames=frames + wobble, stats=[], warnings=[])
+
+
+def evaluated_now(obj):
+    """The evaluated mesh of ``obj`` without a frame change (after setting a slider by hand)."""
+    obj.update_tag()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    depsgraph.update()
+    return positions(obj.evaluated_get(depsgraph).data)
+
+
+def artist_setup(src):
+    """The artist's own work on ``src`` before any bake: a shape key Smile (animated 0.2 at
+    frame 1 to 0.7 at frame 20), a keyed location and a custom property. Returns Smile."""
+    src.shape_key_add(name="Basis", from_mix=False)
+    smile = src.shape_key_add(name="Smile", from_mix=False)
+    co = positions(src.data)
+    co[:, 0] *= 1.5
+    smile.data.foreach_set("co", co.astype(np.float32).ravel())
+    for frame, value in ((1, 0.2), (20, 0.7)):
+        smile.value = value
+        smile.keyframe_insert("value", frame=frame)
+    for frame, y in ((1, 0.0), (30, 2.0)):
+        src.location = (0.0, y, 0.0)
+        src.keyframe_insert("location", frame=frame)
+    src["rig_level"] = 0.25
+    src.active_shape_key_index = 1
+    bpy.context.scene.frame_set(1)          # animated values as the animation gives them
+    return smile
 
 
 def fake_morph(delay=0.0, fail_at=None, steps_per_frame=4, chosen=(0, 1, 2)):
@@ -218,6 +283,7 @@ def helpers():
 
     h = H()
     for f in (bar_mesh, link, positions, set_positions, bend, select, snapshot,
-              evaluated_positions, fake_morph, drive):
+              evaluated_positions, evaluated_now, known_frames, artist_setup, fake_morph,
+              drive):
         setattr(h, f.__name__, staticmethod(f))
     return h
