@@ -109,7 +109,8 @@ def esc_cancels(context, event, area_pointer):
     when nothing else could want the key.
 
     True when the mouse is over the main region of the area that started the solve
-    (the 3D View whose sidebar has the button), no other modal operator runs in the
+    (the 3D View whose sidebar has the button; not its header, toolbar or sidebar),
+    no other modal operator runs in the
     window (transform, knife, ...), and animation is not playing (Esc stops playback).
     Everywhere else Esc passes through; the panel's and status bar's Cancel always work.
     """
@@ -126,4 +127,7 @@ def esc_cancels(context, event, area_pointer):
     if area is None:
         return False
     x, y = event.mouse_x, event.mouse_y
+    # headers, toolbar and sidebar may overlap the main region: over them Esc is theirs
+    if any(r.type != 'WINDOW' and r.width > 1 and _inside(r, x, y) for r in area.regions):
+        return False
     return any(r.type == 'WINDOW' and _inside(r, x, y) for r in area.regions)
