@@ -10,15 +10,6 @@ from strain_morph import core
 from strain_morph.blender import bake, job
 
 
-def _bake_fails(helpers, match, **kw):
-    before = helpers.snapshot()
-    with pytest.raises(RuntimeError, match=match) as info:
-        bpy.ops.strain_morph.bake(**kw)
-    assert str(info.value).count("Error:") == 1, str(info.value)
-    assert helpers.snapshot() == before
-    return str(info.value)
-
-
 def _seen(obj):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     mesh = obj.evaluated_get(depsgraph).to_mesh()
@@ -105,14 +96,6 @@ def test_modifier_on_the_target_is_honoured_and_use_evaluated_off_reads_the_raw_
                                helpers.positions(src.data), atol=1e-6)
 
 
-def test_modifiers_that_change_the_topology_are_a_clear_error(pair, helpers):
-    _, tgt = pair
-    tgt.modifiers.new("Subdivision", 'SUBSURF')
-    msg = _bake_fails(helpers, "change its vertex count")
-    assert "'Target'" in msg and "Evaluated Target" in msg
-    assert job.gather(*pair, frames=2, use_evaluated=False) is not None
-
-
 def test_shape_key_target(pair, helpers, monkeypatch):
     monkeypatch.setattr(core, "morph_surface", helpers.fake_morph())
     src, _ = pair
@@ -131,51 +114,6 @@ def test_shape_key_target(pair, helpers, monkeypatch):
     np.testing.assert_allclose(helpers.evaluated_positions(src, 4), shape, atol=1e-5)
     np.testing.assert_allclose(helpers.evaluated_positions(src, 1), before[0], atol=1e-6)
     assert bake.bakes(src) == ["Smile Morph"]
-
-
-@pytest.mark.parametrize("key, match", [("Nope", "no shape key named 'Nope'"),
-                                        ("Basis", "is the Basis of 'Source'")])
-def test_bad_shape_key_target(pair, helpers, key, match):
-    src, _ = pair
-    src.shape_key_add(name="Basis", from_mix=False)
-    src.shape_key_add(name="Other", from_mix=False)
-    _bake_fails(helpers, match, target_key=key)
-
-
-def test_shape_key_target_without_keys(pair, helpers):
-    _bake_fails(helpers, "'Source' has no shape keys", target_key="Smile")
-
-
-def test_pair_identical_as_seen_is_refused(pair, helpers):
-    src, tgt = pair
-    tgt.data = src.data.copy()                  # same shape, moved aside
-    _bake_fails(helpers, "identical as seen in Local space")
-    # the same pair in World space is a rigid move, which is fine
-    mod = tgt.modifiers.new("Twist", 'SIMPLE_DEFORM')
-    mod.show_viewport = False
-    assert job.gather(src, tgt, frames=2, space="WORLD") is not None
-    src.shape_key_add(name="Basis", from_mix=False)
-    src.shape_key_add(name="Same", from_mix=False)
-    helpers.select(src)
-    _bake_fails(helpers, "its shape key 'Same' are identical", target_key="Same")
-
-
-def test_shared_mesh_is_refused_with_the_names(pair, helpers):
-    src, tgt = pair
-    tgt_mesh = tgt.data
-    tgt.data = src.data                          # a linked duplicate (Alt+D)
-    msg = _bake_fails(helpers, "share the mesh 'SourceMesh'")
-    assert "'Source' and 'Target'" in msg
-    assert bpy.ops.strain_morph.make_single_user(object="Target") == {'FINISHED'}
-    assert tgt.data != src.data and tgt.data.users == 1
-    tgt.data = tgt_mesh
-    third = helpers.link("Crowd.001", src.data)  # another object shows the source's mesh
-    helpers.link("Crowd.002", src.data)
-    helpers.select(src, tgt)
-    msg = _bake_fails(helpers, "also used by 'Crowd.001', 'Crowd.002'")
-    assert "make 'Source' single-user" in msg
-    assert bpy.ops.strain_morph.make_single_user(object="Source") == {'FINISHED'}
-    assert third.data != src.data and job.pair_problem(src, tgt) is None
 
 
 def test_non_uniform_scale_in_local_space_is_a_warning(pair, helpers, monkeypatch, capsys):
@@ -201,6 +139,3 @@ def test_bad_settings_change_nothing(pair, helpers, kw, match):
     with pytest.raises(core.MorphError, match=match):
         job.gather(*pair, **kw)
 
-
-def test_bad_operator_name_changes_nothing(pair, helpers):
-    _bake_fails(helpers, "name", name="")

@@ -1,10 +1,12 @@
 """Unsuitable or inconsistent objects: one error report, and the scene exactly as before."""
 
+import math
+
 import bpy
 import numpy as np
 import pytest
 
-from strain_morph.blender import selection as operators
+from strain_morph.blender import job, selection as operators
 from strain_morph.blender.properties import set_anchors
 
 
@@ -138,3 +140,60 @@ def test_panel_line_names_the_problem(pair, helpers):
     src.strain_morph_target = tgt
     assert operators.context_problem(bpy.context) is None
     assert operators.context_target(bpy.context, src) == tgt
+
+
+def test_modifiers_that_change_the_topology_are_a_clear_error(pair, helpers):
+    _, tgt = pair
+    tgt.modifiers.new("Subdivision", 'SUBSURF')
+    msg = _bake_fails(helpers, "change its vertex count")
+    assert "'Target'" in msg and "Evaluated Target" in msg
+    assert job.gather(*pair, frames=2, use_evaluated=False) is not None
+
+
+@pytest.mark.parametrize("key, match", [("Nope", "no shape key named 'Nope'"),
+                                        ("Basis", "is the Basis of 'Source'")])
+def test_bad_shape_key_target(pair, helpers, key, match):
+    src, _ = pair
+    src.shape_key_add(name="Basis", from_mix=False)
+    src.shape_key_add(name="Other", from_mix=False)
+    _bake_fails(helpers, match, target_key=key)
+
+
+def test_shape_key_target_without_keys(pair, helpers):
+    _bake_fails(helpers, "'Source' has no shape keys", target_key="Smile")
+
+
+def test_pair_identical_as_seen_is_refused(pair, helpers):
+    src, tgt = pair
+    tgt.data = src.data.copy()                  # same shape, moved aside
+    _bake_fails(helpers, "identical as seen in Local space")
+    # the same pair in World space is a rigid move, which is fine
+    mod = tgt.modifiers.new("Twist", 'SIMPLE_DEFORM')
+    mod.show_viewport = False
+    assert job.gather(src, tgt, frames=2, space="WORLD") is not None
+    src.shape_key_add(name="Basis", from_mix=False)
+    src.shape_key_add(name="Same", from_mix=False)
+    helpers.select(src)
+    _bake_fails(helpers, "its shape key 'Same' are identical", target_key="Same")
+
+
+def test_shared_mesh_is_refused_with_the_names(pair, helpers):
+    src, tgt = pair
+    tgt_mesh = tgt.data
+    tgt.data = src.data                          # a linked duplicate (Alt+D)
+    msg = _bake_fails(helpers, "share the mesh 'SourceMesh'")
+    assert "'Source' and 'Target'" in msg
+    assert bpy.ops.strain_morph.make_single_user(object="Target") == {'FINISHED'}
+    assert tgt.data != src.data and tgt.data.users == 1
+    tgt.data = tgt_mesh
+    third = helpers.link("Crowd.001", src.data)  # another object shows the source's mesh
+    helpers.link("Crowd.002", src.data)
+    helpers.select(src, tgt)
+    msg = _bake_fails(helpers, "also used by 'Crowd.001', 'Crowd.002'")
+    assert "make 'Source' single-user" in msg
+    assert bpy.ops.strain_morph.make_single_user(object="Source") == {'FINISHED'}
+    assert third.data != src.data and job.pair_problem(src, tgt) is None
+
+
+def test_bad_operator_name_changes_nothing(pair, helpers):
+    _bake_fails(helpers, "name", name="")
