@@ -1,8 +1,18 @@
-"""Time baking 80 solved frames of a 22,000-vertex mesh to shape keys (issue 4: under 2 s).
+"""Bake 80 solved frames of a 50,000-vertex mesh: time and peak extra memory of the writer.
 
-Run: .venv/bin/python bench/bench_bake.py [--frames 80] [--cuts 60]
-Only the Blender side is timed (reading the meshes, writing keys and keyframes,
-re-baking over a previous bake); the frames are made up, not solved.
+Run: .venv/bin/python bench/bench_bake.py [--frames 80] [--cuts 91] [--space WORLD]
+Only the Blender side is measured (reading the meshes, writing keys, drivers and the
+slider's keyframes, re-baking over a previous bake); the frames are made up, not
+solved. The frames arrive as the solver gives them, (k, n, 3) float64; the writer
+converts (and in World space transforms) them one frame at a time, so its own peak
+is a few frames, not a float64 or float32 copy of all of them. The memory lines:
+
+- frames from the solver: the float64 input (held by the caller, not counted);
+- shape keys written: what Blender itself holds for the keys (k * n * 3 float32);
+- writer's Python peak: the largest amount numpy/Python allocated during the write
+  (tracemalloc), beyond what was allocated before it;
+- process peak growth: the growth of the resident set's high-water mark during the
+  write (Linux; Blender's key data included), when the kernel allows resetting it.
 
 With --solve K the real solver also runs as the UI would run it (a worker thread
 polled every 10 ms) on the same mesh bent by 90 degrees, K frames, without a
@@ -16,6 +26,7 @@ and the result is baked.
 
 import argparse
 import time
+import tracemalloc
 
 import bpy  # noqa: I001  (bpy first: it makes bmesh importable)
 import bmesh
@@ -25,11 +36,61 @@ import strain_morph
 from strain_morph.blender import bake, job
 from strain_morph.core.pipeline import MorphResult
 
+MB = 1024.0 * 1024.0
+
+
+def _status_kb(field):
+    """A ``VmRSS``/``VmHWM`` line of /proc/self/status in kB, or None off Linux."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _reset_peak_rss():
+    """Give freed heap back to the system, then reset the resident set's high-water mark
+    (Linux 4.0+); False when not allowed."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        return False
+    return True
+
+
+def measured(write):
+    """Run ``write()``; returns (seconds, Python peak bytes, process peak growth bytes or None)."""
+    rss_reset = _reset_peak_rss()
+    rss0 = _status_kb("VmRSS")
+    tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    t0 = time.perf_counter()
+    write()
+    seconds = time.perf_counter() - t0
+    peak = tracemalloc.get_traced_memory()[1] - base
+    tracemalloc.stop()
+    hwm = _status_kb("VmHWM")
+    growth = (hwm - rss0) * 1024 if rss_reset and hwm is not None and rss0 is not None else None
+    return seconds, peak, growth
+
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=80)
-    ap.add_argument("--cuts", type=int, default=60, help="subdivisions per cube edge (60: 22,328 vertices)")
+    ap.add_argument("--cuts", type=int, default=91,
+                    help="subdivisions per cube edge (91: 50,786 vertices)")
+    ap.add_argument("--space", choices=("LOCAL", "WORLD"), default="WORLD",
+                    help="WORLD also transforms every frame back to the object's coordinates")
     ap.add_argument("--solve", type=int, default=0, metavar="K",
                     help="also solve K frames with the real engine in a polled worker thread")
     ap.add_argument("--camel", type=int, default=0, metavar="K",
@@ -48,37 +109,58 @@ def main():
     tgt = bpy.data.objects.new("Big.target", mesh.copy())
     for o in (src, tgt):
         bpy.context.scene.collection.objects.link(o)
+    src.location = (0.5, -1.0, 0.25)
+    src.rotation_euler = (0.2, 0.0, 0.7)
+    co = job.vertex_positions(tgt.data)
+    co[:, 2] *= 1.5                                          # the target: stretched along z
+    tgt.data.vertices.foreach_set("co", co.astype(np.float32).ravel())
+    tgt.data.update()
+    bpy.context.view_layer.update()
     n = len(mesh.vertices)
 
     t0 = time.perf_counter()
     inputs = job.gather(src, tgt, frames=args.frames, frame_start=1, anchors=None,
-                        interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=0)
+                        interpolation="LINEAR", rigid="SLERP", space=args.space, resolution=0)
     t_gather = time.perf_counter() - t0
     rng = np.random.default_rng(0)
-    frames = inputs.source[None] + rng.normal(scale=0.01, size=(args.frames, n, 3))
+    t = inputs.times[:, None, None]
+    frames = (1 - t) * inputs.source + t * inputs.target
+    frames += rng.normal(scale=0.01, size=frames.shape)
     result = MorphResult(times=inputs.times, frames=frames, stats=[], warnings=[])
 
     t0 = time.perf_counter()
     for _ in range(10):
         job.pair_problem(src, tgt)
     t_check = (time.perf_counter() - t0) / 10
-    t0 = time.perf_counter()
-    bake.write_bake(src, inputs, result)
-    t_bake = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    bake.write_bake(src, inputs, result)
-    t_rebake = time.perf_counter() - t0
+    t_bake, py_bake, rss_bake = measured(lambda: bake.write_bake(src, inputs, result))
+    t_rebake, py_rebake, rss_rebake = measured(lambda: bake.write_bake(src, inputs, result))
     t0 = time.perf_counter()
     bpy.context.scene.frame_set(args.frames // 2)
     bpy.context.evaluated_depsgraph_get()
     t_eval = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    bake.remove_bake(src, inputs.name)
+    t_remove = time.perf_counter() - t0
 
-    print(f"mesh: {n} vertices, {len(mesh.polygons)} faces; {args.frames} frames")
+    def rss(v):
+        return "n/a (peak reset not allowed)" if v is None else f"{v / MB:7.1f} MB"
+
+    keys_bytes = args.frames * n * 3 * 4
+    print(f"mesh: {n} vertices, {len(mesh.polygons)} faces; {args.frames} frames, "
+          f"{args.space.lower()} space")
     print(f"gather (copy out + checks):   {t_gather:7.3f} s")
     print(f"consistency check (per panel redraw): {1000 * t_check:5.1f} ms")
-    print(f"bake (keys + keyframes):      {t_bake:7.3f} s   (target < 2 s)")
+    print(f"bake (keys, drivers, slider): {t_bake:7.3f} s")
     print(f"re-bake (replace previous):   {t_rebake:7.3f} s")
     print(f"evaluate one frame:           {t_eval:7.3f} s")
+    print(f"remove the bake:              {t_remove:7.3f} s")
+    print(f"frames from the solver (float64, not counted): {frames.nbytes / MB:7.1f} MB")
+    print(f"shape keys written (float32, held by Blender): {keys_bytes / MB:7.1f} MB")
+    print(f"writer's Python peak, bake / re-bake:         {py_bake / MB:7.1f} MB / "
+          f"{py_rebake / MB:.1f} MB  (one frame: {n * 3 * 8 / MB:.1f} MB float64)")
+    print(f"process peak growth, bake:                    {rss(rss_bake)}")
+    print(f"process peak growth, re-bake:                 {rss(rss_rebake)}  "
+          "(old and new keys coexist until the new bake is complete)")
     if args.solve:
         solve(src, tgt, args.solve)
     if args.camel:
