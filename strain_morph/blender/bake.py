@@ -308,7 +308,7 @@ def key_names(obj, name=DEFAULT_NAME):
     The recorded keys, then any other key driven by the bake's slider (a key
     renamed by the user); an earlier version's keys for ``"Morph"``.
     """
-    key = obj.data.shape_keys
+    key = obj.data.shape_keys if obj.type == 'MESH' else None
     if key is None:
         return []
     rec = record(obj, name)
@@ -598,14 +598,11 @@ def store_settings(obj, inputs, created, used_anchors=None):
     props = obj.strain_morph
     target = bpy.data.objects.get(s["target"]) if s.get("target") else None
     if target is not None and target != obj and target.type == 'MESH':
-        if hasattr(obj, "strain_morph_target"):
-            obj.strain_morph_target = target
-        else:
-            props.target = target
-    for field_name, value in (("name", inputs.name), ("target_key", inputs.target_key or ""),
-                              ("use_evaluated", s.get("use_evaluated"))):
-        if value is not None and hasattr(props, field_name):
-            setattr(props, field_name, value)
+        obj.strain_morph_target = target
+    props.name = inputs.name
+    props.target_key = inputs.target_key or ""
+    if "use_evaluated" in s:
+        props.use_evaluated = s["use_evaluated"]
     if inputs.anchors is None and used_anchors is not None:
         set_anchors(props, used_anchors)
     else:
