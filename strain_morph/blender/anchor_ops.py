@@ -11,7 +11,7 @@ from .. import core
 from . import job as job_runner, modal, picking
 from .operators import _JobModal
 from .properties import get_anchors, set_anchors
-from .selection import context_source, poll_fail, tag_redraw
+from .selection import context_source, context_target, poll_fail, tag_redraw
 
 
 def _source_or_fail(cls, context):
@@ -229,7 +229,7 @@ class STRAINMORPH_OT_anchors_from_selection(bpy.types.Operator):
 
 
 class STRAINMORPH_OT_anchors_auto(_JobModal, bpy.types.Operator):
-    """Set A, B, C to the engine's automatic choice, to see and adjust them"""
+    """Set A, B, C to the engine's automatic choice for this morph, to see and adjust them"""
 
     bl_idname = "strain_morph.anchors_auto"
     bl_label = "Strain Morph: Auto Reference Points"
@@ -244,10 +244,22 @@ class STRAINMORPH_OT_anchors_auto(_JobModal, bpy.types.Operator):
         return _source_or_fail(cls, context)
 
     def _inputs(self, context):
+        """Towards the bake's target when the pair fits (the choice depends on the motion)."""
         source = context_source(context)
         if source.mode == 'EDIT':
             source.update_from_editmode()
-        return job_runner.gather_for_anchors(source, resolution=source.strain_morph.resolution)
+        props = source.strain_morph
+        target = context_target(context, source)
+        key = props.target_key or None
+        alone = dict(resolution=props.resolution)
+        if (target is None and key is None) or source.mode != 'OBJECT':
+            return job_runner.gather_for_anchors(source, **alone)
+        try:
+            return job_runner.gather_for_anchors(
+                source, target, target_key=key, resolution=props.resolution,
+                space=props.space, use_evaluated=props.use_evaluated)
+        except core.MorphError:    # the pair cannot bake yet: choose on the source alone
+            return job_runner.gather_for_anchors(source, **alone)
 
     def execute(self, context):
         try:

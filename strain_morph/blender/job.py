@@ -1,8 +1,8 @@
-"""Copy a morph's inputs out of Blender, solve it off the main thread, hand back the result.
+"""Solve a morph off the main thread and hand back the result.
 
-Main thread: :func:`gather` validates the two objects and copies everything the
-solver needs into numpy arrays (``foreach_get``); nothing of bpy crosses into the
-worker. :class:`Job` runs ``core.morph_surface`` in a ``threading.Thread`` with a
+Main thread: :func:`gather` (from ``inputs``) validates the two objects and copies
+everything the solver needs into numpy arrays (``foreach_get``); nothing of bpy
+crosses into the worker. :class:`Job` runs ``core.morph_surface`` in a ``threading.Thread`` with a
 progress callback and a cancel event; the bake operator's modal timer calls
 :meth:`Job.poll` (tests call it by hand), and :func:`finish` writes the result on
 the main thread. In ``bpy.app.background`` (no timers) :func:`solve_blocking`
@@ -16,7 +16,6 @@ import sys
 import threading
 import time
 import traceback
-from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
@@ -31,221 +30,10 @@ CANCELLED = "CANCELLED"
 BAKE = "bake"          # solve and bake shape keys
 ANCHORS = "anchors"    # only find the engine's automatic A, B, C
 
-
-from .reading import (apply as _apply, basis_positions, check_different, check_finite,  # noqa: F401
-                      matrix as _matrix, mode_name, pair_problem, pair_problem_cached,
-                      polygon_layout, scale_warnings, seen_mesh, triangles, vertex_positions)
-
-
-# ---------------------------------------------------------------------------
-# What the worker gets
-
-@dataclass
-class MorphInputs:
-    """Plain data for one solve; no bpy objects.
-
-    source, target : (n, 3) float64 in the morph space; faces : (f, 3) int64;
-    times : (k,) float64; to_local : (4, 4) float64 taking the morph space to
-    the source object's coordinates, or None when they coincide; settings :
-    the panel values to store on the object after the bake; name : the bake's
-    name; target_key : the source's shape key used as the target, or None;
-    basis_hash : ``bake.basis_hash`` of the source when read (checked before
-    writing); warnings : non-fatal findings for the user; cache_dir : the
-    tetrahedralization cache folder, None for the core's default.
-    """
-
-    source_name: str
-    source_uid: int
-    target_name: str
-    source: np.ndarray
-    target: np.ndarray
-    faces: np.ndarray
-    times: np.ndarray
-    anchors: tuple | None
-    interpolation: str
-    rigid: str
-    resolution: float | None
-    frame_start: int
-    to_local: np.ndarray | None
-    settings: dict = field(default_factory=dict)
-    name: str = "Morph"
-    target_key: str | None = None
-    basis_hash: str | None = None
-    warnings: list = field(default_factory=list)
-    cache_dir: str | None = None
-
-    def solve_kwargs(self):
-        kwargs = dict(anchors=self.anchors, interpolation=self.interpolation, rigid=self.rigid,
-                      resolution=self.resolution)
-        if self.cache_dir:
-            kwargs["cache_dir"] = self.cache_dir
-        return kwargs
-
-
-def _reference_point_check():
-    """The core's coincident/collinear test for A, B, C positions, if it has one."""
-    try:
-        from ..core.rigid_frame import check_reference_points
-    except ImportError:
-        return None
-    return check_reference_points
-
-
-def _cache_dir():
-    """The tetrahedralization cache folder from the add-on preferences, or None (the core's)."""
-    from .prefs import cache_dir
-
-    return cache_dir()
-
-
-def _basis_hash(source):
-    """``bake.basis_hash(source)``: the content hash the writer checks before baking."""
-    from . import bake
-
-    fn = getattr(bake, "basis_hash", None)
-    return fn(source) if fn is not None else None
-
-
-def _check_choice(value, allowed, what):
-    value = str(value).upper()
-    if value not in allowed:
-        raise core.MorphError(f"{what} must be {' or '.join(allowed)}, not {value!r}")
-    return value
-
-
-def _check_anchors(anchors, src, tgt):
-    n = len(src)
-    if anchors is not None:
-        anchors = tuple(int(a) for a in anchors)
-        if len(anchors) != 3:
-            raise core.MorphError("Give three reference points A, B, C")
-        if all(a < 0 for a in anchors):
-            return None
-        if any(a < 0 for a in anchors):
-            raise core.MorphError("Set all three reference points A, B, C, or none of them "
-                                  "for the automatic choice")
-        for label, a in zip("ABC", anchors):
-            if a >= n:
-                raise core.MorphError(f"Reference point {label} is vertex {a}, but the mesh has "
-                                      f"only {n} vertices (0 to {n - 1}); pick it again, or "
-                                      "clear A, B, C for the automatic choice")
-        if len(set(anchors)) < 3:
-            raise core.MorphError("Reference points A, B, C must be three different vertices")
-        check = _reference_point_check()
-        if check is not None:
-            for what, pts in (("source", src), ("target", tgt)):
-                check(*pts[list(anchors)], what=what)
-    return anchors
-
-
-def gather(source, target, *, target_key=None, name="Morph", frame_start=1, frames=30,
-           anchors=None, interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=None,
-           use_evaluated=True):
-    """Validate the pair and copy the morph's inputs out of Blender.
-
-    The source is read from its Basis; the target as seen (evaluated through the
-    depsgraph: modifiers, armature pose, shape-key mix) unless ``use_evaluated``
-    is False, which reads its raw mesh. ``target_key`` names a shape key of the
-    source to morph into instead of a target object (``target`` is then ignored).
-    name : the bake's name; anchors : (a, b, c) vertex indices or None (automatic);
-    interpolation 'LINEAR' | 'LENGTH'; rigid 'SLERP' | 'PAPER'; space 'LOCAL' |
-    'WORLD'; resolution : solver mesh edges along the bounding-box diagonal, 0 or
-    None for the engine's default. Raises :class:`core.MorphError` with a message
-    for the user; reads only, never writes. Non-fatal findings (non-uniform scale
-    in Local space) are in ``MorphInputs.warnings``.
-    """
-    target_key = str(target_key) if target_key else None
-    if target_key:
-        target = None
-    problem = pair_problem(source, target, target_key)
-    if problem:
-        raise core.MorphError(problem)
-    for obj in (source, target):
-        if obj is not None and obj.mode != 'OBJECT':
-            raise core.MorphError(f"'{obj.name}' is in {mode_name(obj.mode)}; switch to Object "
-                                  "Mode to bake")
-    from . import bake
-
-    check_name = getattr(bake, "check_name", None)
-    if check_name is not None:
-        check_name(source, name)        # refused before the solve, not after it
-    elif not str(name).strip():
-        raise core.MorphError("Give the bake a name")
-    frames = int(frames)
-    if frames < 2:
-        raise core.MorphError(f"Frames must be at least 2 (the source and the target), not {frames}")
-    interpolation = _check_choice(interpolation, ("LINEAR", "LENGTH"), "Interpolation")
-    rigid = _check_choice(rigid, ("SLERP", "PAPER"), "Rigid motion")
-    space = _check_choice(space, ("LOCAL", "WORLD"), "Space")
-    key = source.data.shape_keys
-    if key is not None and not key.use_relative:
-        raise core.MorphError(f"The shape keys of '{source.name}' are set to Absolute; "
-                              "switch them to Relative to bake")
-
-    if space == "WORLD":
-        view_layer = getattr(bpy.context, "view_layer", None)
-        if view_layer is not None:
-            view_layer.update()  # matrix_world after a script moved the objects
-    src = basis_positions(source)
-    src_world = _matrix(source.matrix_world)
-    if target_key:
-        from .reading import key_positions
-
-        tgt, tgt_world = key_positions(key.key_blocks[target_key]), src_world
-        target_label = f"its shape key '{target_key}'"
-    else:
-        tgt, tgt_world, problem = seen_mesh(target, use_evaluated)
-        if problem:
-            raise core.MorphError(problem)
-        target_label = f"'{target.name}'"
-    to_local = None
-    if space == "WORLD":
-        if abs(np.linalg.det(src_world[:3, :3])) < 1e-12:
-            raise core.MorphError(f"'{source.name}' has a zero scale; fix its transform or use "
-                                  "Local space")
-        src, tgt = _apply(src_world, src), _apply(tgt_world, tgt)
-        to_local = np.linalg.inv(src_world)
-    check_finite(source.name, src)
-    check_finite(target.name if target is not None else f"{source.name}: {target_key}", tgt)
-    check_different(src, tgt, source.name, target_label, space)
-    anchors = _check_anchors(anchors, src, tgt)
-
-    res = float(resolution) if resolution else None
-    target_name = target.name if target is not None else source.name
-    settings = dict(target=target_name, target_key=target_key or "", name=name, frames=frames,
-                    frame_start=int(frame_start), anchors=anchors or (-1, -1, -1),
-                    interpolation=interpolation, rigid=rigid, space=space,
-                    resolution=int(round(res)) if res else None, use_evaluated=bool(use_evaluated))
-    return MorphInputs(
-        source_name=source.name, source_uid=source.session_uid, target_name=target_name,
-        source=src, target=tgt, faces=triangles(source.data),
-        times=np.linspace(0.0, 1.0, frames), anchors=anchors,
-        interpolation=interpolation.lower(), rigid=rigid.lower(), resolution=res,
-        frame_start=int(frame_start), to_local=to_local, settings=settings, name=name,
-        target_key=target_key, basis_hash=_basis_hash(source),
-        warnings=scale_warnings(source, target, space), cache_dir=_cache_dir())
-
-
-def gather_for_anchors(source, *, resolution):
-    """Inputs for finding the engine's automatic A, B, C on ``source`` (a zero-time solve).
-
-    The choice depends on the solver's tet mesh, so it runs the surface pipeline
-    with the source as its own target at t = 0 (the tetrahedralization is cached
-    and reused by the bake). Raises :class:`core.MorphError`.
-    """
-    if source is None or source.type != 'MESH':
-        raise core.MorphError("Make the source mesh the active object")
-    if len(source.data.vertices) < 3 or len(source.data.polygons) == 0:
-        raise core.MorphError(f"'{source.name}' needs faces and at least three vertices")
-    src = basis_positions(source)
-    check_finite(source.name, src)
-    res = float(resolution) if resolution else None
-    return MorphInputs(
-        source_name=source.name, source_uid=source.session_uid, target_name=source.name,
-        source=src, target=src, faces=triangles(source.data), times=np.zeros(1), anchors=None,
-        interpolation="linear", rigid="slerp", resolution=res, frame_start=0, to_local=None,
-        settings={}, cache_dir=_cache_dir())
-
+# the inputs and the mesh reading are part of this module's interface
+from .inputs import MorphInputs, gather, gather_for_anchors  # noqa: E402,F401
+from .reading import (mode_name, pair_problem, pair_problem_cached,  # noqa: E402,F401
+                      polygon_layout, triangles, vertex_positions)
 
 def chosen_anchors(result):
     """The (a, b, c) surface anchors the solver used, from its result."""
