@@ -278,3 +278,36 @@ def test_api_bake_with_the_real_solver(pair, helpers):
         api.remove_bake(src, name="Nope")
     api.remove_bake(src, name="Bend")
     assert api.bakes(src) == [] and api.baked_keys(src, "Bend") == []
+
+
+def test_api_bake_into_a_shape_key_of_the_source(pair, helpers):
+    src, tgt = pair
+    src.shape_key_add(name="Basis", from_mix=False)
+    bent = src.shape_key_add(name="Bent", from_mix=False)
+    bent_co = helpers.positions(tgt.data)
+    bent.data.foreach_set("co", bent_co.astype(np.float32).ravel())
+    bent.value = 0.0                                     # the key itself is not shown
+    bpy.context.scene.frame_set(1)
+    before = helpers.snapshot()
+    keys = api.bake(src, target_key="Bent", name="Bend", frames=3, frame_start=1, resolution=8)
+    assert [k.name for k in keys] == ["Bend 0001", "Bend 0002", "Bend 0003"]
+    assert src.strain_morph.bakes["Bend"].target_key == "Bent"
+    np.testing.assert_allclose(helpers.evaluated_positions(src, 3), bent_co, atol=1e-4)
+    bpy.context.scene.frame_set(1)
+    user = [b for b in helpers.snapshot()["keys"]["Source"][0] if b[0] in ("Basis", "Bent")]
+    assert user == [b for b in before["keys"]["Source"][0]]     # the user's key is untouched
+    api.remove_bake(src, name="Bend")
+    bpy.context.scene.frame_set(1)
+    after = helpers.snapshot()
+    assert after["keys"] == before["keys"] and after["object"] == before["object"]
+
+
+def test_api_bake_refuses_a_bad_name_before_solving(pair, helpers, monkeypatch):
+    src, tgt = pair
+    src["Morph"] = 0.5                                   # the user's property, not a bake
+    solved = []
+    monkeypatch.setattr(job, "solve_blocking", lambda inputs: solved.append(inputs))
+    before = helpers.snapshot()
+    with pytest.raises(core.MorphError, match="custom property 'Morph'"):
+        api.bake(src, tgt, frames=3)
+    assert solved == [] and helpers.snapshot() == before
