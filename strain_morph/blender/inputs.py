@@ -146,6 +146,10 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
         check_name(source, name)        # refused before the solve, not after it
     elif not str(name).strip():
         raise core.MorphError("Give the bake a name")
+    own_keys = getattr(bake, "key_names", None)
+    if target_key and own_keys is not None and target_key in own_keys(source, name):
+        raise core.MorphError(f"'{target_key}' is a key of the bake '{name}', which this bake "
+                              "replaces; choose another shape key or another bake name")
     frames = int(frames)
     if frames < 2:
         raise core.MorphError(f"Frames must be at least 2 (the source and the target), not {frames}")

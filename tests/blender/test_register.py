@@ -42,10 +42,10 @@ def test_register_unregister_twice_leaves_nothing_behind():
 
 
 def test_every_property_has_a_one_sentence_description():
-    from strain_morph.blender import operators, properties
+    from strain_morph.blender import anchor_ops, operators, prefs, properties
 
     checked = 0
-    for cls in properties.classes + operators.classes:
+    for cls in properties.classes + operators.classes + anchor_ops.classes + prefs.classes:
         if hasattr(cls, "bl_idname") and "." in getattr(cls, "bl_idname", ""):
             module, name = cls.bl_idname.split(".")
             rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
@@ -57,7 +57,11 @@ def test_every_property_has_a_one_sentence_description():
             assert not prop.description.endswith("."), prop.description
             assert ". " not in prop.description, prop.description
             checked += 1
-    assert checked >= 25
+    for owner, name in ((bpy.types.Object, "strain_morph_target"),
+                        (bpy.types.Scene, "strain_morph_source")):
+        description = owner.bl_rna.properties[name].description
+        assert description and not description.endswith(".") and ". " not in description
+    assert checked >= 40
 
 
 def test_import_strain_morph_needs_no_bpy_but_the_api_does():
@@ -80,9 +84,14 @@ def test_bake_is_one_undo_step_and_does_not_remember_script_arguments():
 
 
 def test_a_process_that_registered_and_unregistered_exits_cleanly():
-    """Blender 4.2's bpy module segfaults at exit after any registered class had a Python
-    method or property callback (get=/update=/poll=); the add-on must have none."""
-    code = "import bpy, strain_morph\nstrain_morph.register()\nstrain_morph.unregister()\n"
+    """Blender 4.2's bpy module segfaults at exit after a registered PropertyGroup had a
+    Python method or property callback (get=/update=/poll=); the mesh-only pickers are
+    pointers with a module-level poll attached to Object and Scene themselves, which does
+    not, and neither do the add-on preferences."""
+    code = ("import bpy, strain_morph\nstrain_morph.register()\n"
+            "o = bpy.data.objects.new('M', bpy.data.meshes.new('M'))\n"
+            "o.strain_morph_target = o\nbpy.context.scene.strain_morph_source = o\n"
+            "strain_morph.unregister()\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, (proc.returncode, proc.stderr[-2000:])
 

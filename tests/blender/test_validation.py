@@ -159,6 +159,16 @@ def test_bad_shape_key_target(pair, helpers, key, match):
     _bake_fails(helpers, match, target_key=key)
 
 
+def test_shape_key_target_of_the_bake_being_replaced(pair, helpers, monkeypatch):
+    from strain_morph import core
+
+    monkeypatch.setattr(core, "morph_surface", helpers.fake_morph())
+    assert bpy.ops.strain_morph.bake(frames=3, name="Grow") == {'FINISHED'}
+    _bake_fails(helpers, "is a key of the bake 'Grow'", name="Grow", target_key="Grow 0003")
+    assert bpy.ops.strain_morph.bake(frames=3, name="Regrow", target_key="Grow 0003") == \
+        {'FINISHED'}
+
+
 def test_shape_key_target_without_keys(pair, helpers):
     _bake_fails(helpers, "'Source' has no shape keys", target_key="Smile")
 
