@@ -371,11 +371,27 @@ def _remove_slider(obj, name, owns_action):
     return False
 
 
+#: Name ending of the Key action an earlier version made for its keyframes.
+LEGACY_ACTION_SUFFIX = "_StrainMorph"
+
+
 def _drop_legacy(obj):
-    legacy = _legacy_keys(obj)
-    _remove_keys(obj, legacy)
-    if obj.strain_morph.get(LEGACY_RECORD) is not None:
-        del obj.strain_morph[LEGACY_RECORD]
+    """Remove an earlier version's bake: its keys, their F-curves, its record, and the Key
+    action it made when that is left empty."""
+    if obj.strain_morph.get(LEGACY_RECORD) is None:
+        return
+    _remove_keys(obj, _legacy_keys(obj))
+    del obj.strain_morph[LEGACY_RECORD]
+    key = obj.data.shape_keys
+    ad = key.animation_data if key is not None else None
+    action = ad.action if ad is not None else None
+    if (action is not None and action.name.endswith(LEGACY_ACTION_SUFFIX)
+            and _action_is_empty(action)):
+        ad.action = None
+        if action.users == 0:
+            bpy.data.actions.remove(action)
+        if _anim_data_is_empty(ad):
+            key.animation_data_clear()
 
 
 def remove_bake(obj, name=DEFAULT_NAME):
@@ -478,6 +494,9 @@ def _check(obj, inputs, result, name):
         if shape != (n, 3):
             raise core.MorphError(f"The solved frames have shape {shape} but '{obj.name}' has "
                                   f"{n} vertices; nothing baked")
+        if not np.isfinite(result.frames[i]).all():
+            raise core.MorphError(f"Solved frame {i + 1} has coordinates that are not finite; "
+                                  "nothing baked")
     key = obj.data.shape_keys
     if key is not None and not key.use_relative:
         raise core.MorphError(f"The shape keys of '{obj.name}' are set to Absolute; switch them "

@@ -229,13 +229,17 @@ def test_the_basis_edited_during_the_solve_is_refused(pair, helpers):
     assert helpers.snapshot() == before
 
 
-def test_frames_that_do_not_fit_are_refused_before_writing(pair, helpers):
+@pytest.mark.parametrize("bad, message", [("short", "shape"), ("nan", "frame 4 .*not finite")])
+def test_frames_that_do_not_fit_are_refused_before_writing(pair, helpers, bad, message):
     src, tgt = pair
     inputs = gather(src, tgt)
     result = helpers.known_frames(inputs)
-    result.frames = [f for f in result.frames[:4]] + [result.frames[4][:-1]]
+    if bad == "short":
+        result.frames = [f for f in result.frames[:4]] + [result.frames[4][:-1]]
+    else:
+        result.frames[3, 7, 1] = np.nan
     before = helpers.snapshot()
-    with pytest.raises(core.MorphError, match="shape"):
+    with pytest.raises(core.MorphError, match=message):
         bake.write_bake(src, inputs, result)
     assert helpers.snapshot() == before
 

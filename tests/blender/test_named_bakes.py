@@ -169,6 +169,9 @@ def test_drivers_keep_working_with_the_add_on_unregistered(pair, helpers, tmp_pa
     path = str(tmp_path / "baked.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
     strain_morph.unregister()
+    filepaths = bpy.context.preferences.filepaths
+    auto_run = filepaths.use_scripts_auto_execute
+    filepaths.use_scripts_auto_execute = False          # no Python drivers may run
     try:
         assert not hasattr(bpy.types.Object, "strain_morph")
         bpy.ops.wm.open_mainfile(filepath=path)
@@ -182,6 +185,7 @@ def test_drivers_keep_working_with_the_add_on_unregistered(pair, helpers, tmp_pa
         for fc in src.data.shape_keys.animation_data.drivers:
             assert fc.driver.is_valid and fc.driver.is_simple_expression
     finally:
+        filepaths.use_scripts_auto_execute = auto_run
         strain_morph.register()
 
 
@@ -190,6 +194,9 @@ def _legacy_bake(src, helpers, count=4, start=1):
     action, recorded in ``strain_morph["baked_keys"]``."""
     if src.data.shape_keys is None:
         src.shape_key_add(name="Basis", from_mix=False)
+    key = src.data.shape_keys
+    if key.animation_data is None or key.animation_data.action is None:
+        key.animation_data_create().action = bpy.data.actions.new(f"{src.name}_StrainMorph")
     names = []
     for i in range(count):
         kb = src.shape_key_add(name=f"SM_{i + 1:04d}", from_mix=False)
@@ -231,6 +238,18 @@ def test_an_earlier_versions_bake_can_be_removed(pair, helpers):
     after = helpers.snapshot()
     assert after["keys"] == before["keys"] and after["object"] == before["object"]
     assert api.bakes(src) == []
+
+
+def test_an_earlier_versions_bake_on_a_clean_object_goes_with_its_action(pair, helpers):
+    src, tgt = pair
+    src.shape_key_add(name="Basis", from_mix=False)
+    before = helpers.snapshot()
+    _legacy_bake(src, helpers)
+    assert "Source_StrainMorph" in bpy.data.actions
+    api.remove_bake(src)
+    assert helpers.snapshot() == before
+    assert "Source_StrainMorph" not in bpy.data.actions
+    assert src.data.shape_keys.animation_data is None
 
 
 def test_a_key_renamed_by_the_user_is_still_removed_with_its_bake(pair, helpers):
