@@ -15,7 +15,8 @@ UI_MODULES = (properties, prefs, operators, anchor_ops, panel)
 
 @persistent
 def _stop_jobs_on_load(*_args):
-    """A file is being closed: stop every solve; nothing is baked."""
+    """A file is being closed: stop every solve and undo what its modal set up; nothing is baked."""
+    modal.clear_all()
     job.stop_all()
 
 

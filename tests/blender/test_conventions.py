@@ -20,6 +20,19 @@ def test_operator_labels_read_well_in_search_and_undo_history():
         assert "\n" not in doc and "eq." not in doc and not doc.endswith("."), doc
 
 
+def test_every_icon_drawn_exists():
+    import inspect
+    import re
+
+    from strain_morph.blender import panel
+
+    icons = set(bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items.keys())
+    used = set()
+    for module in (panel, operators, anchor_ops, prefs):
+        used |= set(re.findall(r"icon='([A-Z_0-9]+)'", inspect.getsource(module)))
+    assert used and used <= icons, used - icons
+
+
 def test_tooltips_have_no_paper_equation_numbers():
     for items in (properties.INTERPOLATION_ITEMS, properties.RIGID_ITEMS, properties.SPACE_ITEMS):
         for _, _, tip in items:

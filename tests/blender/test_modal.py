@@ -1,6 +1,8 @@
 """The running bake's modal: Esc rules, results that wait for Object Mode, and cleanup on
 unregister. The modal is driven by hand (background Blender has no event loop) on the
-real window, screen, timers and status bar."""
+real window, screen, timers and status bar. The rule "no other modal operator runs"
+reads ``Window.modal_operators``, which only the event loop fills: it is not exercised
+here."""
 
 import time
 import types
@@ -100,6 +102,23 @@ def test_esc_cancels_only_over_the_3d_view_that_started_it(pair, slow, helpers):
     assert helpers.snapshot() == before and modal.live_count() == 0
 
 
+def test_esc_stops_playback_not_the_solve(pair, slow):
+    src, tgt = pair
+    area, region = _view3d()
+    op = _start(src, tgt, area=area)
+    inside = Event('ESC', x=region.x + region.width // 2, y=region.y + region.height // 2)
+    with bpy.context.temp_override(area=area, region=region):
+        bpy.ops.screen.animation_play()
+    try:
+        assert bpy.context.screen.is_animation_playing
+        assert op.modal(bpy.context, inside) == {'PASS_THROUGH'} and not op._job.cancelling
+    finally:
+        with bpy.context.temp_override(area=area, region=region):
+            bpy.ops.screen.animation_cancel(restore_frame=True)
+    assert op.modal(bpy.context, inside) == {'RUNNING_MODAL'} and op._job.cancelling
+    _tick_until(op, lambda r: r != {'PASS_THROUGH'})
+
+
 def test_esc_passes_through_when_the_solve_was_not_started_from_a_view(pair, slow):
     src, tgt = pair
     _, region = _view3d()
@@ -185,3 +204,14 @@ def test_clear_all_counts_what_it_removes(pair, slow):
     assert modal.clear_all() == 2            # the timer and the status text
     assert modal.clear_all() == 0
     job.stop_all()
+
+
+def test_closing_the_file_mid_solve_leaves_no_status(pair, slow):
+    src, tgt = pair
+    op = _start(src, tgt, frames=50)
+    worker = op._job
+    assert _draws_status()
+    bpy.ops.wm.read_factory_settings(use_empty=True)        # runs the load_pre handlers
+    assert modal.live_count() == 0 and not _draws_status()
+    assert not worker._thread.is_alive()
+    assert _tick(op) == {'CANCELLED'}                        # the modal, if it ticks again
