@@ -109,7 +109,8 @@ def esc_cancels(context, event, area_pointer):
     when nothing else could want the key.
 
     True when the mouse is over the main region of the area that started the solve
-    (the 3D View whose sidebar has the button; not its header, toolbar or sidebar),
+    (the 3D View whose sidebar has the button, or the Properties editor for the Shape
+    Keys menu; not over its header, toolbar or sidebar),
     no other modal operator runs in the
     window (transform, knife, ...), and animation is not playing (Esc stops playback).
     Everywhere else Esc passes through; the panel's and status bar's Cancel always work.
