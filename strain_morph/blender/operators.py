@@ -31,12 +31,13 @@ def _object(name, what="object"):
 
 def status_line(job):
     """One line for the status bar naming the job's object."""
+    iface = bpy.app.translations.pgettext_iface
     waiting = job_runner.waiting_for(job)
     name = job.inputs.source_name
     if waiting:
-        return (f"Strain Morph '{name}': solved; bakes when it leaves {waiting} "
-                "(or Bake Now in the panel)")
-    return f"Strain Morph '{name}': {job.status_line()}"
+        return iface("Strain Morph '{}': solved; bakes when it leaves {} (or Bake Now in the "
+                     "panel)").format(name, iface(waiting))
+    return iface("Strain Morph '{}': {}").format(name, job.status_line())
 
 
 def draw_status(header, context):
