@@ -5,7 +5,7 @@ Public names::
     morph_tets(rest, tets, target, times, ...)     -> MorphResult
     morph_surface(source, target, faces, times, ...) -> SurfaceMorphResult
     green_strain(rest, tets, points)               -> (m, 6)
-    choose_anchors(points, tets)                   -> (a, b, c)
+    choose_anchors(rest, tets, target=None)        -> (a, b, c)
     MorphError, Cancelled
 """
 

@@ -1,0 +1,119 @@
+"""Automatic reference points A, B, C: the frame follows the part that deforms least."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from strain_morph import core
+from strain_morph.core import morph_tets
+from strain_morph.core.anchors import choose_anchors, paper_anchors, still_tets
+from strain_morph.core.meshes import box_tets, twist
+
+REPO = Path(__file__).resolve().parents[2]
+BOX = box_tets((20, 2, 2), (10.0, 1.0, 1.0))  # 10 x 1 x 1, still for x <= 5
+TIMES = np.linspace(0.0, 1.0, 9)
+STILL = 0.002  # of the diagonal: how far vertices identical in both shapes may move
+
+
+def curl_right_half(P, angle):
+    """Bend the part x > 5 into a circular arc of ``angle`` (lengths kept); x <= 5 unchanged."""
+    radius = 5.0 / angle
+    s = np.clip(P[:, 0] - 5.0, 0.0, None)
+    h = P[:, 1] - 0.5
+    out = P.copy()
+    right = P[:, 0] > 5.0
+    theta = s[right] / radius
+    out[right, 0] = 5.0 + (radius - h[right]) * np.sin(theta)
+    out[right, 1] = 0.5 + radius - (radius - h[right]) * np.cos(theta)
+    return out
+
+
+def twist_right_half(P, angle):
+    """Twist the part x > 5 about the line y = z = -0.5 (outside the box), by ``angle`` at
+    x = 10; x <= 5 unchanged."""
+    a = angle * np.clip(P[:, 0] - 5.0, 0.0, None) / 5.0
+    u, v = P[:, 1] + 0.5, P[:, 2] + 0.5
+    out = P.copy()
+    out[:, 1] = np.cos(a) * u - np.sin(a) * v - 0.5
+    out[:, 2] = np.sin(a) * u + np.cos(a) * v - 0.5
+    return out
+
+
+def largest_move(frames, rest, idx):
+    diag = np.linalg.norm(np.ptp(rest, axis=0))
+    return np.linalg.norm(frames[:, idx] - rest[idx], axis=2).max() / diag
+
+
+TARGETS = {
+    "curled": lambda P: curl_right_half(P, np.pi / 2),
+    "twisted": lambda P: twist_right_half(P, np.pi / 2),
+    "curled and twisted": lambda P: twist_right_half(curl_right_half(P, np.pi / 2), np.pi / 2),
+}
+
+
+@pytest.mark.parametrize("name", list(TARGETS))
+def test_the_still_half_of_a_box_stays_still(name):
+    P, T = BOX
+    target = TARGETS[name](P)
+    same = np.flatnonzero(np.all(P == target, axis=1))
+    assert np.array_equal(same, np.flatnonzero(P[:, 0] <= 5.0))
+    r = morph_tets(P, T, target, TIMES)
+    assert largest_move(r.frames, P, same) <= STILL
+    assert all(P[a, 0] <= 5.0 for a in r.anchors)
+    # the paper's rule on the whole box follows the long moving half: the still half swings
+    paper = morph_tets(P, T, target, TIMES, anchors=paper_anchors(P, T))
+    assert largest_move(paper.frames, P, same) > 5 * STILL
+
+
+def test_the_still_part_is_found_exactly():
+    P, T = BOX
+    still = still_tets(P, T, curl_right_half(P, np.pi / 2))
+    assert np.array_equal(still, np.all(P[T, 0] <= 5.0, axis=1))
+
+
+def test_a_rigidly_moved_mesh_is_still_everywhere():
+    P, T = BOX
+    Q = Rotation.from_rotvec([0.4, -1.1, 2.0]).as_matrix()
+    target = P @ Q.T + [3.0, -7.0, 0.5]
+    assert still_tets(P, T, target).all()
+    a = choose_anchors(P, T, target)
+    assert a == paper_anchors(P, T)  # the support is the whole mesh
+    assert a == choose_anchors(P.copy(), T.copy(), target.copy())
+
+
+def test_a_body_deforming_everywhere_falls_back_to_the_paper_rule():
+    P, T = BOX
+    target = twist(P * [1.25, 1.0, 1.0], np.pi)  # stretched and twisted: no tet moves rigidly
+    assert not still_tets(P, T, target).any()
+    assert choose_anchors(P, T, target) == paper_anchors(P, T) == choose_anchors(P, T)
+
+
+@pytest.mark.parametrize("name", list(TARGETS))
+def test_the_choice_is_deterministic(name):
+    P, T = BOX
+    target = TARGETS[name](P)
+    a = choose_anchors(P, T, target)
+    assert a == choose_anchors(P.copy(), T.copy(), target.copy())
+    assert len(set(a)) == 3 and all(isinstance(v, int) for v in a)
+
+
+def test_user_anchors_are_kept():
+    P, T = BOX
+    r = morph_tets(P, T, curl_right_half(P, np.pi / 2), [0.5], anchors=(0, 20, 3))
+    assert r.anchors == (0, 20, 3)
+
+
+def test_the_trunk_base_stays_still(tmp_path):
+    """The bundled trunk: its base (identical in both shapes) stays put in between."""
+    sys.path.insert(0, str(REPO / "tools"))
+    import make_assets as M
+
+    src, faces = M.read_obj(REPO / "assets" / "trunk" / "source.obj")
+    tgt, _ = M.read_obj(REPO / "assets" / "trunk" / "target.obj")
+    same = np.flatnonzero(np.all(src == tgt, axis=1))
+    assert len(same) > 20
+    r = core.morph_surface(src, tgt, np.asarray(faces), np.linspace(0.0, 1.0, 11), cache_dir=tmp_path)
+    assert largest_move(r.frames, src, same) <= STILL
