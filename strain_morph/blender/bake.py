@@ -44,6 +44,7 @@ import numpy as np
 
 from .. import core
 from .properties import set_anchors
+from .reading import mode_name
 
 DEFAULT_NAME = "Morph"
 #: Longest bake name: key names (at most 63 bytes) add " 0001".
@@ -402,6 +403,9 @@ def remove_bake(obj, name=DEFAULT_NAME):
     """
     if obj is None or obj.type != 'MESH':
         raise core.MorphError("Choose a mesh object to remove a bake from")
+    if obj.mode != 'OBJECT':
+        raise core.MorphError(f"'{obj.name}' is in {mode_name(obj.mode)}; switch to Object Mode "
+                              "to remove a bake")
     if name not in bakes(obj):
         have = ", ".join(f"'{n}'" for n in bakes(obj)) or "none"
         raise core.MorphError(f"'{obj.name}' has no bake named '{name}' (its bakes: {have})")
@@ -484,6 +488,9 @@ def _check(obj, inputs, result, name):
     """Everything that could refuse the bake, before anything is written."""
     if obj is None or obj.type != 'MESH':
         raise core.MorphError("The source of a bake must be a mesh object")
+    if obj.mode != 'OBJECT':
+        raise core.MorphError(f"'{obj.name}' is in {mode_name(obj.mode)}; switch to Object Mode "
+                              "to bake")
     count = len(result.frames)
     if count < 2:
         raise core.MorphError(f"A bake needs at least 2 frames (the source and the target), "

@@ -324,3 +324,19 @@ def test_saved_file_keeps_keys_drivers_slider_and_settings(pair, helpers, tmp_pa
     for i in range(4):
         np.testing.assert_allclose(helpers.evaluated_positions(src, 2 + i), result.frames[i],
                                    atol=1e-5)
+
+
+def test_nothing_is_written_or_removed_in_edit_mode(pair, helpers):
+    src, tgt = pair
+    inputs = gather(src, tgt)
+    bake.write_bake(src, inputs, helpers.known_frames(inputs))
+    bpy.context.view_layer.objects.active = src
+    bpy.ops.object.mode_set(mode='EDIT')
+    try:
+        with pytest.raises(core.MorphError, match="Edit Mode; switch to Object Mode to bake"):
+            bake.write_bake(src, inputs, helpers.known_frames(inputs, seed=1))
+        with pytest.raises(core.MorphError, match="Edit Mode; switch to Object Mode to remove"):
+            bake.remove_bake(src)
+    finally:
+        bpy.ops.object.mode_set(mode='OBJECT')
+    assert bake.bakes(src) == ["Morph"] and len(bake.key_names(src)) == 5
