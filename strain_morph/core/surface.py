@@ -39,7 +39,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from .anchors import choose_anchors
+from .anchors import choose_anchors, nearest_anchors
 from .embedding import apply_embedding, embed_points
 from .errors import Cancelled, MorphError
 from .pipeline import MorphResult, _pieces, check_anchors, check_points, check_times, morph_tets
@@ -451,14 +451,7 @@ def _automatic_anchors(tet_points, tets, tet_index, source, target_tets):
     on_main = np.flatnonzero(tet_label[tet_index] == main)
     if len(on_main) < 3:
         on_main = np.arange(len(source))
-    tree = cKDTree(source[on_main])
-    out = []
-    for v in abc:  # three look-ups
-        k = min(len(on_main), 8)
-        _, idx = tree.query(tet_points[v], k=k)
-        cand = [int(on_main[i]) for i in np.atleast_1d(idx) if int(on_main[i]) not in out]
-        out.append(cand[0])
-    return tuple(out)
+    return nearest_anchors(tet_points[list(abc)], source, on_main)
 
 
 # ------------------------------------------------------------------------------ contacts
