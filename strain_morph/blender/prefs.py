@@ -7,7 +7,6 @@ from pathlib import Path
 import bpy
 from bpy.props import StringProperty
 
-from .. import core
 
 #: The add-on's package (``strain_morph``, or ``bl_ext.<repository>.strain_morph`` as an extension).
 PACKAGE = __package__.rsplit(".", 1)[0]

@@ -14,7 +14,7 @@ import pytest
 from bpy_extras import view3d_utils
 from mathutils import Vector
 
-from strain_morph.blender import anchor_ops, draw, job, modal, panel, selection
+from strain_morph.blender import anchor_ops, draw, job, panel, selection
 from strain_morph.blender.properties import get_anchors, set_anchors
 
 

@@ -1,7 +1,5 @@
 """Unsuitable or inconsistent objects: one error report, and the scene exactly as before."""
 
-import math
-
 import bpy
 import numpy as np
 import pytest
