@@ -141,6 +141,8 @@ def main():
     t0 = time.perf_counter()
     bake.remove_bake(src, inputs.name)
     t_remove = time.perf_counter() - t0
+    left = len(src.data.shape_keys.key_blocks)
+    assert left == 1 and not bake.bakes(src), f"{left} keys left after removing the bake"
 
     def rss(v):
         return "n/a (peak reset not allowed)" if v is None else f"{v / MB:7.1f} MB"
