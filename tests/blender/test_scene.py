@@ -75,6 +75,22 @@ def test_posed_duplicate_bake_ends_exactly_at_the_target_as_seen(rigged, helpers
                                atol=tol)
 
 
+def test_posed_duplicate_moved_aside_in_world_space(rigged, helpers):
+    src, tgt = rigged
+    rig2 = tgt.modifiers["Armature"].object
+    tgt.parent = rig2
+    rig2.location = (4.0, 0.0, 1.0)
+    rig2.rotation_euler = (0.0, 0.0, math.radians(30))
+    bpy.context.view_layer.update()
+    m_tgt = np.array(tgt.matrix_world)
+    seen_world = _seen(tgt) @ m_tgt[:3, :3].T + m_tgt[:3, 3]
+    assert bpy.ops.strain_morph.bake(frames=3, frame_start=1, space="WORLD") == {'FINISHED'}
+    m_src = np.array(src.matrix_world)
+    end = helpers.evaluated_positions(src, 3) @ m_src[:3, :3].T + m_src[:3, 3]
+    diag = float(np.linalg.norm(seen_world.max(0) - seen_world.min(0)))
+    np.testing.assert_allclose(end, seen_world, atol=1e-5 * diag)
+
+
 def test_modifier_on_the_target_is_honoured_and_use_evaluated_off_reads_the_raw_mesh(pair,
                                                                                      helpers):
     src, tgt = pair
