@@ -156,7 +156,7 @@ def check_anchors(anchors, n, what="vertex"):
 
 
 def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear",
-               rigid="slerp", progress=None, cancel=None):
+               rigid="slerp", progress=None, cancel=None, solver_options=None):
     """Morph a tet mesh from ``rest`` to ``target`` by strain-field interpolation.
 
     rest, target : (n, 3) float, the same mesh in source and target shape;
@@ -166,7 +166,9 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
     interpolation : "linear" (eq. 4) or "length" (eq. 20-22);
     rigid : "slerp" (default) or "paper" (eq. 9-12);
     progress : callable(fraction, message), called at least once per frame;
-    cancel : threading.Event, checked every Newton iteration.
+    cancel : threading.Event, checked every Newton iteration;
+    solver_options : dict of :class:`StrainSolver` keywords (its stop rule: ``xtol``,
+    ``ftol``, ``wtol``, ``look``, ``max_iter``), for comparisons with a strict solve.
     Returns :class:`MorphResult` with frames (k, n, 3). Raises
     :class:`MorphError` for bad input and :class:`Cancelled` when cancelled.
     """
@@ -238,7 +240,7 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
     strain1 = green_strain(rest_c, tets, target_c)  # eq. (1)-(3) in canonical source axes
     interpolate_strain(strain1, times.max(), interpolation)  # fail early on undefined extrapolation
     interpolate_strain(strain1, times.min(), interpolation)
-    solver = StrainSolver(rest_c, tets, fixed)
+    solver = StrainSolver(rest_c, tets, fixed, **(solver_options or {}))
 
     # unused vertices ride on the blend of their canonical positions
     def place(t, X):

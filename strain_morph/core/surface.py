@@ -44,7 +44,8 @@ from .embedding import apply_embedding, embed_points
 from .errors import Cancelled, MorphError
 from .pipeline import MorphResult, _pieces, check_anchors, check_points, check_times, morph_tets
 from .strain import signed_volumes
-from .target_fit import fit_target, vertex_rotations
+from .surface_layer import SurfaceLayer
+from .target_fit import closest_rotations, fit_target, vertex_rotations
 from . import target_fit as _target_fit
 from .tetrahedralize import DEFAULT_RESOLUTION, default_cache_dir, tetrahedralize
 
@@ -226,11 +227,14 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     M1[flat] = np.eye(3)
     local = np.linalg.solve(M1, residual[:, :, None])[:, :, 0]
     Vt = vertex_rotations(tet_points, tets, r.frames)                 # (k, p, 3, 3)
+    # surface detail the tets do not carry: the gradient-domain layer, placed by this map-back
+    layer = SurfaceLayer(source, target, faces, _face_rotations(M1, faces), diag)
     for i, t in enumerate(times):  # per frame: (n, 3, 3) blend, no (k, n, 3, 3) array
         if t != 0.0:
             Mt = np.einsum("nc,ncij->nij", wts, Vt[i][corners])
             Mt[flat] = np.eye(3)
             frames[i] += t * np.einsum("nij,nj->ni", Mt, local)
+            frames[i] = layer.frame(t, _face_rotations(Mt, faces), frames[i])
     frames[times == 0.0] = source
     frames[times == 1.0] = target
     clock.lap("map_back")
@@ -426,6 +430,11 @@ def _embed_moved(points, pulled, tet_points, tets, k=16):
     best = np.argmax(score, axis=1)
     rows = np.arange(c)
     return cand[rows, best], bo[rows, best]
+
+
+def _face_rotations(M, faces):
+    """Rotation of every triangle (f, 3, 3) from per-vertex frames M (n, 3, 3)."""
+    return closest_rotations(M[faces].sum(axis=1))
 
 
 def _tet_anchors(anchors, tet_index, bary, tets):

@@ -29,10 +29,11 @@ from .errors import Cancelled, MorphError
 from .strain import det3, deformation_gradient, shape_gradients, signed_volumes
 
 #: Surface weight relative to the rigidity term: with 1, all surface points off by one mean
-#: tet edge cost as much as 100% strain in every tet. Soft on purpose: tighter fits follow
-#: the target more closely but crush and shear tets at joints, which the strain solve then
-#: cannot interpolate well (measured on cat and camel); the residual carries the difference.
-SURFACE_WEIGHT = 1.0
+#: tet edge cost as much as 100% strain in every tet. Soft on purpose: the tet mesh carries
+#: the shape at its own scale and the surface layer (``surface_layer``) what the tets cannot
+#: follow; tighter fits crush and shear tets at joints and in thin parts, which the strain
+#: solve then cannot interpolate well.
+SURFACE_WEIGHT = 0.1
 #: Surface weight falloff with a point's extrapolation (-min barycentric coordinate).
 OUTSIDE_FALLOFF = 4.0
 #: Local/global iterations per round, and the relative energy change that ends a round.

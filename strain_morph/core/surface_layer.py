@@ -1,0 +1,145 @@
+"""Surface detail on top of the volume solve: a gradient-domain layer.
+
+The tet mesh carries the shape at the scale of its tetrahedra; what a surface does
+below that scale (a thin tail, an ear, a paw the coarse tets cannot follow) it
+carries only as a residual. This layer gives the surface its own interpolation of
+what the volume does not carry, and keeps the volume's answer for the rest.
+
+Per triangle ``f``: ``D_f`` maps the source triangle's frame (two edges and the scaled
+normal) to the target's; ``Q_f(t)`` is the rotation the volume solve gives the
+triangle at time t (the smooth frame field of the tet mesh, see ``surface``). At
+t = 1 the triangle still needs ``Q_f(1)^T D_f = dR_f dS_f`` (polar decomposition):
+a residual rotation and stretch measured against the volume's frame field, never
+against the fitted embedded surface (which can fold where the tets do not follow).
+The tet mesh carries the large turns, so the residual rotation is the local misfit and
+is taken as the shortest one (growing a branch choice over the surface instead spreads
+one wrong choice across a whole region where the misfit is noisy; measured on the cat).
+At time t the triangle's deformation is ::
+
+    D_f(t) = Q_f(t) exp(t log dR_f) ((1 - t) I + t dS_f)
+
+and the surface is the least-squares fit of those gradients, placed by the volume
+solve's surface ``p(t)``::
+
+    x(t) = argmin  sum_f A_f |grad x - D_f(t) grad x0|^2 + sum_i a_i / s^2 |x_i - p_i(t)|^2
+
+(A_f triangle areas, a_i vertex areas, s the size of the shape: the second term only
+fixes the placement and the shape's coarsest modes; everything finer comes from the
+gradients, whose rotations are the volume's). The enclosed volume is the volume solve's
+own, ``V(x(t)) = V(p(t))`` (one Lagrange multiplier, Newton on the cubic constraint):
+the layer adds surface detail and leaves the volume to the physics.
+One sparse factorization serves every frame. At t = 0 all D_f are the identity and
+p = source; at t = 1 they are the target's gradients and p = target: both ends are
+reproduced exactly.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.spatial.transform import Rotation
+
+from .target_fit import closest_rotations
+
+
+def triangle_frames(points, faces):
+    """Frame of every triangle: (f, 3, 3) with columns e1, e2, n / sqrt|n|.
+
+    points : (n, 3); faces : (f, 3). e1, e2 are the edges from the first corner and
+    n = e1 x e2 (so the third column scales like a length).
+    """
+    P = points[faces]
+    e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
+    n = np.cross(e1, e2)
+    n = n / np.sqrt(np.maximum(np.linalg.norm(n, axis=1), 1e-300))[:, None]
+    return np.stack([e1, e2, n], axis=2)
+
+
+def triangle_gradient(points, faces):
+    """Gradient operator of piecewise linear functions on a triangle mesh.
+
+    points : (n, 3); faces : (f, 3). Returns (G, areas): G (3f, n) sparse with
+    ``(G @ u).reshape(f, 3)[j]`` the gradient of the vertex function u on triangle j,
+    and areas (f,).
+    """
+    P = points[faces]
+    nrm = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    twice = np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)
+    N = nrm / twice[:, None]
+    opposite = P[:, [2, 0, 1]] - P[:, [1, 2, 0]]                  # (f, 3 corners, 3)
+    g = np.cross(N[:, None, :], opposite) / twice[:, None, None]  # grad of each hat function
+    f = len(faces)
+    rows = 3 * np.arange(f)[:, None, None] + np.arange(3)[None, None, :]
+    rows = np.broadcast_to(rows, (f, 3, 3))
+    cols = np.broadcast_to(faces[:, :, None], (f, 3, 3))
+    G = sp.csr_matrix((g.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * f, len(points)))
+    return G, 0.5 * twice
+
+
+class SurfaceLayer:
+    """The gradient-domain layer of one surface morph (see the module docstring).
+
+    source, target : (n, 3); faces : (f, 3); rotation_1 : (f, 3, 3), the volume's rotation
+    of every triangle at t = 1; length : the scale above which the layer follows the volume
+    solve's surface.
+    """
+
+    def __init__(self, source, target, faces, rotation_1, scale):
+        self.source = np.asarray(source, float)
+        self.faces = np.asarray(faces, np.int64)
+        n = len(self.source)
+        G, area = triangle_gradient(self.source, self.faces)
+        self.G = G
+        self.GtA = G.T @ sp.diags(np.repeat(area, 3))
+        vertex_area = np.bincount(self.faces.ravel(), np.repeat(area / 3.0, 3), n)
+        self.mass = np.maximum(vertex_area, 1e-12 * max(area.max(), 1e-300)) / np.square(scale)
+        K = (self.GtA @ G + sp.diags(self.mass)).tocsc()
+        self._lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A")
+        self.grad0 = (G @ self.source).reshape(-1, 3, 3)  # [f, d, c] = d x_c / d d
+        D = triangle_frames(np.asarray(target, float), self.faces) @ np.linalg.inv(
+            triangle_frames(self.source, self.faces))
+        rest = np.swapaxes(rotation_1, 1, 2) @ D
+        dR = closest_rotations(rest)
+        self.stretch = np.swapaxes(dR, 1, 2) @ rest
+        self.omega = Rotation.from_matrix(dR).as_rotvec()
+
+    def residual_angles(self):
+        """(f,) degrees of the residual rotation of every triangle."""
+        return np.degrees(np.linalg.norm(self.omega, axis=1))
+
+    def frame(self, t, rotation_t, prior):
+        """Surface at time t: (n, 3). rotation_t : (f, 3, 3) the volume's triangle rotations at
+        t; prior : (n, 3) the volume solve's surface at t."""
+        eye = np.eye(3)
+        D = rotation_t @ Rotation.from_rotvec(t * self.omega).as_matrix() @ (
+            (1.0 - t) * eye + t * self.stretch)
+        grad = np.einsum("fde,fce->fdc", self.grad0, D)
+        rhs = self.GtA @ grad.reshape(-1, 3) + self.mass[:, None] * prior
+        x = self._lu.solve(rhs)
+        goal = enclosed_volume(prior, self.faces)
+        for _ in range(3):  # min energy subject to V(x) = goal: x += lam K^-1 grad V
+            gap = goal - enclosed_volume(x, self.faces)
+            g = volume_gradient(x, self.faces)
+            step = self._lu.solve(g)
+            curv = float(np.einsum("ij,ij->", g, step))
+            if not curv > 0 or abs(gap) <= 1e-12 * abs(goal):
+                break
+            x += (gap / curv) * step
+        return x
+
+
+def enclosed_volume(points, faces):
+    """Signed volume enclosed by a triangle surface (n, 3), (f, 3): a float."""
+    P = points[faces]
+    return float(np.einsum("fi,fi->", P[:, 0], np.cross(P[:, 1], P[:, 2]))) / 6.0
+
+
+def volume_gradient(points, faces):
+    """Gradient (n, 3) of :func:`enclosed_volume` with respect to the vertex positions."""
+    P = points[faces]
+    n = len(points)
+    out = np.zeros((n, 3))
+    for k in range(3):  # d/dx_a of x_a . (x_b x x_c) is x_b x x_c, cyclically
+        c = np.cross(P[:, (k + 1) % 3], P[:, (k + 2) % 3]) / 6.0
+        for d in range(3):
+            out[:, d] += np.bincount(faces[:, k], c[:, d], n)
+    return out
