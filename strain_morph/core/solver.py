@@ -31,16 +31,18 @@ quadratic model predicts) is compared with
 
     tol = ftol * E + wtol * W,     E = 1/2 sum_e V_e |eps*_e|^2
 
-(ftol = 1e-8 of the energy scale of the interpolated strain field, and
-wtol = 1e-3 of the energy still left, which is not zero where the
-interpolated strains are incompatible). Iterations stop when the decrement
+(ftol = 1e-10 of the energy scale of the interpolated strain field; wtol, a
+fraction of the energy still left, which is not zero where the interpolated
+strains are incompatible, is 0 by default: stopping on it moved frames by about
+1e-3 of the diagonal on surface morphs, ten times what a converged frame may
+move). Iterations stop when the decrement
 is below tol, when the largest coordinate update is below ``xtol * L``
 (L = bounding-box diagonal of the rest shape), or when an accepted step
-decreased W by less than ``ftol * E``. After a full Newton step the next
-decrement is first estimated with the factors at hand, ``phi . P phi``
-(P = the turned factored inverse); when that is below ``look * tol`` the frame
-is done without assembling and solving once more, which is the usual case
-with the warm start of the continuation.
+decreased W by less than ``ftol * E``. With ``look > 0``, after a full Newton
+step the next decrement is first estimated with the factors at hand,
+``phi . P phi`` (P = the turned factored inverse); when that is below
+``look * tol`` the frame is done without assembling and solving once more,
+which is the usual case with the warm start of the continuation.
 """
 
 from dataclasses import dataclass
@@ -96,9 +98,9 @@ class StrainSolver:
     precision of the reused factors (single precision halves their cost).
     """
 
-    def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-8, wtol=1e-3, max_iter=30,
+    def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-10, wtol=0.0, max_iter=30,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
-                 gmres_rtol=3e-5, factor_dtype=np.float32, look=0.05):
+                 gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0):
         self.rest = np.asarray(rest, float)
         self.tets = np.asarray(tets, np.int64)
         n, m = len(self.rest), len(self.tets)

@@ -260,3 +260,16 @@ def test_a_frame_does_not_depend_on_the_other_requested_times(interpolation):
             for t_ref, X_ref in zip((0.3, 0.5, 0.75), ref):
                 if t == t_ref:
                     assert np.array_equal(X, X_ref), (times, t)
+
+
+def test_default_stop_rule_is_within_1e_4_of_the_diagonal_of_a_strict_solve():
+    # large enough for the reused single-precision factors and GMRES (the fast path)
+    P, T = box_tets((30, 5, 5), (10.0, 1.5, 1.5))
+    target = twist(bend(P, np.pi / 2), np.pi)
+    times = np.linspace(0, 1, 13)
+    fast = morph_tets(P, T, target, times)
+    strict = morph_tets(P, T, target, times, solver_options=dict(
+        ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200))
+    diag = np.linalg.norm(np.ptp(P, axis=0))
+    assert 3 * len(P) > 3000
+    assert np.linalg.norm(fast.frames - strict.frames, axis=2).max() <= 1e-4 * diag

@@ -143,15 +143,15 @@ def test_cancel_is_checked_every_iteration():
         s.solve(target, X, cancel=ev)
 
 
-def test_default_stop_rule_is_close_to_the_strict_minimum():
-    """wtol and the look-ahead end a frame when the Newton model says less than
-    about wtol/2 of W is left to gain; along a twist the frames must then sit
-    within a fraction of a percent of the energy the strict rules reach."""
+def test_relative_stop_rule_is_close_to_the_strict_minimum():
+    """wtol and the look-ahead (off by default) end a frame when the Newton model says
+    less than about wtol/2 of W is left to gain; along a twist the frames must then sit
+    within a fraction of a percent of the energy the default strict rules reach."""
     P, T = bar((24, 4, 4), (6.0, 1.0, 1.0))
     fixed = [0, 1, 2, 3 * 24 + 1, 3 * 24 + 2, 3 * 26 + 2]
     goal = green_strain(P, T, twist(P, 1.5))
-    strict = StrainSolver(P, T, fixed, wtol=0.0, look=0.0)
-    default = StrainSolver(P, T, fixed)
+    strict = StrainSolver(P, T, fixed)
+    default = StrainSolver(P, T, fixed, wtol=1e-3, look=0.05)
     X_s, X_d = P.copy(), P.copy()
     its_s = its_d = 0
     for t in np.linspace(0.05, 0.95, 19):
