@@ -88,7 +88,7 @@ _CONTACT_FALLOFF = 3.0
 
 def morph_surface(source, target, faces, times, *, anchors=None, interpolation="linear",
                   rigid="slerp", resolution=None, progress=None, cancel=None, in_process=False,
-                  cache_dir=None):
+                  cache_dir=None, solver_options=None):
     """Morph a triangle surface from ``source`` to ``target`` through a tet mesh.
 
     source, target : (n, 3) float, the same surface (shared ``faces``) in two shapes;
@@ -100,7 +100,9 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     progress(fraction, message) covers tetrahedralization, fitting and solving;
     cancel : threading.Event, honoured in every phase (raises Cancelled);
     in_process : run fTetWild in this process instead of a child process;
-    cache_dir : tetrahedralization cache directory.
+    cache_dir : tetrahedralization cache directory;
+    solver_options : the strain solver's stop rule (see ``morph_tets``), e.g. a looser
+    ``ftol`` for a quick preview.
 
     Returns :class:`MorphResult`: frames (k, n, 3) float64; anchors (a, b, c) surface
     indices; stats per frame (from ``morph_tets``); ``fit`` (dict, see ``fit_target``)
@@ -193,7 +195,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     for attempt in range(_CRUSH_RETRIES + 1):
         r = morph_tets(tet_points, tets[keep], target_tets, times, anchors=tet_anchors,
                        interpolation=interpolation, rigid=rigid, progress=stage("solve"),
-                       cancel=cancel)
+                       cancel=cancel, solver_options=solver_options)
         crushed = _crushed(r.frames, tet_points, tets, target_tets, keep)
         if not np.any(crushed) or attempt == _CRUSH_RETRIES:
             break
