@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 
 from .errors import MorphError
 
-__all__ = ["embed_points", "apply_embedding"]
+__all__ = ["embed_points", "apply_embedding", "barycentric"]
 
 _FIRST_ROUND = 8          # nearest candidates tried first
 _MAX_PAIRS = 200_000      # point-candidate pairs tested at once (bounds memory)
@@ -78,6 +78,16 @@ def embed_points(points, tet_points, tets):
         tet_index[outside] = _nearest_tets(points[outside], tets, x, inverse, singular)
     bary = _barycentric(points, tet_index, x, inverse, singular)
     return tet_index, bary
+
+
+def barycentric(points, corners):
+    """Barycentric coordinates of points in given tetrahedra (not clamped).
+
+    points : (n, 3); corners : (n, 4, 3). Returns (n, 4), rows sum to 1.
+    """
+    D = np.swapaxes(corners[:, 1:] - corners[:, :1], 1, 2)
+    lam = np.linalg.solve(D, (points - corners[:, 0])[:, :, None])[:, :, 0]
+    return np.concatenate([1.0 - lam.sum(axis=1, keepdims=True), lam], axis=1)
 
 
 def apply_embedding(tet_index, bary, tets, positions):

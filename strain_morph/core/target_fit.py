@@ -21,6 +21,8 @@ only the vertices around them; ``info["inverted"]`` says how many are left after
 """
 
 import numpy as np
+from dataclasses import dataclass
+
 from scipy.optimize import minimize
 from scipy.sparse import coo_matrix, csr_matrix, diags
 from scipy.sparse.linalg import splu
@@ -28,34 +30,35 @@ from scipy.sparse.linalg import splu
 from .errors import Cancelled, MorphError
 from .strain import det3, deformation_gradient, shape_gradients, signed_volumes
 
-#: Surface weight relative to the rigidity term: with 1, all surface points off by one mean
-#: tet edge cost as much as 100% strain in every tet. Soft on purpose: the tet mesh carries
-#: the shape at its own scale and the surface layer (``surface_layer``) what the tets cannot
-#: follow; tighter fits crush and shear tets at joints and in thin parts, which the strain
-#: solve then cannot interpolate well.
-SURFACE_WEIGHT = 0.1
-#: Surface weight falloff with a point's extrapolation (-min barycentric coordinate).
-OUTSIDE_FALLOFF = 4.0
-#: Local/global iterations per round, and the relative energy change that ends a round.
-MAX_ITERATIONS = 60
-MIN_ITERATIONS = 6
-#: Iterations of each later round (weights lowered near inverted tets).
-ROUND_ITERATIONS = 20
-TOLERANCE = 1e-5
-#: Rounds of weight lowering near inverted tets; each divides the local weights by WEIGHT_DROP.
-MAX_ROUNDS = 8
-WEIGHT_DROP = 8.0
-#: Vertex rings around the inverted tets whose surface points are relaxed in round k.
-RINGS = 1
-#: Surface weights ramp up over these stages (fractions of the full weight) before the
-#: inversion check: the fit first follows the target loosely and rigidly, then closer.
-RAMP = (1.0,)
-#: Vertex rings around still-folded tets that :func:`untangle` may move (grown if needed).
-UNTANGLE_RINGS = 1
-#: A fitted tet counts as inverted when its volume ratio is below this.
-MIN_VOLUME_RATIO = 0.1
-#: ... or when its deformation gradient's singular values differ by more than this factor.
-MAX_DISTORTION = None
+@dataclass(frozen=True)
+class FitSettings:
+    """Settings of :func:`fit_target` (frozen: the content cache keys on it).
+
+    surface_weight : the surface term relative to the rigidity term: with 1, all surface
+    points off by one mean tet edge cost as much as 100% strain in every tet. Soft on
+    purpose: the tet mesh carries the shape at its own scale and the surface layer
+    (``surface_layer``) what the tets cannot follow; tighter fits crush and shear tets at
+    joints and in thin parts, which the strain solve then cannot interpolate well.
+    outside_falloff : surface weight falloff with a point's extrapolation (-min barycentric).
+    max_iterations, min_iterations, tolerance : local/global iterations of the first round,
+    and the relative energy change that ends a round; round_iterations : of each later round.
+    max_rounds, weight_drop, rings : rounds of weight lowering near inverted tets, each
+    dividing the surface weights within ``rings`` vertex rings of them by ``weight_drop``.
+    min_volume_ratio : a fitted tet counts as inverted below this volume ratio.
+    untangle_rings : vertex rings around still-folded tets that :func:`untangle` may move.
+    """
+
+    surface_weight: float = 0.1
+    outside_falloff: float = 4.0
+    max_iterations: int = 60
+    min_iterations: int = 6
+    round_iterations: int = 20
+    tolerance: float = 1e-5
+    max_rounds: int = 8
+    weight_drop: float = 8.0
+    rings: int = 1
+    min_volume_ratio: float = 0.1
+    untangle_rings: int = 1
 
 
 def _cofactor(M):
@@ -242,18 +245,20 @@ def _unfold_rotations(R, F, sign, inc):
     return R
 
 
-def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=None, cancel=None):
+def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=None, progress=None,
+               cancel=None):
     """Target positions of all tet vertices: the embedded surface on the target, interior ARAP.
 
     tet_points : (p, 3) float, source tet vertices; tets : (m, 4) int;
     tet_index : (n,) int and bary : (n, 4) float, the embedding of the n surface vertices
-    (it reproduces the source surface from tet_points); target_surface : (n, 3) float.
+    (it reproduces the source surface from tet_points); target_surface : (n, 3) float;
+    settings : :class:`FitSettings` (default: its defaults).
     progress(fraction, message) is called once per iteration; cancel (threading.Event)
     is checked once per iteration and raises Cancelled.
 
     Returns (target_tet_points (p, 3), info) with info keys "iterations", "rounds",
     "inverted" (tets with volume ratio <= 0 in the result), "inverted_initial" (after the
-    weight ramp, before any weight was lowered), "min_volume_ratio",
+    first round, before any weight was lowered), "min_volume_ratio",
     "residual_max" / "residual_rms" (distance of the embedded surface to the target, in
     units of the target's bounding-box diagonal), "relaxed_points" (surface points whose
     weight was lowered), "untangled" (tets still inverted after the last round, which
@@ -261,6 +266,7 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
     "repaired_tets" (indices of the tets whose shape the repair changed: their target
     shape is made up, not fitted, so the strain solve should not aim at it).
     """
+    cfg = settings if settings is not None else FitSettings()
     X0 = np.asarray(tet_points, dtype=float)
     tets = np.asarray(tets, dtype=np.int64)
     tet_index = np.asarray(tet_index, dtype=np.int64)
@@ -281,8 +287,8 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
 
     edges = X0[tets[:, [1, 2, 3, 2, 3, 3]]] - X0[tets[:, [0, 0, 0, 1, 1, 2]]]
     h = float(np.mean(np.linalg.norm(edges, axis=2)))
-    # all points off by h together cost SURFACE_WEIGHT times the volume (strain 1 everywhere)
-    base = SURFACE_WEIGHT * avol.sum() / max(n, 1) / h**2
+    # all points off by h together cost cfg.surface_weight times the volume (strain 1 everywhere)
+    base = cfg.surface_weight * avol.sum() / max(n, 1) / h**2
     diag_len = float(np.linalg.norm(Y.max(0) - Y.min(0))) or 1.0
 
     adj = coo_matrix((np.ones(12 * m), (np.repeat(tets, 3, axis=1).ravel(),
@@ -296,26 +302,26 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
     # points far outside their tet (thin parts the tets do not cover) act on it with a long
     # lever: weight them down with the square of their extrapolation
     outside = np.clip(-bary.min(axis=1), 0.0, None)
-    weights = base / (1.0 + (OUTSIDE_FALLOFF * outside) ** 2)
+    weights = base / (1.0 + (cfg.outside_falloff * outside) ** 2)
     scale_energy = avol.sum()
     R = _initial_rotations(src, Y, tet_index, bary, tets, p, adj)
     relaxed = np.zeros(n, bool)
     total_iter = 0
     inverted_initial = None
     X = X0.copy()
-    n_rounds = len(RAMP) + MAX_ROUNDS
+    n_rounds = 1 + cfg.max_rounds
     # rigidity weight per tet: the volume of a regular tet of its mean edge length, so that
     # slivers (tiny volume, normal size) resist being flipped as much as their neighbours
     tw = np.linalg.norm(edges, axis=2).mean(axis=1) ** 3 / (6.0 * np.sqrt(2.0))
     tw *= avol.sum() / tw.sum()
     for rnd in range(n_rounds):
-        w_now = weights * (RAMP[rnd] if rnd < len(RAMP) else 1.0)
+        w_now = weights
         A = (_laplacian(G, tw, tets, p) + B.T @ diags(w_now) @ B + reg * diags(np.ones(p))).tocsc()
         lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
         rhs_c = B.T @ (w_now[:, None] * Y)
         prev = None
-        for it in range(MAX_ITERATIONS if rnd == 0 else ROUND_ITERATIONS):
+        for it in range(cfg.max_iterations if rnd == 0 else cfg.round_iterations):
             if cancel is not None and cancel.is_set():
                 raise Cancelled("cancelled while fitting the target tet mesh")
             rhs = _rhs_rigid(G, tw, R, tets, p) + rhs_c + reg * X
@@ -327,34 +333,28 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, progress=No
             energy = float(np.einsum("e,eij->", tw, (F - R) ** 2) + np.sum(w_now * np.sum(r * r, 1)))
             total_iter += 1
             if progress is not None:
-                progress(min(1.0, (rnd + min(1.0, (it + 1) / MIN_ITERATIONS)) / (len(RAMP) + 2)),
+                progress(min(1.0, (rnd + min(1.0, (it + 1) / cfg.min_iterations)) / 3),
                          f"fitting target tet mesh (round {rnd + 1}, iteration {it + 1})")
-            if it + 1 >= MIN_ITERATIONS and prev is not None and \
-                    abs(prev - energy) <= TOLERANCE * energy + 1e-14 * scale_energy:
+            if it + 1 >= cfg.min_iterations and prev is not None and \
+                    abs(prev - energy) <= cfg.tolerance * energy + 1e-14 * scale_energy:
                 break
             prev = energy
         ratio = signed_volumes(X, tets) * sign / avol
-        bad = ratio <= MIN_VOLUME_RATIO
-        if MAX_DISTORTION is not None:
-            sv = np.linalg.svd(F, compute_uv=False)
-            bad |= sv[:, 0] > MAX_DISTORTION * np.maximum(sv[:, 2], 1e-300)
-        if rnd < len(RAMP) - 1:
-            continue
+        bad = ratio <= cfg.min_volume_ratio
         if inverted_initial is None:
             inverted_initial = int(np.sum(ratio <= 0))
         if not np.any(bad) or rnd == n_rounds - 1:
             break
-        k = rnd - len(RAMP) + 1
-        near = _tet_neighbourhood(tets, bad, p, rings=RINGS)
+        near = _tet_neighbourhood(tets, bad, p, rings=cfg.rings)
         pts = near[tet_index]
         relaxed |= pts
-        weights[pts] /= WEIGHT_DROP
+        weights[pts] /= cfg.weight_drop
     ratio = signed_volumes(X, tets) * sign / avol
     folded = int(np.sum(ratio <= 0))
     repaired = []
     if folded:  # what lowering the weights could not unfold: untangle locally, surface aside
         X_fit = X
-        X, _ = untangle(X, X0, tets, ratio <= 0, rings=UNTANGLE_RINGS)
+        X, _ = untangle(X, X0, tets, ratio <= 0, rings=cfg.untangle_rings)
         ratio = signed_volumes(X, tets) * sign / avol
         moved = np.any(X != X_fit, axis=1)
         repaired = np.flatnonzero(moved[tets].any(axis=1) | (ratio <= 0)).tolist()

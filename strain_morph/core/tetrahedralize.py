@@ -23,13 +23,13 @@ and takes 6-17 s of CPU time on them.
 
 Cache
 -----
-``cache_dir`` argument, else ``$STRAIN_MORPH_CACHE``, else ``~/.cache/strain_morph``; files are
-``tets-<sha256>.npz`` written atomically. Delete the directory to clear it.
+``cache_dir`` argument, else ``$STRAIN_MORPH_CACHE``, else ``~/.cache/strain_morph``
+(see ``cache``); files are ``tets-<sha256>.npz`` written atomically. Delete the directory to
+clear it.
 """
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import json
 import os
@@ -37,14 +37,16 @@ import subprocess
 import sys
 import tempfile
 import time
-import warnings
-from pathlib import Path
+import warnings as _warnings
+from dataclasses import dataclass
 
 import numpy as np
 
+from .cache import ContentCache, default_cache_dir
 from .errors import Cancelled, MorphError
 
-__all__ = ["tetrahedralize", "DEFAULT_RESOLUTION", "ALGORITHM_VERSION", "default_cache_dir"]
+__all__ = ["tetrahedralize", "check_resolution", "DEFAULT_RESOLUTION", "ALGORITHM_VERSION",
+           "default_cache_dir", "TetSettings"]
 
 #: Tet edges along the bounding-box diagonal (target edge length = diagonal / resolution).
 DEFAULT_RESOLUTION = 20.0
@@ -147,16 +149,19 @@ class _LogProgress:
         return f"tetrahedralization: {text} ({elapsed:.0f} s)"
 
 
-def default_cache_dir() -> Path:
-    """``$STRAIN_MORPH_CACHE`` if set, else ``~/.cache/strain_morph``."""
-    env = os.environ.get("STRAIN_MORPH_CACHE")
-    if env:
-        return Path(env).expanduser()
-    return Path.home() / ".cache" / "strain_morph"
+@dataclass(frozen=True)
+class TetSettings:
+    """Everything besides the surface that decides fTetWild's output (the cache key)."""
+
+    resolution: float
+    cluster_fraction: float = _CLUSTER_FRACTION
+    envelope: float = _ENVELOPE
+    stop_energy: float = _STOP_ENERGY
+    num_opt_iter: int = _NUM_OPT_ITER
 
 
 def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None,
-                   in_process=False, cache_dir=None):
+                   in_process=False, cache_dir=None, cache=None, warnings=None):
     """Tetrahedralize the volume enclosed by (or around) a triangle surface.
 
     Parameters
@@ -177,6 +182,12 @@ def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None
         mid-way). Used automatically, with a warning, when a child process cannot be started.
     cache_dir : str or Path, optional
         Where results are cached (default ``default_cache_dir()``).
+    cache : ContentCache, optional
+        The cache to use instead of one in ``cache_dir``.
+    warnings : list, optional
+        Where to put what the caller should tell the user (a child process that could not be
+        started, a cache that could not be written); without it they are issued as
+        ``RuntimeWarning``.
 
     Returns
     -------
@@ -184,41 +195,58 @@ def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None
     tets : (m, 4) int64, positively oriented, every vertex referenced, no degenerate tets.
     """
     points, faces = _validate(points, faces)
-    resolution = _validate_resolution(resolution)
+    resolution = check_resolution(resolution)
     report = _Reporter(progress)
     _check_cancel(cancel)
 
-    key = _cache_key(points, faces, resolution)
-    cache_path = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
-    cache_file = cache_path / f"tets-{key}.npz"
-    cached = _load_cache(cache_file)
-    if cached is not None:
+    store = cache if cache is not None else ContentCache(cache_dir)
+    said = [len(store.warnings)]
+
+    def say(message):
+        if warnings is not None:
+            warnings.append(message)
+        else:
+            _warnings.warn(message, RuntimeWarning, stacklevel=3)
+
+    def said_by_cache():
+        for message in store.warnings[said[0]:]:
+            say(message)
+        said[0] = len(store.warnings)
+
+    settings = TetSettings(resolution=float(resolution))
+    key = store.key("tets", ALGORITHM_VERSION, settings, np.asarray(points, "<f8"),
+                    np.asarray(faces, "<i8"))
+    hit = store.load(key, ("points", "tets"))
+    said_by_cache()
+    if hit is not None and hit["points"].ndim == 2 and hit["points"].shape[1] == 3 \
+            and hit["tets"].ndim == 2 and hit["tets"].shape[1] == 4:
         report(1.0, "tetrahedralization: cached")
-        return cached
+        return hit["points"].astype(np.float64), hit["tets"].astype(np.int64)
 
     report(0.0, "tetrahedralization: reducing the surface")
     diag = _diagonal(points)
     edge = diag / resolution
-    red_points, red_faces = _cluster_vertices(points, faces, _CLUSTER_FRACTION * edge)
+    red_points, red_faces = _cluster_vertices(points, faces, settings.cluster_fraction * edge)
     if len(red_faces) == 0:
         raise MorphError("the surface has no triangles of non-zero size at this resolution; "
                          "increase the resolution")
     _check_cancel(cancel)
 
-    params = dict(edge_length_fac=1.0 / resolution, epsilon=_ENVELOPE, simplify=False,
-                  stop_energy=_STOP_ENERGY, num_opt_iter=_NUM_OPT_ITER, quiet=True)
+    params = dict(edge_length_fac=1.0 / resolution, epsilon=settings.envelope, simplify=False,
+                  stop_energy=settings.stop_energy, num_opt_iter=settings.num_opt_iter, quiet=True)
     expected = _expected_seconds(len(red_faces), resolution)
     if in_process:
         raw_points, raw_tets = _run_in_process(red_points, red_faces, params, report, cancel)
     else:
-        raw_points, raw_tets = _run_child(red_points, red_faces, params, report, cancel, expected)
+        raw_points, raw_tets = _run_child(red_points, red_faces, params, report, cancel, expected, say)
 
     tet_points, tets = _clean(np.asarray(raw_points, dtype=np.float64),
                               np.asarray(raw_tets, dtype=np.int64))
     if len(tets) == 0:
         raise MorphError("fTetWild produced no tetrahedra for this mesh; check that it is not "
                          "flat (zero volume) and try a higher resolution")
-    _store_cache(cache_file, tet_points, tets)
+    store.save(key, points=tet_points, tets=tets)
+    said_by_cache()
     report(1.0, f"tetrahedralization: {len(tet_points)} vertices, {len(tets)} tets")
     return tet_points, tets
 
@@ -257,7 +285,8 @@ def _validate(points, faces):
     return np.ascontiguousarray(points), np.ascontiguousarray(faces)
 
 
-def _validate_resolution(resolution):
+def check_resolution(resolution):
+    """The resolution as a float (None: the default); MorphError outside its range."""
     if resolution is None:
         return float(DEFAULT_RESOLUTION)
     try:
@@ -436,7 +465,7 @@ def _python_executable():
     return None
 
 
-def _run_child(points, faces, params, report, cancel, expected):
+def _run_child(points, faces, params, report, cancel, expected, say):
     _require_pytetwild()
     with tempfile.TemporaryDirectory(prefix="strain_morph_tet_") as tmp:
         src = os.path.join(tmp, "input.npz")
@@ -449,9 +478,8 @@ def _run_child(points, faces, params, report, cancel, expected):
         child_params = dict(params, quiet=False, loglevel=6)   # stage lines for the progress
         python = _python_executable()
         if python is None:
-            warnings.warn(f"sys.executable ({sys.executable}) is not a Python interpreter; "
-                          "running fTetWild in this process (it cannot be cancelled mid-way)",
-                          RuntimeWarning, stacklevel=3)
+            say(f"sys.executable ({sys.executable}) is not a Python interpreter; "
+                "running fTetWild in this process (it cannot be cancelled mid-way)")
             return _run_in_process(points, faces, params, report, cancel)
         follow = _LogProgress(log)
         with open(log, "wb") as logf, open(err, "wb") as errf:
@@ -461,9 +489,8 @@ def _run_child(points, faces, params, report, cancel, expected):
                     stdin=subprocess.DEVNULL, stdout=logf, stderr=errf, env=env,
                     cwd=tmp)   # fTetWild drops debug files (__tracked_surface.stl) in its cwd
             except OSError as exc:
-                warnings.warn(f"could not start a child process for fTetWild ({exc}); "
-                              "running it in this process (it cannot be cancelled mid-way)",
-                              RuntimeWarning, stacklevel=3)
+                say(f"could not start a child process for fTetWild ({exc}); "
+                    "running it in this process (it cannot be cancelled mid-way)")
                 return _run_in_process(points, faces, params, report, cancel)
             try:
                 start = time.monotonic()
@@ -490,9 +517,8 @@ def _run_child(points, faces, params, report, cancel, expected):
         with open(err, "rb") as errf:
             text = errf.read().decode("utf-8", "replace")
         if proc.returncode == 3 and "IMPORT-ERROR" in text:
-            warnings.warn("the child process could not import pytetwild; running fTetWild in "
-                          "this process (it cannot be cancelled mid-way)",
-                          RuntimeWarning, stacklevel=3)
+            say("the child process could not import pytetwild; running fTetWild in "
+                "this process (it cannot be cancelled mid-way)")
             return _run_in_process(points, faces, params, report, cancel)
         if proc.returncode != 0 or not os.path.exists(dst):
             lines = [ln for ln in text.strip().splitlines() if ln.strip()]
@@ -529,52 +555,3 @@ def _clean(tet_points, tets):
     remap = np.full(len(tet_points), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return np.ascontiguousarray(tet_points[used]), np.ascontiguousarray(remap[tets])
-
-
-# --------------------------------------------------------------------------------------------
-# cache
-
-
-def _cache_key(points, faces, resolution):
-    h = hashlib.sha256()
-    h.update(f"strain_morph-tetrahedralize-v{ALGORITHM_VERSION}|".encode())
-    h.update(repr((float(resolution), _CLUSTER_FRACTION, _ENVELOPE, _STOP_ENERGY,
-                   _NUM_OPT_ITER)).encode())
-    h.update(str(points.shape).encode())
-    h.update(np.ascontiguousarray(points, dtype="<f8").tobytes())
-    h.update(str(faces.shape).encode())
-    h.update(np.ascontiguousarray(faces, dtype="<i8").tobytes())
-    return h.hexdigest()
-
-
-def _load_cache(path):
-    if not path.is_file():
-        return None
-    try:
-        with np.load(path) as data:
-            pts = np.array(data["points"], dtype=np.float64)
-            tets = np.array(data["tets"], dtype=np.int64)
-    except (OSError, ValueError, KeyError, EOFError) as exc:
-        warnings.warn(f"ignoring unreadable tet-mesh cache file {path}: {exc}", RuntimeWarning,
-                      stacklevel=3)
-        return None
-    if pts.ndim != 2 or pts.shape[1] != 3 or tets.ndim != 2 or tets.shape[1] != 4:
-        return None
-    return pts, tets
-
-
-def _store_cache(path, tet_points, tets):
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, points=tet_points, tets=tets)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-    except OSError as exc:
-        warnings.warn(f"could not write the tet-mesh cache in {path.parent}: {exc}",
-                      RuntimeWarning, stacklevel=3)

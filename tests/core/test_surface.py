@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 from strain_morph import core
 from strain_morph.core import Cancelled, MorphError
 from strain_morph.core import surface as S
+from strain_morph.core.contacts import ContactSettings, find_contacts
 from strain_morph.core.strain import signed_volumes
 
 RES = 10  # coarse tets keep fTetWild fast
@@ -281,7 +282,7 @@ def test_touching_fingers_are_separated(cache, monkeypatch):
     P, Q, F, fing = fingers()
     d = diagonal(P)
     edge = d / 12
-    i, j = S.find_contacts(P, F, edge)
+    i, j = find_contacts(P, F, edge)
     assert len(i) > 0
     # along the fingers, contacts are on the two facing sides only (near the palm, where the
     # boxes intersect, faces of the palm and the fingers' sides meet too)
@@ -304,7 +305,7 @@ def test_touching_fingers_are_separated(cache, monkeypatch):
 
     assert 0.3 * tip_gap(Q) < tip_gap(r.frames[1]) < 0.7 * tip_gap(Q)
     # without the separation the tet mesh glues them: inverted tets or large residuals
-    monkeypatch.setattr(S, "_CONTACT_RADIUS", 0.0)
+    monkeypatch.setattr(S, "_DEFAULTS", S.SurfaceSettings(contacts=ContactSettings(radius=0.0)))
     glued = core.morph_surface(P, Q, F, [0.0, 1.0], resolution=12, cache_dir=cache)
     # (glued, the fit cannot open them and the residual carries nearly all of the motion)
     assert glued.fit["inverted_initial"] > 0 or glued.fit["residual_max"] > 5 * r.fit["residual_max"]
@@ -383,10 +384,8 @@ def test_crushed_flags_tets_that_dip_far_below_both_ends():
     small[:, 2] *= 0.2  # ... or everything flattened to a fifth at t = 1
     mid = P.copy()
     mid[P[:, 0] > 1.5, 2] *= 0.01  # far end squashed half-way only
-    keep = np.ones(len(T), bool)
-    crushed = S._crushed(np.stack([P, mid, target]), P, T, target, keep)
+    crushed = S._crushed(np.stack([P, mid, target]), P, T, target)
     far = (P[T][:, :, 0] > 1.5).any(axis=1)
     assert crushed.any() and not crushed[~far].any()
-    steady = S._crushed(np.stack([P, 0.5 * (P + small), small]), P, T, small, keep)
+    steady = S._crushed(np.stack([P, 0.5 * (P + small), small]), P, T, small)
     assert not steady.any()
-    assert not S._crushed(np.stack([P, mid, target]), P, T, target, ~keep).any()  # left out already

@@ -114,10 +114,9 @@ def test_bent_bar_is_followed_closely_without_inversions():
     assert np.abs(X - bend(X0)).max() < 0.1 * moved
 
 
-def test_inversions_forced_by_the_surface_are_relaxed_away(monkeypatch):
+def test_inversions_forced_by_the_surface_are_relaxed_away():
     # corner point of the box dragged through the box: pinning it (heavy weights) would invert
     # its tets
-    monkeypatch.setattr(target_fit, "SURFACE_WEIGHT", 1e3)
     X0, tets = grid((3, 3, 3), (1.0, 1.0, 1.0))
     p = len(X0)
     # embed every tet vertex exactly (as a corner of one of its tets)
@@ -135,7 +134,7 @@ def test_inversions_forced_by_the_surface_are_relaxed_away(monkeypatch):
     target = X0.copy()
     c = int(np.argmin(np.linalg.norm(X0, axis=1)))  # the (0, 0, 0) corner
     target[c] = [0.6, 0.6, 0.6]
-    X, info = fit_target(X0, tets, ti, b, target)
+    X, info = fit_target(X0, tets, ti, b, target, settings=target_fit.FitSettings(surface_weight=1e3))
     assert info["inverted_initial"] > 0
     assert info["inverted"] == 0
     assert volume_ratios(X0, X, tets).min() > 0

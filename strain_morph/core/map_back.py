@@ -1,0 +1,61 @@
+"""From frames of the tet mesh back to the user's surface.
+
+Each surface vertex rides on its tet (barycentric embedding, exact at t = 0). What the
+coarse tets do not reproduce of the target, the residual ``r = target - embedded fitted
+target``, is first carried in a local frame of each vertex: M_i(t), the barycentric blend
+(weights clamped to >= 0) of the rotations of its tet's corners (``vertex_rotations``), a
+frame field continuous across tet faces; the vertex gets ``t M_i(t) M_i(1)^-1 r_i``, zero at
+t = 0 and exactly the target at t = 1. That surface places the gradient-domain layer
+(``surface_layer``), which gives the surface its own interpolation of what the volume
+does not carry, with the volume's rotations and the volume's enclosed volume.
+"""
+
+import numpy as np
+
+from .embedding import apply_embedding
+from .surface_layer import SurfaceLayer
+from .target_fit import closest_rotations, vertex_rotations
+
+
+def face_rotations(M, faces):
+    """Rotation of every triangle (f, 3, 3) from per-vertex frames M (n, 3, 3)."""
+    return closest_rotations(M[faces].sum(axis=1))
+
+
+def surface_frames(source, target, faces, tet_mesh, embedding, tet_frames, times, scale):
+    """The surface at every time.
+
+    source, target : (n, 3); faces : (f, 3); tet_mesh : (tet_points (p, 3), tets (m, 4),
+    target_tet_points (p, 3)); embedding : (tet_index (n,), bary (n, 4)) of the source in
+    the tet mesh; tet_frames : (k, p, 3) solved tet-vertex positions at ``times`` (k,);
+    scale : the size of the shape (the layer's placement scale).
+    Returns (k, n, 3); frames at t = 0 and t = 1 are ``source`` and ``target`` exactly.
+    """
+    tet_points, tets, target_tets = tet_mesh
+    tet_index, bary = embedding
+    times = np.asarray(times, float)
+    frames = apply_embedding(tet_index, bary, tets, tet_frames)
+    residual = target - apply_embedding(tet_index, bary, tets, target_tets)
+    corners = tets[tet_index]                                         # (n, 4)
+    wts = np.clip(bary, 0.0, None)
+    wts /= np.maximum(wts.sum(axis=1, keepdims=True), 1e-300)
+
+    def frame_field(V):
+        M = np.einsum("nc,ncij->nij", wts, V[corners])
+        M[flat] = np.eye(3)
+        return M
+
+    # corners turned far apart (det of the blend near 0): that residual stays in world axes
+    V1 = vertex_rotations(tet_points, tets, target_tets)
+    flat = np.abs(np.linalg.det(np.einsum("nc,ncij->nij", wts, V1[corners]))) < 1e-3
+    M1 = frame_field(V1)
+    local = np.linalg.solve(M1, residual[:, :, None])[:, :, 0]
+    layer = SurfaceLayer(source, target, faces, face_rotations(M1, faces), scale)
+    for i, t in enumerate(times):  # per frame: (n, 3, 3) frames, no (k, n, 3, 3) array
+        if t != 0.0:
+            Mt = frame_field(vertex_rotations(tet_points, tets, tet_frames[i]))
+            frames[i] += t * np.einsum("nij,nj->ni", Mt, local)
+            frames[i] = layer.frame(t, face_rotations(Mt, faces), frames[i])
+    frames[times == 0.0] = source
+    frames[times == 1.0] = target
+    return frames
