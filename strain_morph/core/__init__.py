@@ -4,6 +4,7 @@ Public names::
 
     morph_tets(rest, tets, target, times, ...)     -> MorphResult
     morph_surface(source, target, faces, times, ...) -> SurfaceMorphResult
+    prepare_surface(source, faces, ...)            -> (tet_points, tets), cached for morph_surface
     green_strain(rest, tets, points)               -> (m, 6)
     choose_anchors(rest, tets, target=None)        -> (a, b, c)
     MorphError, Cancelled
@@ -14,6 +15,7 @@ from .errors import Cancelled, MorphError
 from .strain import green_strain
 from .pipeline import MorphResult, morph_tets
 from .surface import SurfaceMorphResult, morph_surface
+from .prepare import prepare_surface
 
 __all__ = [
     "Cancelled",
@@ -23,5 +25,6 @@ __all__ = [
     "green_strain",
     "morph_surface",
     "morph_tets",
+    "prepare_surface",
     "SurfaceMorphResult",
 ]
