@@ -53,7 +53,7 @@ def _scene_start(obj):
 
 def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame_start=None,
          frames=30, anchors=None, interpolation="LINEAR", rigid="SLERP", space="LOCAL",
-         resolution=None, use_evaluated=True, progress=None):
+         resolution=None, use_evaluated=True, preview=False, progress=None):
     """Morph ``source`` into ``target`` (or into its shape key ``target_key``) and bake it.
 
     source : the mesh object that morphs; its Basis is the start. target : a mesh
@@ -71,6 +71,10 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
     "LOCAL" | "WORLD" (case does not matter); resolution : solver mesh edges
     along the bounding-box diagonal, None for automatic. progress : optional
     callable(fraction, message); by default progress lines go to stdout.
+    preview : bake a quick coarse morph instead (a lower resolution, a few frames,
+    a looser solver tolerance) as the bake ``"<name> Preview"``, its slider keyed
+    over the frames the full bake would take; the full bake of ``name`` replaces
+    it, and the settings stored on ``source`` stay those of the full bake.
 
     Returns the created ``bpy.types.ShapeKey`` list in frame order. The Basis,
     the other bakes and the user's own shape keys are untouched. The settings are
@@ -82,7 +86,7 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
     inputs = _job.gather(source, target, target_key=target_key, name=name,
                          frame_start=frame_start, frames=frames, anchors=anchors,
                          interpolation=interpolation, rigid=rigid, space=space,
-                         resolution=resolution, use_evaluated=use_evaluated)
+                         resolution=resolution, use_evaluated=use_evaluated, preview=preview)
     _bake.check_name(source, inputs.name)
     if _job.job_for(source) is not None:
         raise core.MorphError(f"'{source.name}' is already being morphed; wait or cancel")

@@ -19,6 +19,10 @@ Main thread only. A bake named ``"Morph"`` (any name) of ``k`` solved frames mak
   at ``frame_start + i``. Retiming, easing, holding or reversing the morph is an
   edit of that one F-curve.
 
+A preview (``inputs.preview``) is a bake named ``"<name> Preview"`` of a few coarse
+frames whose slider is keyed over the frames the full bake would take; its record
+says it is a preview, and writing the full bake ``"<name>"`` removes it.
+
 Several bakes with different names coexist; a record per bake
 (``obj.strain_morph.bakes``) names its keys. Re-baking a name replaces exactly that
 bake; :func:`remove_bake` removes its keys, drivers, slider and F-curve. The Basis
@@ -530,10 +534,11 @@ def write_bake(obj, inputs, result):
     name = inputs.name
     count = _check(obj, inputs, result, name)
     frame_start = int(inputs.frame_start)
+    span = int(getattr(inputs, "timeline_frames", None) or count)
     previous = key_names(obj, name)
     undo = _Undo(obj)
     try:
-        created = _write_new(obj, inputs, result, name, count, frame_start, undo)
+        created = _write_new(obj, inputs, result, name, count, frame_start, undo, span)
     except BaseException:
         undo.rollback()
         raise
@@ -557,15 +562,27 @@ def write_bake(obj, inputs, result):
     rec.target = "" if inputs.target_key else (s.get("target") or "")
     rec.target_key = inputs.target_key or ""
     rec.owns_action = owned or undo.made_action is not None
+    rec.preview = bool(getattr(inputs, "preview", False))
     used = getattr(result, "anchors", None)
     used = tuple(int(a) for a in used) if used is not None and len(used) == 3 else None
     rec.info = summary(inputs, created, used)
     store_settings(obj, inputs, created, used)
+    if not rec.preview:
+        _remove_preview(obj, name)
     obj.data.update()
     return created
 
 
-def _write_new(obj, inputs, result, name, count, frame_start, undo):
+def _remove_preview(obj, name):
+    """The full bake ``name`` replaces its preview: remove bake ``"<name> Preview"``, if any."""
+    from .inputs import preview_name
+
+    rec = record(obj, preview_name(name))
+    if rec is not None and rec.preview:
+        remove_bake(obj, rec.name)
+
+
+def _write_new(obj, inputs, result, name, count, frame_start, undo, span):
     """Add the new bake's keys, drivers, slider and keyframes; record each step in ``undo``."""
     if obj.data.shape_keys is None:
         obj.shape_key_add(name="Basis", from_mix=False)
@@ -610,7 +627,7 @@ def _write_new(obj, inputs, result, name, count, frame_start, undo):
         undo.made_fcurve = True
     else:
         undo.saved_keyframes = _keyframes_state(fc)
-    _set_linear_keys(fc, frame_start, count)
+    _set_linear_keys(fc, frame_start, span)
     return list(undo.keys)
 
 
@@ -625,7 +642,7 @@ def store_settings(obj, inputs, created, used_anchors=None):
     target = bpy.data.objects.get(s["target"]) if s.get("target") else None
     if target is not None and target != obj and target.type == 'MESH':
         obj.strain_morph_target = target
-    props.name = inputs.name
+    props.name = s.get("name", inputs.name)
     props.target_key = inputs.target_key or ""
     if "use_evaluated" in s:
         props.use_evaluated = s["use_evaluated"]
@@ -652,7 +669,7 @@ def summary(inputs, created, used_anchors=None):
         anchors = "auto " + "/".join(str(int(a)) for a in used_anchors)
     else:
         anchors = "auto"
-    last = inputs.frame_start + len(created) - 1
+    last = inputs.frame_start + (getattr(inputs, "timeline_frames", None) or len(created)) - 1
     into = f"key '{inputs.target_key}'" if inputs.target_key else f"'{s.get('target')}'"
     return (f"'{inputs.name}': {len(created)} keys on frames {inputs.frame_start}-{last} into "
             f"{into} ({s['interpolation'].lower()}, {s['rigid'].lower()}, "

@@ -14,6 +14,20 @@ from .. import core
 from .reading import (apply as _apply, basis_positions, check_different, check_finite,
                       key_positions, matrix as _matrix, mode_name, pair_problem, scale_warnings,
                       seen_mesh, triangles)
+from ..core.tetrahedralize import DEFAULT_RESOLUTION
+
+#: A preview: at most this resolution, this many frames, and this looser stop rule of the
+#: solver; baked as "<name> Preview" over the frames the full bake would take.
+PREVIEW_RESOLUTION = 8
+PREVIEW_FRAMES = 5
+PREVIEW_SOLVER = {"ftol": 1e-6}
+PREVIEW_SUFFIX = " Preview"
+
+
+def preview_name(name):
+    """The name of the preview of bake ``name``: ``"Morph Preview"``."""
+    return f"{name}{PREVIEW_SUFFIX}"
+
 
 @dataclass
 class MorphInputs:
@@ -26,7 +40,10 @@ class MorphInputs:
     name; target_key : the source's shape key used as the target, or None;
     basis_hash : ``bake.basis_hash`` of the source when read (checked before
     writing); warnings : non-fatal findings for the user; cache_dir : the
-    tetrahedralization cache folder, None for the core's default.
+    tetrahedralization cache folder, None for the core's default; preview :
+    a coarse morph baked as ``preview_name(settings["name"])``; solver_options :
+    the solver's stop rule (None: the engine's); timeline_frames : how many
+    timeline frames the slider's keyframes span (None: one per baked frame).
     """
 
     source_name: str
@@ -48,12 +65,17 @@ class MorphInputs:
     basis_hash: str | None = None
     warnings: list = field(default_factory=list)
     cache_dir: str | None = None
+    preview: bool = False
+    solver_options: dict | None = None
+    timeline_frames: int | None = None
 
     def solve_kwargs(self):
         kwargs = dict(anchors=self.anchors, interpolation=self.interpolation, rigid=self.rigid,
                       resolution=self.resolution)
         if self.cache_dir:
             kwargs["cache_dir"] = self.cache_dir
+        if self.solver_options:
+            kwargs["solver_options"] = dict(self.solver_options)
         return kwargs
 
 
@@ -115,7 +137,7 @@ def _check_anchors(anchors, src, tgt):
 
 def gather(source, target, *, target_key=None, name="Morph", frame_start=1, frames=30,
            anchors=None, interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=None,
-           use_evaluated=True):
+           use_evaluated=True, preview=False):
     """Validate the pair and copy the morph's inputs out of Blender.
 
     The source is read from its Basis; the target as seen (evaluated through the
@@ -128,6 +150,12 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
     None for the engine's default. Raises :class:`core.MorphError` with a message
     for the user; reads only, never writes. Non-fatal findings (non-uniform scale
     in Local space) are in ``MorphInputs.warnings``.
+
+    preview : a coarse morph of the same pair (resolution at most
+    ``PREVIEW_RESOLUTION``, ``PREVIEW_FRAMES`` frames, the looser stop rule
+    ``PREVIEW_SOLVER``) baked as ``"<name> Preview"``, its slider keyed over the
+    frames the full bake would take; the full bake of ``name`` replaces it. The
+    settings stored on the object stay the full bake's.
     """
     target_key = str(target_key) if target_key else None
     if target_key:
@@ -143,11 +171,14 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
 
     check_name = getattr(bake, "check_name", None)
     if check_name is not None:
-        check_name(source, name)        # refused before the solve, not after it
+        for checked in ((name, preview_name(name)) if preview else (name,)):
+            check_name(source, checked)        # refused before the solve, not after it
     elif not str(name).strip():
         raise core.MorphError("Give the bake a name")
     own_keys = getattr(bake, "key_names", None)
-    if target_key and own_keys is not None and target_key in own_keys(source, name):
+    replaced = (preview_name(name),) if preview else (name, preview_name(name))
+    if target_key and own_keys is not None and \
+            any(target_key in own_keys(source, n) for n in replaced):
         raise core.MorphError(f"'{target_key}' is a key of the bake '{name}', which this bake "
                               "replaces; choose another shape key or another bake name")
     frames = int(frames)
@@ -188,17 +219,26 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
     anchors = _check_anchors(anchors, src, tgt)
 
     res = float(resolution) if resolution else None
+    full_frames, full_res = frames, res
+    timeline_frames = solver_options = None
+    if preview:
+        res = min(res or DEFAULT_RESOLUTION, float(PREVIEW_RESOLUTION))
+        frames, timeline_frames = min(frames, PREVIEW_FRAMES), frames
+        solver_options = dict(PREVIEW_SOLVER)
     target_name = target.name if target is not None else source.name
-    settings = dict(target=target_name, target_key=target_key or "", name=name, frames=frames,
-                    frame_start=int(frame_start), anchors=anchors or (-1, -1, -1),
-                    interpolation=interpolation, rigid=rigid, space=space,
-                    resolution=int(round(res)) if res else None, use_evaluated=bool(use_evaluated))
+    settings = dict(target=target_name, target_key=target_key or "", name=name,
+                    frames=full_frames, frame_start=int(frame_start),
+                    anchors=anchors or (-1, -1, -1), interpolation=interpolation, rigid=rigid,
+                    space=space, resolution=int(round(full_res)) if full_res else None,
+                    use_evaluated=bool(use_evaluated))
     return MorphInputs(
         source_name=source.name, source_uid=source.session_uid, target_name=target_name,
         source=src, target=tgt, faces=triangles(source.data),
         times=np.linspace(0.0, 1.0, frames), anchors=anchors,
         interpolation=interpolation.lower(), rigid=rigid.lower(), resolution=res,
-        frame_start=int(frame_start), to_local=to_local, settings=settings, name=name,
+        frame_start=int(frame_start), to_local=to_local, settings=settings,
+        name=preview_name(name) if preview else name, preview=bool(preview),
+        solver_options=solver_options, timeline_frames=timeline_frames,
         target_key=target_key, basis_hash=_basis_hash(source),
         warnings=scale_warnings(source, target, space), cache_dir=_cache_dir())
 

@@ -176,6 +176,17 @@ class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
         name="Evaluated Target", options={'SKIP_SAVE'}, default=True,
         description="Morph into the target as seen (modifiers, pose, shape keys); off uses "
                     "its mesh without them")
+    preview: BoolProperty(
+        name="Preview", options={'SKIP_SAVE'}, default=False,
+        description="Bake a quick coarse morph of a few frames as '<name> Preview'; the full "
+                    "bake of the name replaces it")
+
+    @classmethod
+    def description(cls, context, properties):
+        if properties.preview:
+            return ("Bake a quick coarse morph of a few frames to check the reference points "
+                    "and the path; the full bake replaces it")
+        return cls.__doc__
 
     @classmethod
     def poll(cls, context):
@@ -217,7 +228,7 @@ class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
             frame_start=frame_start, frames=self._value(props, "frames"), anchors=anchors,
             interpolation=self._value(props, "interpolation"), rigid=self._value(props, "rigid"),
             space=self._value(props, "space"), resolution=self._value(props, "resolution"),
-            use_evaluated=self._value(props, "use_evaluated"))
+            use_evaluated=self._value(props, "use_evaluated"), preview=self.preview)
 
     # --- synchronous (scripts, background) -------------------------------
     def execute(self, context):

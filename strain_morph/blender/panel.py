@@ -115,9 +115,10 @@ class STRAINMORPH_PT_main(bpy.types.Panel):
             layout.label(text=note, icon='MODIFIER', translate=False)
 
         if job is None:
-            row = layout.row()
+            row = layout.row(align=True)
             row.scale_y = 1.4
             row.operator("strain_morph.bake", text="Morph & Bake", icon='SHAPEKEY_DATA')
+            row.operator("strain_morph.bake", text="Preview", icon='HIDE_OFF').preview = True
 
         names = bake_names(source)
         if names:
@@ -125,7 +126,12 @@ class STRAINMORPH_PT_main(bpy.types.Panel):
             box.label(text="Bakes")
             for name in names:
                 row = box.row(align=True)
-                row.label(text=name, icon='SHAPEKEY_DATA', translate=False)
+                rec = props.bakes.get(name)
+                if rec is not None and rec.preview:
+                    row.label(text=iface("{} (preview)").format(name), icon='HIDE_OFF',
+                              translate=False)
+                else:
+                    row.label(text=name, icon='SHAPEKEY_DATA', translate=False)
                 op = row.operator("strain_morph.remove_bake", text="", icon='X')
                 op.name = name
                 op.source = source.name

@@ -79,6 +79,9 @@ class StrainMorphBake(bpy.types.PropertyGroup):
     owns_action: BoolProperty(
         name="Owns Action",
         description="Whether the object's action was made for the bakes and goes with the last")
+    preview: BoolProperty(
+        name="Preview",
+        description="Whether this bake is a quick preview, replaced by the full bake of its name")
 
 # ---------------------------------------------------------------------------
 
