@@ -26,7 +26,7 @@ solve's surface ``p(t)``::
 (A_f triangle areas, a_i vertex areas, s the size of the shape: the second term only
 fixes the placement and the shape's coarsest modes; everything finer comes from the
 gradients, whose rotations are the volume's). The enclosed volume is the volume solve's
-own, ``V(x(t)) = V(p(t))`` (one Lagrange multiplier, Newton on the cubic constraint):
+own, ``V(x(t)) = V(p(t))`` (one Lagrange multiplier, one Newton step on the cubic constraint):
 the layer adds surface detail and leaves the volume to the physics.
 One sparse factorization serves every frame. At t = 0 all D_f are the identity and
 p = source; at t = 1 they are the target's gradients and p = target: both ends are
@@ -93,7 +93,8 @@ class SurfaceLayer:
         vertex_area = np.bincount(self.faces.ravel(), np.repeat(area / 3.0, 3), n)
         self.mass = np.maximum(vertex_area, 1e-12 * max(area.max(), 1e-300)) / np.square(scale)
         K = (self.GtA @ G + sp.diags(self.mass)).tocsc()
-        self._lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A")
+        self._lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                             options={"SymmetricMode": True})
         self.grad0 = (G @ self.source).reshape(-1, 3, 3)  # [f, d, c] = d x_c / d d
         D = triangle_frames(np.asarray(target, float), self.faces) @ np.linalg.inv(
             triangle_frames(self.source, self.faces))
@@ -115,14 +116,13 @@ class SurfaceLayer:
         grad = np.einsum("fde,fce->fdc", self.grad0, D)
         rhs = self.GtA @ grad.reshape(-1, 3) + self.mass[:, None] * prior
         x = self._lu.solve(rhs)
-        goal = enclosed_volume(prior, self.faces)
-        for _ in range(3):  # min energy subject to V(x) = goal: x += lam K^-1 grad V
-            gap = goal - enclosed_volume(x, self.faces)
-            g = volume_gradient(x, self.faces)
-            step = self._lu.solve(g)
-            curv = float(np.einsum("ij,ij->", g, step))
-            if not curv > 0 or abs(gap) <= 1e-12 * abs(goal):
-                break
+        # min energy subject to V(x) = V(prior): one Newton step x += lam K^-1 grad V leaves
+        # a relative volume error of about the square of the gap (a gap of 1% -> 1e-4 of it)
+        gap = enclosed_volume(prior, self.faces) - enclosed_volume(x, self.faces)
+        g = volume_gradient(x, self.faces)
+        step = self._lu.solve(g)
+        curv = float(np.einsum("ij,ij->", g, step))
+        if curv > 0:
             x += (gap / curv) * step
         return x
 

@@ -89,7 +89,7 @@ def test_what_the_volume_misses_is_bent_not_blended(degrees):
     L_half = edge_lengths(half, faces)
     assert np.abs(edge_lengths(x, faces) / L_half - 1).max() < 0.01
     assert np.abs(edge_lengths(0.5 * (pts + target), faces) / L_half - 1).max() > 0.25
-    assert np.isclose(enclosed_volume(x, faces), enclosed_volume(prior, faces), rtol=1e-9)
+    assert np.isclose(enclosed_volume(x, faces), enclosed_volume(prior, faces), rtol=1e-6)
     assert abs(enclosed_volume(x, faces) / enclosed_volume(half, faces) - 1) < 0.002
 
 
