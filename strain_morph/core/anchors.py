@@ -16,8 +16,11 @@ from .rigid_frame import COLLINEAR_SINE
 from .strain import signed_volumes
 
 #: A tet moves rigidly with a candidate motion when each of its vertices lands within
-#: this fraction of the tet's size (rms edge length) of its target.
+#: this fraction of the tet's size (rms edge length) of its target (see :func:`still_tets`).
 STILL_TOLERANCE = 0.02
+#: The tolerances tried in turn until a still part holds vertices with all their tets in it:
+#: strains of 2%, 4% and 8%; a body strained more everywhere has no still part.
+STILL_TOLERANCES = (STILL_TOLERANCE, 2 * STILL_TOLERANCE, 4 * STILL_TOLERANCE)
 #: Candidate rigid motions tried: one per tet of a spatially spread subset.
 CANDIDATES = 256
 #: Tets on which the candidates are first ranked (a strided sample of larger meshes).
@@ -38,8 +41,11 @@ def choose_anchors(rest, tets, target=None):
     With ``target``, the same rule restricted to the tets that one rigid motion
     carries onto their target (:func:`still_tets`): the frame then follows the part
     that deforms least, and vertices that are identical in both shapes stay still
-    in between. When no tet moves rigidly (the whole body deforms), the rule falls
-    back to the whole mesh.
+    in between. A, B and C are taken among the vertices all of whose tets are in that
+    part, which must hold three such vertices off one line; if it does not at a strain
+    tolerance of 2%, 4% and then 8% are tried (a still part seen through the noise of a
+    fitted target can be a thin layer at 2%). Failing that (the whole body deforms, no
+    part of it moves rigidly), the rule falls back to the whole mesh.
     """
     rest = np.asarray(rest, float)
     tets = np.asarray(tets, np.int64)
@@ -48,16 +54,19 @@ def choose_anchors(rest, tets, target=None):
     target = np.asarray(target, float)
     if target.shape != rest.shape:
         raise MorphError(f"target must have the shape of rest {rest.shape}, got {target.shape}")
-    still = still_tets(rest, tets, target)
-    if not np.any(still):
-        return paper_anchors(rest, tets, target)
-    # A, B and C where every tet around them is still: a reference point on the border of the
-    # still part is tied to it by nothing rigid, and the still part would turn about it
-    around = np.zeros(len(rest), bool)
-    around[tets[~still].ravel()] = True
-    inner = np.unique(tets[still])
-    inner = inner[~around[inner]]
-    return paper_anchors(rest, tets[still], target, among=inner if len(inner) >= 3 else None)
+    for tolerance in STILL_TOLERANCES:
+        still = still_tets(rest, tets, target, tolerance)
+        # A, B and C where every tet around them is still: a reference point on the border of
+        # the still part is tied to it by nothing rigid, and the still part would turn about it
+        around = np.zeros(len(rest), bool)
+        around[tets[~still].ravel()] = True
+        inner = np.unique(tets[still])
+        inner = inner[~around[inner]]
+        if len(inner) >= 3 and not _flat(rest[inner]):
+            return paper_anchors(rest, tets[still], target, among=inner)
+    # no part holds three vertices with all their tets moving rigidly: the whole body
+    # deforms, and the whole mesh is as good a reference as any
+    return paper_anchors(rest, tets, target)
 
 
 def paper_anchors(points, tets, target=None, among=None):
@@ -128,6 +137,13 @@ def nearest_anchors(positions, points, candidates=None, k=8):
     return tuple(out)
 
 
+def _flat(P):
+    """Whether the points P (k, 3) lie on one line (within rounding)."""
+    d = P - P[0]
+    s = np.linalg.svd(d, compute_uv=False)
+    return s.size < 2 or s[1] <= 1e-9 * max(s[0], 1e-300)
+
+
 def _sine(X, a, b, c):
     ab, ac = X[b] - X[a], X[c] - X[a]
     return np.linalg.norm(np.cross(ab, ac)) / max(np.linalg.norm(ab) * np.linalg.norm(ac), 1e-300)
@@ -146,13 +162,16 @@ def still_tets(rest, tets, target, tolerance=STILL_TOLERANCE):
     supporting volume wins (ties: the lower mean residual); the best few are
     refined by the least-squares rigid fit of their support.
 
-    The tolerance is a strain: a tet whose vertices all lie within ``tolerance * h``
-    of a rigid image of it differs from that rigid motion by a deformation gradient
-    of order ``tolerance``, i.e. it is strained by about 2%, too little to see; a
-    part strained more is deforming. It is relative to each tet's own size, so it
-    holds for any scale and resolution, and it bounds how far the reference points
-    chosen in the support can stray from one rigid motion: a fraction of a tet
-    size, which is what keeps identical vertices still in between.
+    Why a fraction of each tet's size: residuals below ``tolerance * h`` at the four
+    corners of a tet mean a deformation gradient within about ``tolerance`` (times a
+    shape factor of the tet) of the candidate's rotation, i.e. a strain of that order.
+    The test is thus a bound on strain, which does not depend on the model's scale or
+    units, nor on the resolution of the tet mesh. 2% is a strain too small to see, and
+    about the noise a fitted target tet mesh leaves in a part that is still on the
+    surface; the choice is not critical (the bundled trunk's still base stays as still
+    with anything from 0.5% to 10%). The reference points, chosen inside the support,
+    then stray from one rigid motion by at most that fraction of a tet size, which is
+    what bounds how far identical vertices move in between.
     """
     rest = np.asarray(rest, float)
     target = np.asarray(target, float)
