@@ -1,24 +1,40 @@
-"""Quality of surface morphs: volume deviation and edge-length wobble (issue 3).
+"""Quality of surface morphs: volume deviation and edge-length wobble, on the surface and the tet mesh.
 
-For cat-5 -> cat-0 (and camel-01 -> camel-05) compares plain linear vertex blending,
-this engine (``core.morph_surface``, default settings) and, on the cat, the frames of a
-public as-rigid-as-possible surface morph (Liu, Yan, Martin 2011) stored in
-``../shared/data/cat/arap_surface_morph_5to0/`` (t = 1/6 ... 5/6).
+Pairs (data in ../shared/data; missing pairs are skipped): cat-5->cat-0, cat-0->cat-7,
+camel-01->camel-05 (quote them in a shell: --pairs 'cat-0->cat-7').
 
 Measures, for a sequence of frames at times t_0 = 0 < ... < t_K = 1:
 
 volume   max over t of |V(t) - Vlin(t)| / Vlin(t), Vlin(t) = (1 - t) V(0) + t V(1),
-         V the enclosed (signed) volume of the surface.
+         V the enclosed (signed) volume of the surface, or on the tet mesh the sum of the
+         tets' volumes.
 wobble   mean over edges of ( sum_i |l(t_{i+1}) - l(t_i)| - |l(1) - l(0)| ), divided by the
          mean edge length of the source: how much edge lengths travel beyond their net change
-         (0 for monotonic lengths).
+         (0 for monotonic lengths); on the tet mesh over the tets' edges.
 
-Usage: python bench/bench_quality.py [--frames 31] [--resolution R] [--only cat|camel]
-Data in ../shared/data (skips pairs that are missing). Prints a table.
+Two modes.
+
+Comparison (default): per pair, plain linear vertex blending, this engine
+(``core.morph_surface``, default settings, the default cache) with both interpolations over
+the frames and at t = k/6 and, on cat-5 -> cat-0, the frames of a public as-rigid-as-possible
+surface morph (Liu, Yan, Martin 2011) stored in ``../shared/data/cat/arap_surface_morph_5to0/``.
+
+``--fresh N``: per pair and resolution, N runs of ``core.morph_surface``, each with its own
+empty temporary cache, so that fTetWild makes a new tet mesh every time, and for each run:
+the surface figures; the tet-mesh figures of the same morph (``core.morph_tets`` on
+``r.tet_mesh`` with ``r.tet_anchors``, on the tets not inverted in the fitted target); the
+target fit (residual max / rms in % of the diagonal, smallest volume ratio, inverted tets,
+tets left out of the solve); warnings; the time of the call. Prints min / median / worst over
+the N runs as best / median / worst (best: the smallest, worst: the largest; for the volume
+ratio the other way round). Tets crushed on the way are in the warnings.
+
+Usage: python bench/bench_quality.py [--fresh N] [--resolution R [R ...]] [--pairs 'P' ...]
+                                     [--interpolation linear|length] [--frames 31]
 """
 
 import argparse
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -29,6 +45,20 @@ sys.path.insert(0, str(ROOT))
 DATA = ROOT / ".." / "shared" / "data"
 
 from strain_morph import core  # noqa: E402
+from strain_morph.core import surface as _surface  # noqa: E402
+from strain_morph.core.strain import signed_volumes  # noqa: E402
+
+PAIRS = {
+    "cat-5->cat-0": ("cat/cat-5.off", "cat/cat-0.off", "cat/arap_surface_morph_5to0"),
+    "cat-0->cat-7": ("cat/cat-0.off", "cat/cat-7.off", None),
+    "camel-01->camel-05": ("camel/camel-01.off", "camel/camel-05.off", None),
+}
+#: Published figures on the same pairs and measures (volume, wobble).
+REFERENCES = {
+    "cat-5->cat-0": "linear 37% / 0.33, peer ARAP 2.8% / 0.029, Morphomatics DifferentialCoords 1.43% / 0.0071",
+    "cat-0->cat-7": "Morphomatics DifferentialCoords 2.3% / 0.026",
+    "camel-01->camel-05": "Morphomatics DifferentialCoords 0.14% / 0.0027",
+}
 
 
 def read_off(path):
@@ -48,22 +78,39 @@ def enclosed_volume(frames, faces):
     return np.einsum("kfi,kfi->k", a, np.cross(b, c)) / 6.0
 
 
+def tet_volume(frames, tets):
+    """(k,) total signed volume of the tets in each frame (k, p, 3)."""
+    return np.array([signed_volumes(X, tets).sum() for X in frames])
+
+
 def edges_of(faces):
     e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
     return np.unique(e, axis=0)
 
 
-def volume_deviation(times, frames, faces):
-    V = enclosed_volume(frames, faces)
+def tet_edges(tets):
+    pairs = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]
+    e = np.sort(np.concatenate([tets[:, list(p)] for p in pairs]), axis=1)
+    return np.unique(e, axis=0)
+
+
+def deviation_from_linear(times, V):
     lin = (1 - times) * V[0] + times * V[-1]
     return float(np.max(np.abs(V - lin) / np.abs(lin)))
 
 
-def wobble(frames, faces):
-    e = edges_of(faces)
+def volume_deviation(times, frames, faces):
+    return deviation_from_linear(times, enclosed_volume(frames, faces))
+
+
+def edge_wobble(frames, e):
     L = np.linalg.norm(frames[:, e[:, 0]] - frames[:, e[:, 1]], axis=2)  # (k, edges)
     travel = np.abs(np.diff(L, axis=0)).sum(axis=0) - np.abs(L[-1] - L[0])
     return float(travel.mean() / L[0].mean())
+
+
+def wobble(frames, faces):
+    return edge_wobble(frames, edges_of(faces))
 
 
 def linear_frames(src, dst, times):
@@ -74,10 +121,21 @@ def row(name, times, frames, faces):
     return name, volume_deviation(times, frames, faces), wobble(frames, faces)
 
 
-def pair(label, src_path, dst_path, frames_n, resolution, peer_dir=None):
-    src, faces = read_off(src_path)
-    dst, faces1 = read_off(dst_path)
+def load_pair(name):
+    s, d, peer = PAIRS[name]
+    if not (DATA / s).is_file() or not (DATA / d).is_file():
+        return None
+    src, faces = read_off(DATA / s)
+    dst, faces1 = read_off(DATA / d)
     assert np.array_equal(faces, faces1)
+    return src, dst, faces, (DATA / peer if peer else None)
+
+
+# ------------------------------------------------------------------------------ comparison
+
+
+def compare(label, frames_n, resolution):
+    src, dst, faces, peer_dir = load_pair(label)
     times = np.linspace(0.0, 1.0, frames_n)
     peer_times = np.arange(7) / 6.0
     rows = []
@@ -97,37 +155,129 @@ def pair(label, src_path, dst_path, frames_n, resolution, peer_dir=None):
         mids = [read_off(peer_dir / f"cat-5to0-t{s}.off")[0] for s in names]
         peer = np.stack([src] + mids + [dst])
         rows.append(row("peer ARAP surface morph (t = k/6)", peer_times, peer, faces))
-    print(f"\n{label}: {len(src)} vertices, {len(faces)} faces; strain morph took {secs:.1f} s "
-          f"(fit: {r.fit['inverted_initial']} inverted tets before relaxing, {r.fit['inverted']} after, "
-          f"residual max {100 * r.fit['residual_max']:.2f}% / rms {100 * r.fit['residual_rms']:.3f}% "
-          f"of the diagonal; {len(r.tet_mesh[0])} tet vertices, {len(r.tet_mesh[1])} tets)")
+    res = "default" if resolution is None else f"{resolution:g}"
+    print(f"\n{label} (resolution {res}): {len(src)} vertices, {len(faces)} faces; strain morph took "
+          f"{secs:.1f} s (fit: {r.fit['inverted_initial']} inverted tets before relaxing, "
+          f"{r.fit['inverted']} after, residual max {100 * r.fit['residual_max']:.2f}% / rms "
+          f"{100 * r.fit['residual_rms']:.3f}% of the diagonal; {len(r.tet_mesh[0])} tet vertices, "
+          f"{len(r.tet_mesh[1])} tets)")
     for w in r.warnings:
         print("  warning:", w)
     print(f"| {'method':44s} | {'volume dev.':>12s} | {'wobble':>8s} |")
     print(f"|{'-' * 46}|{'-' * 14}|{'-' * 10}|")
     for name, v, w in rows:
         print(f"| {name:44s} | {100 * v:11.2f}% | {w:8.4f} |")
+    print("reference:", REFERENCES[label])
     return rows
+
+
+# ------------------------------------------------------------------------------ fresh runs
+
+#: (key, label, format, worst is the smallest)
+FIGURES = [
+    ("volume", "surface: volume dev. (%)", "{:.2f}", False),
+    ("wobble", "surface: wobble", "{:.4f}", False),
+    ("tet_volume", "tet mesh: volume dev. (%)", "{:.2f}", False),
+    ("tet_wobble", "tet mesh: wobble", "{:.5f}", False),
+    ("residual_max", "fit: residual max (% of diag.)", "{:.2f}", False),
+    ("residual_rms", "fit: residual rms (% of diag.)", "{:.3f}", False),
+    ("min_volume_ratio", "fit: min volume ratio", "{:.3f}", True),
+    ("inverted", "fit: inverted tets", "{:.0f}", False),
+    ("left_out", "fit: tets left out of the solve", "{:.0f}", False),
+    ("warnings", "warnings", "{:.0f}", False),
+    ("seconds", "time, empty cache (s)", "{:.1f}", False),
+]
+
+
+def fresh_run(src, dst, faces, times, resolution, interpolation):
+    """One morph_surface call on a new tet mesh, and the same morph measured on the tet mesh."""
+    with tempfile.TemporaryDirectory(prefix="bench-quality-") as cache:
+        t0 = time.time()
+        r = core.morph_surface(src, dst, faces, times, resolution=resolution,
+                               interpolation=interpolation, cache_dir=cache)
+        seconds = time.time() - t0
+    P, T, Q = r.tet_mesh
+    sign = np.sign(signed_volumes(P, T))
+    ok = signed_volumes(Q, T) * sign > 0  # morph_tets takes no tet inverted in the target
+    tets = np.where(sign[ok, None] > 0, T[ok], T[ok][:, [1, 0, 2, 3]])
+    rt = core.morph_tets(P, tets, Q, times, anchors=r.tet_anchors, interpolation=interpolation)
+    # what morph_surface leaves out of its solve: tets inverted in the fitted target, and
+    # those the fit repaired unless leaving them out would cut the mesh
+    repaired = np.zeros(len(T), bool)
+    repaired[np.asarray(r.fit.get("repaired_tets", []), np.int64)] = True
+    kept = _surface._without(ok, repaired, T, len(P))
+    return dict(
+        volume=100 * volume_deviation(times, r.frames, faces),
+        wobble=wobble(r.frames, faces),
+        tet_volume=100 * deviation_from_linear(times, tet_volume(rt.frames, tets)),
+        tet_wobble=edge_wobble(rt.frames, tet_edges(tets)),
+        residual_max=100 * r.fit["residual_max"],
+        residual_rms=100 * r.fit["residual_rms"],
+        min_volume_ratio=r.fit["min_volume_ratio"],
+        inverted=r.fit["inverted"],
+        left_out=int(np.sum(~kept)),
+        warnings=len(r.warnings),
+        seconds=seconds,
+        tet_points=len(P), tets=len(T),
+        warning_texts=list(r.warnings) + [f"(tet mesh) {w}" for w in rt.warnings],
+    )
+
+
+def fresh(label, n, frames_n, resolution, interpolation):
+    src, dst, faces, _ = load_pair(label)
+    times = np.linspace(0.0, 1.0, frames_n)
+    res = "default" if resolution is None else f"{resolution:g}"
+    print(f"\n{label}, resolution {res}, {interpolation} interpolation, {frames_n} frames, "
+          f"{n} fresh tet meshes ({len(src)} vertices, {len(faces)} faces)", flush=True)
+    runs = []
+    for i in range(n):
+        f = fresh_run(src, dst, faces, times, resolution, interpolation)
+        runs.append(f)
+        print(f"  run {i + 1}: {f['tet_points']} tet vertices, {f['tets']} tets; surface "
+              f"{f['volume']:.2f}% / {f['wobble']:.4f}, tet mesh {f['tet_volume']:.2f}% / "
+              f"{f['tet_wobble']:.5f}; {f['seconds']:.1f} s", flush=True)
+        for w in f["warning_texts"]:
+            print(f"    warning: {w}")
+    lin = linear_frames(src, dst, times)
+    print(f"| {'measure':32s} | {'best':>8s} | {'median':>8s} | {'worst':>8s} |")
+    print(f"|{'-' * 34}|{'-' * 10}|{'-' * 10}|{'-' * 10}|")
+    for key, name, fmt, low_is_worse in FIGURES:
+        v = np.array([f[key] for f in runs], float)
+        worst = v.min() if low_is_worse else v.max()
+        best = v.max() if low_is_worse else v.min()
+        cells = [fmt.format(x) for x in (best, float(np.median(v)), worst)]
+        print(f"| {name:32s} | {cells[0]:>8s} | {cells[1]:>8s} | {cells[2]:>8s} |")
+    print(f"linear blending: {100 * volume_deviation(times, lin, faces):.2f}% / {wobble(lin, faces):.4f}; "
+          f"reference: {REFERENCES[label]}")
+    return runs
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--frames", type=int, default=31)
-    ap.add_argument("--resolution", type=float, default=None)
-    ap.add_argument("--only", choices=["cat", "camel"], default=None)
+    ap.add_argument("--frames", type=int, default=31, help="frames from t = 0 to 1 (default 31)")
+    ap.add_argument("--fresh", type=int, default=None, metavar="N",
+                    help="min / median / worst over N fresh tet meshes per pair and resolution")
+    ap.add_argument("--resolution", type=float, nargs="+", default=[None], metavar="R",
+                    help="tet resolutions to sweep (default: the engine's)")
+    ap.add_argument("--pairs", nargs="+", choices=list(PAIRS), default=list(PAIRS), metavar="P",
+                    help=f"pairs to measure, of {', '.join(PAIRS)} (default all)")
+    ap.add_argument("--interpolation", choices=["linear", "length"], default="linear",
+                    help="strain interpolation of the --fresh runs (default linear)")
     a = ap.parse_args(argv)
+    if a.fresh is not None and a.fresh < 1:
+        ap.error("--fresh takes a positive number of runs")
     if not DATA.is_dir():
         print(f"no data at {DATA}: nothing to measure")
         return
-    if a.only in (None, "cat"):
-        pair("cat-5 -> cat-0", DATA / "cat" / "cat-5.off", DATA / "cat" / "cat-0.off", a.frames,
-             a.resolution, DATA / "cat" / "arap_surface_morph_5to0")
-        print("reference (issue 3): linear 37% / 0.33, peer 2.8% / 0.029, "
-              "Morphomatics DifferentialCoords 1.43% / 0.0071")
-    if a.only in (None, "camel"):
-        pair("camel-01 -> camel-05", DATA / "camel" / "camel-01.off", DATA / "camel" / "camel-05.off",
-             a.frames, a.resolution)
-        print("reference (issue 3): Morphomatics DifferentialCoords 0.14% / 0.0027")
+    for label in a.pairs:
+        if load_pair(label) is None:
+            print(f"\n{label}: data missing in {DATA}, skipped")
+            continue
+        for res in a.resolution:
+            if a.fresh is None:
+                compare(label, a.frames, res)
+            else:
+                fresh(label, a.fresh, a.frames, res, a.interpolation)
 
 
 if __name__ == "__main__":
