@@ -95,13 +95,16 @@ class StrainSolver:
     one gives a descent direction; reuse : keep factors across iterations;
     krylov_max, krylov_rtol, gmres_rtol : GMRES restart length, the residual
     that is good enough for a step, and GMRES's own target; factor_dtype :
-    precision of the reused factors (single precision halves their cost).
+    precision of the reused factors (single precision halves their cost);
+    volume_weight : beta of the volume term (see :meth:`solve`), 0 for none.
     """
 
     def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-10, wtol=0.0, max_iter=30,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
-                 gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0):
+                 gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=0.0):
         self.rest = np.asarray(rest, float)
+        self.volume_weight = float(volume_weight)
+        self._log_j_target = None
         self.tets = np.asarray(tets, np.int64)
         n, m = len(self.rest), len(self.tets)
         self.G = shape_gradients(self.rest, self.tets)  # (m, 4, 3)
@@ -160,11 +163,28 @@ class StrainSolver:
         self.factorizations = 0
 
     # -- one vectorised pass over all elements ---------------------------------
+    def set_volume_target(self, target):
+        """log J* (m,) of the strain field ``target`` (m, 6), J* = sqrt(det(I + 2 eps*)): the
+        volume ratio a tet takes with that strain, aimed at by the volume term."""
+        E = voigt_to_tensor(target)
+        d = det3(np.eye(3) + 2.0 * E)
+        self._log_j_target = 0.5 * np.log(np.maximum(d, 1e-300))
+
+    def _volume_residual(self, F):
+        """log det F - log J* (m,) and the rows d log det F / dx_k = G F^-1, (m, 4, 3)."""
+        J = det3(F)
+        rb = np.log(np.maximum(J, 1e-300)) - self._log_j_target
+        return rb, self.G @ inv3(F)
+
     def energy_terms(self, X, target):
         """F (m,3,3), residual r = eps(X) - eps* (m,6) and W for positions X (n,3)."""
         F = deformation_gradient(self.G, X[self.tets])
         r = strain_of(F) - target
-        return F, r, 0.5 * float(self.vol @ np.einsum("ec,ec->e", r, r))
+        W = 0.5 * float(self.vol @ np.einsum("ec,ec->e", r, r))
+        if self.volume_weight:
+            rb, _ = self._volume_residual(F)
+            W += 0.5 * self.volume_weight * float(self.vol @ (rb * rb))
+        return F, r, W
 
     def volume_ratios(self, X):
         """det F of every element: deformed over rest volume, (m,)."""
@@ -172,6 +192,9 @@ class StrainSolver:
 
     def _gradient(self, F, GS):
         grad = (GS @ np.swapaxes(F, 1, 2)) * self.vol[:, None, None]  # eq. (7): V_e F S g_k
+        if self.volume_weight:  # beta V_e (log J - log J*) F^-T g_k
+            rb, GFi = self._volume_residual(F)
+            grad = grad + (self.volume_weight * self.vol * rb)[:, None, None] * GFi
         phi = np.bincount(self.dof.ravel(), grad.ravel(), 3 * len(self.rest))
         phi[self.fixed] = 0.0
         return phi
@@ -197,6 +220,14 @@ class StrainSolver:
         B = strain_jacobian(F, self.sG, out=Bs).reshape(m, 6, 12)  # eq. (8), scaled by sqrt(V_e)
         Bt[...] = np.swapaxes(B, 1, 2)
         np.matmul(Bt, np.swapaxes(Bt, 1, 2), out=Ke)  # Gauss-Newton part (m, 12, 12)
+        if self.volume_weight:  # beta V_e [b b^T + (log J - log J*) d2 log J], b = G F^-1
+            rb, GFi = self._volume_residual(F)
+            b = GFi.reshape(m, 12)
+            bw = b * (self.volume_weight * self.vol)[:, None]
+            Ke += bw[:, :, None] * b[:, None, :]
+            if mode == "newton":  # d2 log J / dx_ka dx_lb = -(G F^-1)_la (G F^-1)_kb
+                swap = np.einsum("ela,ekb->ekalb", GFi, GFi).reshape(m, 12, 12)
+                Ke -= (self.volume_weight * self.vol * rb)[:, None, None] * swap
         if mode != "gauss-newton":
             if mode == "projected":
                 GS = self.G @ _psd_part(S)
@@ -299,6 +330,8 @@ class StrainSolver:
         Raises :class:`Cancelled` when ``cancel`` is set (checked every iteration).
         """
         X = np.array(X0, float)
+        if self.volume_weight:
+            self.set_volume_target(target)
         F, r, W = self.energy_terms(X, target)
         scale = 0.5 * float(self.vol @ np.einsum("ec,ec->e", target, target)) + 1e-30
         f0 = self.factorizations

@@ -29,9 +29,11 @@ def _state(seed=0):
     return P, T, target, X
 
 
-def test_gradient_matches_finite_differences_of_energy():
+@pytest.mark.parametrize("volume_weight", [0.0, 1.0])
+def test_gradient_matches_finite_differences_of_energy(volume_weight):
     P, T, target, X = _state()
-    s = StrainSolver(P, T, [])
+    s = StrainSolver(P, T, [], volume_weight=volume_weight)
+    s.set_volume_target(target)
     F, r, W = s.energy_terms(X, target)
     phi, _ = s.linearize(F, r)
     h = 1e-6
@@ -44,12 +46,14 @@ def test_gradient_matches_finite_differences_of_energy():
     np.testing.assert_allclose(phi, fd, rtol=1e-6, atol=1e-9 * np.abs(fd).max())
 
 
+@pytest.mark.parametrize("volume_weight", [0.0, 1.0])
 @pytest.mark.parametrize("mode", ["newton", "gauss-newton", "projected"])
-def test_newton_matrix(mode):
-    """"newton" is the exact Hessian (FD of the gradient); the others are PSD and
-    differ from it exactly by (a part of) the geometric term."""
+def test_newton_matrix(mode, volume_weight):
+    """"newton" is the exact Hessian (FD of the gradient), with the volume term too; the
+    others are PSD and differ from it by (a part of) the second-order terms."""
     P, T, target, X = _state(1)
-    s = StrainSolver(P, T, [])
+    s = StrainSolver(P, T, [], volume_weight=volume_weight)
+    s.set_volume_target(target)
     F, r, _ = s.energy_terms(X, target)
     _, K = s.linearize(F, r, mode)
     K = K.toarray()
