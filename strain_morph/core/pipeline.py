@@ -11,6 +11,10 @@
    grid points is solved from the grid point before it, so no frame depends on
    which other times were requested;
 5. add the interpolated rigid motion back (eq. 9-12, or slerp).
+
+Steps 2-5 are :func:`morph_keys`, shared with the morph through several keys
+(``sequence``): the strain at t, the rigid motion at t and the path of vertices in no
+tetrahedron are plugged in; the keys are points of the grid where the frame is exact.
 """
 
 from dataclasses import dataclass, field
@@ -177,11 +181,50 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
         raise MorphError(f"interpolation must be one of {METHODS}, not {interpolation!r}")
     if rigid not in ("slerp", "paper"):
         raise MorphError(f"rigid must be 'slerp' or 'paper', not {rigid!r}")
-    n = len(rest)
     if anchors is not None:
-        anchors = check_anchors(anchors, n)
+        anchors = check_anchors(anchors, len(rest))
     tets = _orient(rest, target, tets)
 
+    def strain_model(strains):
+        strain1 = strains[1]
+        interpolate_strain(strain1, times.max(), interpolation)  # fail early on undefined extrapolation
+        interpolate_strain(strain1, times.min(), interpolation)
+        return lambda t: interpolate_strain(strain1, t, interpolation)
+
+    def blend(t, values):
+        return (1 - t) * values[0] + t * values[1]
+
+    def motion_model(frames):
+        return lambda t: interpolated_motion(frames[0], frames[1], t, rigid)
+
+    return morph_keys(rest, tets, [rest, target], np.array([0.0, 1.0]), times, anchors=anchors,
+                      strain_model=strain_model, blend=blend, motion_model=motion_model,
+                      progress=progress, cancel=cancel, solver_options=solver_options,
+                      names=("source", "target"))
+
+
+def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, blend, motion_model,
+               progress=None, cancel=None, solver_options=None, names=None):
+    """The strain morph through keys: pieces, frames, gauge, march, rigid motion (5.1-5.5).
+
+    rest : (n, 3) checked positions; tets : (m, 4) positively oriented in ``rest`` and in
+    every key; keys : K (n, 3) shapes, ``keys[0]`` is ``rest``; key_times : (K,) strictly
+    increasing with ``key_times[0] == 0`` (the solver's time: the march starts at 0);
+    times : (k,) sorted; anchors : checked (a, b, c) or None (automatic, towards the last key).
+    The interpolation is plugged in:
+
+    - ``strain_model(strains)`` with the K (m, 6) key strains in the source's canonical axes
+      (the first exactly zero) returns ``strain_at(t) -> (m, 6)``;
+    - ``blend(t, values)`` interpolates K per-key arrays (vertices in no tet ride on it);
+    - ``motion_model(frames)`` with one piece's K canonical frames returns
+      ``motion(t) -> (Q, d)``, ``world = canonical @ Q.T + d``.
+
+    At the key times the frames are the keys exactly. names : what to call each key in errors.
+    Returns :class:`MorphResult`.
+    """
+    n = len(rest)
+    K = len(keys)
+    names = names or [f"key {k}" for k in range(K)]
     count, label = _pieces(n, tets)
     used = np.zeros(n, bool)
     used[tets.ravel()] = True
@@ -196,56 +239,56 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
             raise MorphError(f"anchors {list(anchors)} include a vertex that is in no tetrahedron")
     tet_label = label[tets[:, 0]]
 
-    # per piece: reference points and canonical frames (5.1)
-    frames0, frames1, piece_anchors = [], [], []
+    # per piece: reference points and canonical frames (5.1) in every key
+    frames, piece_anchors = [], []
     for p in range(count):
         sel = tet_label == p
         if not np.any(sel):  # isolated vertex: no tetrahedra, carried along rigidly with piece 0
             piece_anchors.append(None)
-            frames0.append(None)
-            frames1.append(None)
+            frames.append(None)
             continue
         if anchors is not None and label[anchors[0]] == p:
             abc = anchors
         else:
-            abc = choose_anchors(rest, tets[sel], target)
-        check_reference_points(*rest[list(abc)], what="source")
-        check_reference_points(*target[list(abc)], what="target")
+            abc = choose_anchors(rest, tets[sel], keys[-1])
+        for X, what in zip(keys, names):
+            check_reference_points(*X[list(abc)], what=what)
         piece_anchors.append(abc)
-        frames0.append(canonical_frame(*rest[list(abc)]))
-        frames1.append(canonical_frame(*target[list(abc)]))
+        frames.append([canonical_frame(*X[list(abc)]) for X in keys])
     main = int(label[anchors[0]]) if anchors is not None else int(np.argmax(np.bincount(tet_label)))
     for p in range(count):  # stray vertices follow the main piece
-        if frames0[p] is None:
-            frames0[p], frames1[p] = frames0[main], frames1[main]
+        if frames[p] is None:
+            frames[p] = frames[main]
 
-    rest_c = np.empty_like(rest)
-    target_c = np.empty_like(target)
+    keys_c = [np.empty_like(rest) for _ in range(K)]
     fixed = []
     for p in range(count):
         idx = label == p
-        rest_c[idx] = to_canonical(rest[idx], frames0[p])
-        target_c[idx] = to_canonical(target[idx], frames1[p])
+        for X, Xc, f in zip(keys, keys_c, frames[p]):
+            Xc[idx] = to_canonical(X[idx], f)
         if piece_anchors[p] is not None:
             a, b, c = piece_anchors[p]
             fixed += [3 * a, 3 * a + 1, 3 * a + 2, 3 * b + 1, 3 * b + 2, 3 * c + 2]
-            for X in (rest_c, target_c):  # exact zeros for the gauge coordinates
+            for X in keys_c:  # exact zeros for the gauge coordinates
                 X[a] = 0.0
                 X[b, 1:] = 0.0
                 X[c, 2] = 0.0
+    rest_c = keys_c[0]
     unused = np.flatnonzero(~used)
     fixed = np.unique(np.concatenate([np.array(fixed, np.int64),
                                       (3 * unused[:, None] + np.arange(3)).ravel()]))
 
-    strain1 = green_strain(rest_c, tets, target_c)  # eq. (1)-(3) in canonical source axes
-    interpolate_strain(strain1, times.max(), interpolation)  # fail early on undefined extrapolation
-    interpolate_strain(strain1, times.min(), interpolation)
+    # eq. (1)-(3) in canonical source axes; the source's own strain is zero
+    strains = [np.zeros((len(tets), 6))] + [green_strain(rest_c, tets, X) for X in keys_c[1:]]
+    strain_at = strain_model(strains)
     solver = StrainSolver(rest_c, tets, fixed, **(solver_options or {}))
 
     # unused vertices ride on the blend of their canonical positions
+    unused_keys = [X[unused] for X in keys_c]
+
     def place(t, X):
         X = X.copy()
-        X[unused] = (1 - t) * rest_c[unused] + t * target_c[unused]
+        X[unused] = blend(t, unused_keys)
         return X
 
     c_of_piece = [pa[2] if pa is not None else -1 for pa in piece_anchors]
@@ -274,8 +317,37 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
                     "a C farther from that line (e.g. beside A, across the body)")
         return X
 
+    exact = {float(s): X for s, X in zip(key_times, keys_c)}
+    out, stats = _march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
+                        progress)
+
+    for p in range(count):  # 5.4: add the rigid motion back
+        idx = label == p
+        motion = motion_model(frames[p])
+        for i in range(len(times)):
+            Q, d = motion(times[i])
+            out[i, idx] = out[i, idx] @ Q.T + d
+    for i in range(len(times)):  # the keys bit-exact
+        hit = np.flatnonzero(key_times == times[i])
+        if len(hit):
+            out[i] = keys[hit[0]]
+    main_anchors = piece_anchors[main] if piece_anchors[main] is not None else ()
+    return MorphResult(times=times.copy(), frames=out, stats=stats, warnings=warnings,
+                       anchors=tuple(main_anchors))
+
+
+def _march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings, progress):
+    """Canonical positions (k, n, 3) and stats at ``times`` by continuation from t = 0.
+
+    exact : {time: canonical positions} known exactly (the keys, 0 among them): grid points
+    where W = 0 has its exact minimiser. The continuation runs on a fixed grid from the
+    source, t = sign * j * MAX_STEP together with the key times; a requested time between two
+    grid points is solved from the grid before it without entering the march. Every frame
+    therefore depends on its own time only, never on which other times were requested.
+    """
+    rest_c = exact[0.0]
     k = len(times)
-    out = np.empty((k, n, 3))
+    out = np.empty((k,) + rest_c.shape)
     stats = [None] * k
     done = [0]
 
@@ -285,14 +357,19 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
             progress(done[0] / k, f"solved t = {times[i]:.3g} ({done[0]} of {k} solver times, "
                                   f"{info['iterations']} Newton iterations)")
 
-    def march(order, sign):
-        """Solve the times in ``order`` (moving away from t = 0 in direction ``sign``).
+    def grid(sign, reach):
+        """Grid times (0 first) moving away from 0 in direction ``sign`` up to past ``reach``."""
+        pts = [sign * j * MAX_STEP for j in range(int(np.ceil(reach / MAX_STEP)) + 2)]
+        keys = [s for s in exact if s * sign > 0]
+        for s in keys:  # a grid point on a key is that key
+            pts = [s if abs(g - s) < 1e-12 else g for g in pts]
+        return np.array(sorted(set(pts) | set(keys), key=lambda g: sign * g))
 
-        The continuation runs on the fixed grid t = sign * j * MAX_STEP from the source; a
-        requested time between two grid points is solved from the grid before it without
-        entering the march. Every frame therefore depends on its own time only, never on
-        which other times were requested.
-        """
+    def march(order, sign):
+        """Solve the times in ``order`` (moving away from t = 0 in direction ``sign``)."""
+        if not order:
+            return
+        G = grid(sign, max(abs(float(times[i])) for i in order))
         history = [(0.0, rest_c)]  # (time, canonical positions) of the grid solved so far
         grid_info = dict(iterations=0, energy=0.0, converged=True, substeps=0,
                          min_volume_ratio=float(solver.volume_ratios(rest_c).min()))
@@ -303,18 +380,18 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
                 out[i], stats[i] = out[prev_i], dict(stats[prev_i])
                 report(i, stats[i])
                 continue
-            on_grid = abs(t / MAX_STEP - round(t / MAX_STEP)) < 1e-9
-            last = round(abs(t) / MAX_STEP) if on_grid else int(np.floor(abs(t) / MAX_STEP))
+            near = int(np.argmin(np.abs(G - t)))
+            on_grid = abs(t - G[near]) < 1e-9 * MAX_STEP
+            last = near if on_grid else int(np.sum(sign * G < sign * t)) - 1
             while j < last:  # the grid up to the last point at or before t
                 j += 1
-                g = sign * j * MAX_STEP
-                grid_info = _grid_point(1.0 if abs(g - 1.0) < 1e-12 else g, history)
+                grid_info = _grid_point(float(G[j]), history)
                 pending += grid_info["iterations"]
             if on_grid:
                 X, info = history[-1][1], dict(grid_info, iterations=pending)
             else:
-                X, info = _advance(solver, strain1, interpolation, list(history), t,
-                                   place, keep_branch, cancel, warnings)
+                X, info = _advance(solver, strain_at, list(history), t, place, keep_branch,
+                                   cancel, warnings)
                 info["iterations"] += pending
             info["time"] = t
             pending, prev_i = 0, i
@@ -323,33 +400,19 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
             report(i, info)
 
     def _grid_point(g, history):
-        """Solve grid time ``g`` from ``history`` and append it (exact at 0 and 1)."""
-        if g == 1.0:  # W = 0 at the canonical target: the exact minimiser
-            X = target_c
+        """Solve grid time ``g`` from ``history`` and append it (exact at the keys)."""
+        if g in exact:  # W = 0 at the canonical key: the exact minimiser
+            X = exact[g]
             info = dict(iterations=0, energy=0.0, converged=True, substeps=0,
                         min_volume_ratio=float(solver.volume_ratios(X).min()))
             history.append((g, X))
             del history[:-3]
             return info
-        return _advance(solver, strain1, interpolation, history, g, place, keep_branch,
-                        cancel, warnings)[1]
+        return _advance(solver, strain_at, history, g, place, keep_branch, cancel, warnings)[1]
 
     march([i for i in range(k) if times[i] >= 0], 1.0)
     march([i for i in range(k - 1, -1, -1) if times[i] < 0], -1.0)
-
-    for p in range(count):  # 5.4: add the rigid motion back
-        idx = label == p
-        for i in range(k):
-            Q, d = interpolated_motion(frames0[p], frames1[p], times[i], rigid)
-            out[i, idx] = out[i, idx] @ Q.T + d
-    for i in range(k):  # endpoints bit-exact
-        if times[i] == 0.0:
-            out[i] = rest
-        elif times[i] == 1.0:
-            out[i] = target
-    main_anchors = piece_anchors[main] if piece_anchors[main] is not None else ()
-    return MorphResult(times=times.copy(), frames=out, stats=stats, warnings=warnings,
-                       anchors=tuple(main_anchors))
+    return out, stats
 
 
 def _extrapolate(history, t):
@@ -374,7 +437,7 @@ def _extrapolate(history, t):
     return out
 
 
-def _advance(solver, strain1, method, history, t1, place, keep_branch, cancel, warnings):
+def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warnings):
     """Continuation from the last solution in ``history`` to t1 with sub-steps.
 
     history : list of (time, positions) already solved on this march, oldest
@@ -390,7 +453,7 @@ def _advance(solver, strain1, method, history, t1, place, keep_branch, cancel, w
             h = np.sign(h) * MAX_STEP
         while True:
             tn = t1 if abs(t1 - t - h) < 1e-12 else t + h
-            target = interpolate_strain(strain1, tn, method)
+            target = strain_at(tn)
             guess = X
             for trial in _extrapolate(history, tn):  # predictor along the path
                 trial = place(tn, trial)
