@@ -7,7 +7,7 @@ Only imported by :func:`strain_morph.register` (and :mod:`strain_morph.api`), so
 import bpy
 from bpy.app.handlers import persistent
 
-from . import anchor_ops, draw, job, modal, operators, panel, prefs, properties
+from . import anchor_ops, draw, job, modal, operators, panel, prefs, prework, properties
 
 #: Modules whose ``classes`` are registered in this order (and unregistered in reverse).
 UI_MODULES = (properties, prefs, operators, anchor_ops, panel)
@@ -18,6 +18,7 @@ def _stop_jobs_on_load(*_args):
     """A file is being closed: stop every solve and undo what its modal set up; nothing is baked."""
     modal.clear_all()
     job.stop_all()
+    prework.shutdown()
 
 
 def register():
@@ -35,6 +36,7 @@ def unregister():
     # timers, status text, header text and cursor here, then stop the workers.
     modal.clear_all()
     job.stop_all()
+    prework.shutdown()
     draw.unregister()
     if _stop_jobs_on_load in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.remove(_stop_jobs_on_load)

@@ -95,6 +95,7 @@ class Job:
         self.error = None           # message for the user when state is ERROR
         self.details = None         # traceback of an unexpected exception
         self.started = None
+        self.prework = None         # (prework.Prework, resolution) to wait for, or None
         self._cancel = threading.Event()
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="strain-morph-solve", daemon=True)
@@ -110,6 +111,9 @@ class Job:
     def _run(self):
         inputs = self.inputs
         try:
+            if self.prework is not None:
+                work, resolution = self.prework
+                work.wait(resolution, cancel=self._cancel, progress=self._progress)
             result = core.morph_surface(inputs.source, inputs.target, inputs.faces, inputs.times,
                                         progress=self._progress, cancel=self._cancel,
                                         **inputs.solve_kwargs())
@@ -195,6 +199,9 @@ def start(inputs, kind=BAKE):
     if job is not None:
         raise core.MorphError(f"'{inputs.source_name}' is already being morphed; wait or cancel")
     job = Job(inputs, kind)
+    from . import prework
+
+    job.prework = prework.handoff(inputs)
     _jobs[inputs.source_uid] = job
     return job.start()
 

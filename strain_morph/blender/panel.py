@@ -2,7 +2,7 @@
 
 import bpy
 
-from . import job as job_runner, reading
+from . import job as job_runner, prework, reading
 from .operators import bake_names, status_line
 from .properties import effective_frame_start
 from .selection import context_problem, context_source, context_target
@@ -100,6 +100,8 @@ class STRAINMORPH_PT_main(bpy.types.Panel):
 
         job = job_runner.job_for(source)
         problem = None if job is not None else context_problem(context)
+        if job is None:
+            prework.notice(source, target, props, problem)
         if problem:
             layout.label(text=problem, icon='ERROR', translate=False)
             single = _single_user_object(source, target)

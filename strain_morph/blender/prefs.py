@@ -1,11 +1,12 @@
-"""Add-on preferences: where the tetrahedralization cache lives, and clearing it."""
+"""Add-on preferences: where the tetrahedralization cache lives, clearing it, and whether the
+volume mesh is prepared in the background before the click."""
 
 import os
 import re
 from pathlib import Path
 
 import bpy
-from bpy.props import StringProperty
+from bpy.props import BoolProperty, StringProperty
 
 
 #: The add-on's package (``strain_morph``, or ``bl_ext.<repository>.strain_morph`` as an extension).
@@ -24,10 +25,15 @@ class STRAINMORPH_AP_preferences(bpy.types.AddonPreferences):
         name="Cache Folder", subtype='DIR_PATH', default="",
         description="Folder for the solver's cached volume meshes; empty uses the default "
                     "folder shown below")
+    prework: BoolProperty(
+        name="Prepare in the Background", default=True,
+        description="Build the volume mesh of a source and target that fit at low priority "
+                    "while the panel shows them, so Morph & Bake and Preview start sooner")
 
     def draw(self, context):
         layout = self.layout
         layout.prop(self, "cache_dir")
+        layout.prop(self, "prework")
         folder = cache_folder()
         iface = bpy.app.translations.pgettext_iface
         layout.label(text=iface("In use: {}").format(folder), translate=False)
@@ -41,6 +47,13 @@ def preferences():
     """The add-on's preferences, or None when it runs without being enabled (the bpy module)."""
     addon = bpy.context.preferences.addons.get(PACKAGE)
     return getattr(addon, "preferences", None) if addon is not None else None
+
+
+def prework_enabled():
+    """Whether the panel may prepare the volume mesh before the click (the preference; on
+    when the add-on runs without being enabled)."""
+    prefs = preferences()
+    return bool(getattr(prefs, "prework", True))
 
 
 def _default_folder():

@@ -1,0 +1,259 @@
+"""Work before the click: the source's volume mesh is built while the artist sets up the bake.
+
+When the panel shows a source and a target (an object or a shape key) that fit,
+:func:`notice` (called from the panel's draw, where it only compares a few
+numbers) schedules a start through ``bpy.app.timers`` after a short debounce. The
+timer callback :func:`tick` copies the source's Basis and triangles out on the
+main thread (``foreach_get``, a few milliseconds for 20,000 vertices) and starts
+``core.prepare_surface`` in a thread at low priority (the fTetWild child process
+too, see ``core.prepare``): the contact search and the tetrahedralization, into
+the cache the bake uses, first at the preview's resolution, then at the bake's. A different selection, source, target or resolution or
+space cancels it (fTetWild's child is killed) and schedules the new pair. The
+Morph & Bake that follows finds the result in the cache, or waits for the running
+work instead of starting it a second time (:func:`handoff`).
+
+Off with the add-on preference *Prepare in the Background*, and in background
+mode (no timers run there). A change of the mesh that keeps its vertex count is
+not seen until the selection or a setting changes; the bake then simply builds
+its own volume mesh.
+"""
+
+import threading
+import time
+
+import bpy
+import numpy as np
+
+from .. import core
+from ..core.tetrahedralize import DEFAULT_RESOLUTION
+from . import reading
+from .inputs import PREVIEW_RESOLUTION
+
+#: Seconds the panel must show the same pair before the work starts.
+DEBOUNCE = 0.5
+#: Seconds between two looks at a running job.
+POLL = 0.25
+
+RUNNING = "RUNNING"
+DONE = "DONE"
+FAILED = "FAILED"
+CANCELLED = "CANCELLED"
+
+
+def resolutions(resolution):
+    """The resolutions prepared for a bake at ``resolution``: the preview's first, then its own."""
+    full = float(resolution or DEFAULT_RESOLUTION)
+    return tuple(dict.fromkeys((min(full, float(PREVIEW_RESOLUTION)), full)))
+
+
+class Prework:
+    """``core.prepare_surface`` of one source at a few resolutions in a low-priority thread."""
+
+    def __init__(self, signature, source_uid, points, faces, resolutions, cache_dir):
+        self.signature = signature
+        self.source_uid = source_uid
+        self.points = points
+        self.faces = faces
+        self.resolutions = tuple(float(r) for r in resolutions)
+        self.cache_dir = cache_dir
+        self.finished = 0           # how many of the resolutions are done
+        self.state = RUNNING
+        self.fraction = 0.0
+        self.message = "waiting"
+        self.error = None
+        self._cancel = threading.Event()
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="strain-morph-prework",
+                                        daemon=True)
+
+    def _progress(self, fraction, message):
+        self.fraction, self.message = float(fraction), str(message)
+
+    def _run(self):
+        try:
+            for res in self.resolutions:
+                core.prepare_surface(self.points, self.faces, resolution=res,
+                                     cancel=self._cancel, cache_dir=self.cache_dir,
+                                     progress=self._progress, low_priority=True)
+                self.finished += 1
+        except core.Cancelled:
+            self.state = CANCELLED
+        except core.MorphError as e:      # the bake will say it again, where the user acts
+            self.state, self.error = FAILED, str(e)
+        except Exception as e:  # noqa: BLE001 - kept for the bake, which repeats the work
+            self.state, self.error = FAILED, f"{type(e).__name__}: {e}"
+        else:
+            self.state = CANCELLED if self._cancel.is_set() else DONE
+        finally:
+            self._done.set()
+
+    def start(self):
+        self._thread.start()
+        return self
+
+    def cancel(self):
+        self._cancel.set()
+
+    @property
+    def running(self):
+        return not self._done.is_set()
+
+    def join(self, timeout=None):
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    def wait(self, resolution, cancel=None, progress=None, interval=0.05):
+        """Block until the volume mesh at ``resolution`` is made or the work is over (from a
+        bake's worker thread); ``Cancelled`` when ``cancel`` is set first.
+        ``progress(fraction, message)`` follows the work."""
+        need = self.resolutions.index(float(resolution)) + 1
+        while self.finished < need and not self._done.wait(interval):
+            if cancel is not None and cancel.is_set():
+                raise core.Cancelled()
+            if progress is not None:
+                progress(0.3 * self.fraction, self.message + " (started before the click)")
+        return self.state
+
+    def matches(self, inputs):
+        """The resolution of ``inputs`` (``MorphInputs``) when this work makes exactly the
+        volume mesh they need, else None."""
+        res = float(inputs.resolution or DEFAULT_RESOLUTION)
+        same = (inputs.source_uid == self.source_uid and res in self.resolutions
+                and np.shape(inputs.source) == self.points.shape
+                and np.array_equal(inputs.source, self.points)
+                and np.shape(inputs.faces) == self.faces.shape
+                and np.array_equal(inputs.faces, self.faces))
+        return res if same else None
+
+
+_current = None          # the Prework running or last run
+_pending = None          # (signature, source uid, due time)
+
+
+def current():
+    """The :class:`Prework` running or last run, or None."""
+    return _current
+
+
+def is_background():
+    return bpy.app.background
+
+
+def enabled():
+    """Whether work may start before the click: the preference, and never in background mode."""
+    if is_background():
+        return False
+    from .prefs import prework_enabled
+
+    return prework_enabled()
+
+
+def _register_timer(fn, delay):
+    if not bpy.app.timers.is_registered(fn):
+        bpy.app.timers.register(fn, first_interval=delay)
+
+
+def signature(source, target, props):
+    """A cheap identity of what the volume mesh depends on and of the pair (no mesh data read)."""
+    mesh = source.data
+    space = props.space
+    world = tuple(v for row in source.matrix_world for v in row) if space == 'WORLD' else ()
+    target_id = ("key", props.target_key) if props.target_key else \
+        ("object", target.session_uid if target is not None else None)
+    return (source.session_uid, mesh.session_uid, len(mesh.vertices), len(mesh.polygons),
+            target_id, int(props.resolution), space, world)
+
+
+def notice(source, target, props, problem):
+    """The panel shows ``source`` and ``target`` (or its ``props.target_key``); ``problem`` is
+    why they cannot be baked, or None. Cheap: compares and schedules, never computes."""
+    global _pending
+    if problem is not None or source is None or not enabled():
+        forget()
+        return
+    sig = signature(source, target, props)
+    if _pending is not None and _pending[0] == sig:
+        return
+    if _current is not None and _current.signature == sig and _current.state != CANCELLED:
+        return
+    stop()
+    _pending = (sig, source.session_uid, time.monotonic() + DEBOUNCE)
+    _register_timer(tick, DEBOUNCE)
+
+
+def _find(uid):
+    return next((o for o in bpy.data.objects if o.session_uid == uid), None)
+
+
+def _begin(sig, uid):
+    """Copy the source out and start the work (main thread); None when it no longer fits."""
+    global _current
+    source = _find(uid)
+    if source is None or source.type != 'MESH' or source.mode != 'OBJECT' \
+            or len(source.data.vertices) != sig[2] or len(source.data.polygons) != sig[3]:
+        return None
+    points = reading.basis_positions(source)
+    if sig[6] == 'WORLD':
+        points = reading.apply(reading.matrix(source.matrix_world), points)
+    faces = reading.triangles(source.data)
+    if not np.isfinite(points).all() or len(faces) == 0:
+        return None
+    from .prefs import cache_dir
+
+    _current = Prework(sig, uid, points, faces, resolutions(sig[5]), cache_dir()).start()
+    return _current
+
+
+def tick():
+    """The timer callback: start the scheduled work once its debounce is over; seconds to the
+    next call, or None when there is nothing left to do."""
+    global _pending
+    if _pending is not None:
+        sig, uid, due = _pending
+        now = time.monotonic()
+        if now < due:
+            return max(due - now, 0.01)
+        _pending = None
+        if enabled():
+            _begin(sig, uid)
+    if _current is not None and _current.running:
+        return POLL
+    return None
+
+
+def stop():
+    """Cancel the running work (its fTetWild child is killed) and the scheduled one."""
+    global _pending
+    _pending = None
+    if _current is not None and _current.running:
+        _current.cancel()
+
+
+def forget():
+    """:func:`stop`, and forget the pair, so the same pair seen again starts again."""
+    global _current
+    stop()
+    _current = None
+
+
+def handoff(inputs):
+    """For a bake about to solve ``inputs``: (the running :class:`Prework` making exactly the
+    volume mesh the bake needs, its resolution) to wait for, else None. Other running work
+    goes on at its low priority."""
+    global _pending
+    _pending = None
+    work = _current
+    if work is None or not work.running:
+        return None
+    res = work.matches(inputs)
+    return (work, res) if res is not None else None
+
+
+def shutdown(timeout=2.0):
+    """Cancel everything and wait for the thread (add-on disabled, file closed)."""
+    work = _current
+    forget()
+    if bpy.app.timers.is_registered(tick):
+        bpy.app.timers.unregister(tick)
+    if work is not None:
+        work.join(timeout)

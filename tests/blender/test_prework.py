@@ -1,0 +1,166 @@
+"""Work before the click: the volume mesh prepared in the background while the panel shows a
+pair that fits (blender/prework.py, panel.py, job.py, prefs.py)."""
+
+import types
+
+import bpy
+import pytest
+
+from strain_morph import api
+from strain_morph.blender import inputs as inputs_module
+from strain_morph.blender import job, prefs, prework, reading
+from strain_morph.core import tetrahedralize as T
+from test_ui import draw_panel
+
+RES = inputs_module.PREVIEW_RESOLUTION
+
+
+@pytest.fixture
+def ui(monkeypatch, tmp_path):
+    """Prework as in the UI: not background; timers recorded (they never run headless) and
+    driven by hand; fTetWild child processes counted; an empty cache."""
+    monkeypatch.setenv("STRAIN_MORPH_CACHE", str(tmp_path / "cache"))
+    timers = []
+    runs = []
+    popen = T.subprocess.Popen
+
+    def spy(*args, **kwargs):
+        runs.append(args)
+        return popen(*args, **kwargs)
+
+    monkeypatch.setattr(prework, "is_background", lambda: False)
+    monkeypatch.setattr(prework, "_register_timer", lambda fn, delay: timers.append((fn, delay)))
+    monkeypatch.setattr(prework, "DEBOUNCE", 0.0)
+    monkeypatch.setattr(T.subprocess, "Popen", spy)
+    yield types.SimpleNamespace(timers=timers, runs=runs)
+    prework.shutdown()
+
+
+def run_timer():
+    """Call the timer callback as Blender would until it asks not to be called again."""
+    delay = prework.tick()
+    while delay is not None:
+        prework.current().join(delay)
+        delay = prework.tick()
+
+
+def test_a_valid_pair_is_prepared_and_the_bake_finds_it(pair, ui):
+    src, _ = pair
+    src.strain_morph.resolution = RES
+    draw_panel()
+    assert [fn for fn, _ in ui.timers] == [prework.tick]
+    assert prework.current() is None            # nothing starts inside draw
+    run_timer()
+    work = prework.current()
+    assert work.state == prework.DONE and work.resolutions == (RES,)
+    assert len(ui.runs) == 1
+    assert bpy.ops.strain_morph.bake(frames=3) == {'FINISHED'}
+    assert len(ui.runs) == 1                    # fTetWild did not run again
+    draw_panel()                                # the same pair: nothing new
+    assert prework.tick() is None and len(ui.runs) == 1
+
+
+def test_the_bake_waits_for_running_work_instead_of_repeating_it(pair, helpers, ui):
+    src, tgt = pair
+    src.strain_morph.resolution = RES
+    draw_panel()
+    assert prework.tick() == prework.POLL       # started, running
+    inputs = job.gather(src, tgt, frames=3, resolution=RES)
+    j = job.start(inputs)
+    assert j.prework == (prework.current(), RES)
+    _, messages = helpers.drive(j)
+    assert j.poll() == job.DONE
+    assert any("started before the click" in m for m in messages)
+    assert len(ui.runs) == 1
+    result, keys = job.finish(j, lambda *a: None)
+    assert result == {'FINISHED'} and len(keys) == 3
+
+
+def test_the_preview_resolution_is_prepared_first(pair, ui):
+    src, tgt = pair
+    src.strain_morph.resolution = 11
+    draw_panel()
+    run_timer()
+    assert prework.current().resolutions == (RES, 11.0) and len(ui.runs) == 2
+    api.bake(src, tgt, frames=3, preview=True)
+    api.bake(src, tgt, frames=3, resolution=11)
+    assert len(ui.runs) == 2
+
+
+@pytest.mark.parametrize("change", ["selection", "resolution", "target key", "edit mode"])
+def test_a_change_cancels_the_running_work(pair, helpers, ui, change):
+    src, tgt = pair
+    src.strain_morph.resolution = RES
+    draw_panel()
+    prework.tick()
+    work = prework.current()
+    assert work.running
+    if change == "selection":
+        other = helpers.link("Other", tgt.data.copy())
+        helpers.select(src, other)
+    elif change == "resolution":
+        src.strain_morph.resolution = RES + 1
+    elif change == "target key":
+        src.shape_key_add(name="Basis", from_mix=False)
+        key = src.shape_key_add(name="Wide", from_mix=False)
+        co = helpers.positions(src.data)
+        co[:, 0] *= 1.5
+        key.data.foreach_set("co", co.astype("float32").ravel())
+        src.strain_morph.target_key = "Wide"
+    else:
+        bpy.context.view_layer.objects.active = src
+        bpy.ops.object.mode_set(mode='EDIT')
+    draw_panel()
+    assert work.join(5.0) and work.state == prework.CANCELLED
+    if change == "edit mode":
+        assert prework.current() is None and prework.tick() is None
+        bpy.ops.object.mode_set(mode='OBJECT')
+        draw_panel()                            # back in Object Mode: prepared again
+    run_timer()
+    assert prework.current() is not work and prework.current().state == prework.DONE
+
+
+def test_an_invalid_pair_starts_nothing(pair, helpers, ui):
+    src, tgt = pair
+    helpers.select(src)                         # no target
+    draw_panel()
+    assert ui.timers == [] and prework.tick() is None and prework.current() is None
+
+
+def test_off_with_the_preference(pair, ui, monkeypatch):
+    monkeypatch.setattr(prefs, "preferences",
+                        lambda: types.SimpleNamespace(prework=False, cache_dir=""))
+    draw_panel()
+    assert ui.timers == [] and prework.tick() is None and ui.runs == []
+
+
+def test_off_in_background_mode(pair, monkeypatch):
+    monkeypatch.setattr(prework, "_register_timer", lambda fn, delay: pytest.fail("scheduled"))
+    assert bpy.app.background
+    draw_panel()
+    assert prework.current() is None
+
+
+def test_the_panel_reads_no_mesh_data_for_it(pair, ui, monkeypatch):
+    def refuse(*args):
+        raise AssertionError("mesh data read while drawing")
+
+    for name in ("basis_positions", "triangles"):
+        monkeypatch.setattr(reading, name, refuse)
+    draw_panel()                                # only compares and schedules
+    assert len(ui.timers) == 1 and prework.current() is None
+
+
+def test_unregister_stops_the_work(pair, ui):
+    import strain_morph
+
+    pair[0].strain_morph.resolution = RES
+    draw_panel()
+    prework.tick()
+    work = prework.current()
+    strain_morph.unregister()
+    try:
+        assert not work.running and work.state == prework.CANCELLED
+        assert prework.current() is None
+    finally:
+        strain_morph.register()
