@@ -4,6 +4,8 @@ Public names::
 
     morph_tets(rest, tets, target, times, ...)     -> MorphResult
     morph_surface(source, target, faces, times, ...) -> SurfaceMorphResult
+    morph_tets_sequence(rest, tets, keys, key_times, times, ...) -> MorphResult
+    morph_sequence(keys, faces, key_times, times, ...)          -> SurfaceMorphResult
     prepare_surface(source, faces, ...)            -> (tet_points, tets), cached for morph_surface
     green_strain(rest, tets, points)               -> (m, 6)
     choose_anchors(rest, tets, target=None)        -> (a, b, c)
@@ -16,6 +18,7 @@ from .strain import green_strain
 from .pipeline import MorphResult, morph_tets
 from .surface import SurfaceMorphResult, morph_surface
 from .prepare import prepare_surface
+from .sequence import morph_sequence, morph_tets_sequence
 
 __all__ = [
     "Cancelled",
@@ -23,8 +26,10 @@ __all__ = [
     "MorphError",
     "MorphResult",
     "green_strain",
+    "morph_sequence",
     "morph_surface",
     "morph_tets",
+    "morph_tets_sequence",
     "prepare_surface",
     "SurfaceMorphResult",
 ]

@@ -115,27 +115,9 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
         progress=stage("tet"), cancel=cancel, in_process=in_process)
     _check_cancel(cancel)
 
-    key = cache.key("fit", VERSION, settings, source, target, tet_input, tet_points, tets)
-    hit = cache.load(key, ("tet_index", "bary", "target_tets", "info"))
-    if hit is None:
-        tet_index, bary = embed_points(source, tet_points, tets)
-        if np.any(moved):
-            tet_index[moved], bary[moved] = embed_contacts(source[moved], tet_input[moved],
-                                                           tet_points, tets)
-        clock.lap("embed")
-        _check_cancel(cancel)
-        target_tets, fit = fit_target(tet_points, tets, tet_index, bary, target,
-                                      settings=settings.fit, progress=stage("fit"),
-                                      cancel=cancel)
-        cache.save(key, tet_index=tet_index, bary=bary, target_tets=target_tets,
-                   info=np.array(json.dumps(fit)))
-    else:
-        tet_index, bary, target_tets = hit["tet_index"], hit["bary"], hit["target_tets"]
-        fit = json.loads(str(hit["info"]))
-        clock.lap("embed")
-        if progress is not None:
-            progress(_STAGES["fit"][1], "fitted target tet mesh: cached")
-    clock.lap("fit")
+    tet_index, bary, target_tets, fit = fit_stage(
+        source, target, tet_input, moved, tet_points, tets, cache=cache, settings=settings,
+        clock=clock, progress=stage("fit"), cancel=cancel)
 
     keep = signed_volumes(target_tets, tets) * np.sign(signed_volumes(tet_points, tets)) > 0
     if not np.all(keep):
@@ -202,6 +184,35 @@ def source_tet_mesh(source, faces, resolution, *, cache, warnings, settings=_DEF
     if clock is not None:
         clock.lap("tetrahedralize")
     return tet_input, moved, tet_points, tets
+
+
+def fit_stage(source, target, tet_input, moved, tet_points, tets, *, cache, settings=_DEFAULTS,
+              clock, progress=None, cancel=None):
+    """The embed and fit stages (cached together): the source in the tet mesh and the tet mesh
+    fitted to ``target`` (n, 3). The other inputs are :func:`source_tet_mesh`'s.
+    Returns (tet_index (n,), bary (n, 4), target_tets (p, 3), fit figures dict)."""
+    key = cache.key("fit", VERSION, settings, source, target, tet_input, tet_points, tets)
+    hit = cache.load(key, ("tet_index", "bary", "target_tets", "info"))
+    if hit is None:
+        tet_index, bary = embed_points(source, tet_points, tets)
+        if np.any(moved):
+            tet_index[moved], bary[moved] = embed_contacts(source[moved], tet_input[moved],
+                                                           tet_points, tets)
+        clock.lap("embed")
+        _check_cancel(cancel)
+        target_tets, fit = fit_target(tet_points, tets, tet_index, bary, target,
+                                      settings=settings.fit, progress=progress,
+                                      cancel=cancel)
+        cache.save(key, tet_index=tet_index, bary=bary, target_tets=target_tets,
+                   info=np.array(json.dumps(fit)))
+    else:
+        tet_index, bary, target_tets = hit["tet_index"], hit["bary"], hit["target_tets"]
+        fit = json.loads(str(hit["info"]))
+        clock.lap("embed")
+        if progress is not None:
+            progress(1.0, "fitted target tet mesh: cached")
+    clock.lap("fit")
+    return tet_index, bary, target_tets, fit
 
 
 def _without(keep, drop, tets, n):

@@ -96,12 +96,17 @@ class SurfaceLayer:
         self._lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                              options={"SymmetricMode": True})
         self.grad0 = (G @ self.source).reshape(-1, 3, 3)  # [f, d, c] = d x_c / d d
+        self.omega, self.stretch = self.residual(target, rotation_1)
+
+    def residual(self, target, rotation):
+        """(omega (f, 3), stretch (f, 3, 3)): the residual rotation vector and stretch of every
+        triangle in the shape ``target`` (n, 3) against the volume's triangle rotations there
+        (f, 3, 3)."""
         D = triangle_frames(np.asarray(target, float), self.faces) @ np.linalg.inv(
             triangle_frames(self.source, self.faces))
-        rest = np.swapaxes(rotation_1, 1, 2) @ D
+        rest = np.swapaxes(rotation, 1, 2) @ D
         dR = closest_rotations(rest)
-        self.stretch = np.swapaxes(dR, 1, 2) @ rest
-        self.omega = Rotation.from_matrix(dR).as_rotvec()
+        return Rotation.from_matrix(dR).as_rotvec(), np.swapaxes(dR, 1, 2) @ rest
 
     def residual_angles(self):
         """(f,) degrees of the residual rotation of every triangle."""
@@ -111,8 +116,13 @@ class SurfaceLayer:
         """Surface at time t: (n, 3). rotation_t : (f, 3, 3) the volume's triangle rotations at
         t; prior : (n, 3) the volume solve's surface at t."""
         eye = np.eye(3)
-        D = rotation_t @ Rotation.from_rotvec(t * self.omega).as_matrix() @ (
-            (1.0 - t) * eye + t * self.stretch)
+        return self.solve(rotation_t, prior, t * self.omega, (1.0 - t) * eye + t * self.stretch)
+
+    def solve(self, rotation_t, prior, omega_t, stretch_t):
+        """Surface (n, 3) with the triangle deformations ``rotation_t exp(omega_t) stretch_t``
+        (the residual rotation vectors (f, 3) and stretches (f, 3, 3) interpolated to the
+        frame's time by the caller), placed by ``prior`` (n, 3)."""
+        D = rotation_t @ Rotation.from_rotvec(omega_t).as_matrix() @ stretch_t
         grad = np.einsum("fde,fce->fdc", self.grad0, D)
         rhs = self.GtA @ grad.reshape(-1, 3) + self.mass[:, None] * prior
         x = self._lu.solve(rhs)

@@ -1,0 +1,304 @@
+"""One morph through several keys: C1 in time, exact at every key, extrapolating past the ends.
+
+``morph_tets_sequence`` (tet meshes) and ``morph_sequence`` (surfaces, through one tet mesh of
+the source fitted to every key) generalize ``morph_tets`` and ``morph_surface`` from two shapes
+to K >= 2 keys at strictly increasing ``key_times``:
+
+- each key's Green strain is taken in the source's canonical frame (5.1), and per tetrahedron
+  the strain follows a C1 cubic Hermite spline in time through the keys (``splines``: Bessel
+  tangents on uneven key times, chords at the ends): for ``interpolation="linear"`` the six
+  strain components, for ``"length"`` the stretches along the canonical axes (eq. 17, so the
+  tension components follow eq. 20-22 between any two keys) and the shears;
+- the rigid part of each piece is a C1 rotation spline on the frames of 5.1 (each key's
+  rotation taken nearest the previous key's, so turns past 180 degrees stay on their branch)
+  and A follows the same Hermite spline as the strains (``rigid="slerp"``); ``rigid="paper"``
+  splines the parameters of eq. (9)-(12) instead;
+- times beyond the last key (or before the first) follow the end tangents: exaggeration.
+
+The solve is ``morph_tets``'s own (``pipeline.morph_keys``): the march runs on the fixed grid of
+the normalized time ``s = (t - t_0) / (t_{K-1} - t_0)`` (steps of 1/24, plus the key times,
+where the frame is the key exactly), so a frame never depends on which other times were asked
+for. With two keys the splines are the straight lines of eq. (4) and the slerp, so the result
+is ``morph_tets``'s (``morph_surface``'s) for ``key_times = (0, 1)``.
+"""
+
+import numpy as np
+
+from .errors import MorphError
+from .interpolation import METHODS
+from .map_back import key_surface_frames
+from .pipeline import (_check_input as _check_tets_input, _orient, check_anchors, check_points,
+                       morph_keys)
+from .rigid_frame import axis_angle_matrix, x_rotation
+from .splines import KeySpline, RotationSpline
+from .strain import signed_volumes, strain_to_tensor
+
+
+def check_keys(keys, key_times):
+    """Keys as a list of K (n, 3) arrays and key times (K,); MorphError unless K >= 2, every key
+    finite with the same vertex count, and the key times finite and strictly increasing."""
+    try:
+        K = len(keys)
+    except TypeError as exc:
+        raise MorphError("keys must be a sequence of (n, 3) vertex arrays, one per key") from exc
+    if K < 2:
+        raise MorphError(f"a sequence needs at least two keys (the source and one more), got {K}")
+    keys = [check_points(X, f"key {k}") for k, X in enumerate(keys)]
+    for k, X in enumerate(keys[1:], 1):
+        if len(X) != len(keys[0]):
+            raise MorphError(f"key {k} has {len(X)} vertices but the source has {len(keys[0])}; "
+                             "every key must be the same mesh")
+    try:
+        kt = np.asarray(key_times, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise MorphError("key_times must be a sequence of numbers") from exc
+    if len(kt) != K:
+        raise MorphError(f"{len(kt)} key times for {K} keys; give one time per key")
+    if not np.all(np.isfinite(kt)):
+        raise MorphError("key times must be finite numbers")
+    if np.any(np.diff(kt) <= 0):
+        i = int(np.argmax(np.diff(kt) <= 0))
+        raise MorphError(f"key times must be strictly increasing (key {i + 1} at {kt[i + 1]:g} "
+                         f"does not come after key {i} at {kt[i]:g})")
+    return keys, kt
+
+
+def _normalized(key_times, times):
+    """The solver's time s = (t - t_0) / span of the key times and of the requested times."""
+    t0, span = key_times[0], key_times[-1] - key_times[0]
+    return (key_times - t0) / span, (times - t0) / span, (lambda s: t0 + s * span)
+
+
+def _strain_model(spline, interpolation, times_s, to_time):
+    """``strain_model`` for :func:`pipeline.morph_keys`: the key strains on ``spline``."""
+
+    def undefined(s, tet, why):
+        return MorphError(f"at t = {to_time(s):.4g} the interpolated strain of tetrahedron {tet} "
+                          f"is undefined ({why}); request times closer to the keys or use "
+                          "fewer extreme keys")
+
+    def model(strains):
+        if interpolation == "linear":
+            def strain_at(s):
+                return spline(s, strains)
+
+            def check(s, e):
+                C = np.eye(3) + 2.0 * strain_to_tensor(e)  # Cauchy-Green: positive definite
+                m1 = C[:, 0, 0]
+                m2 = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2
+                bad = (m1 <= 0) | (m2 <= 0) | (np.linalg.det(C) <= 0)
+                if np.any(bad):
+                    raise undefined(s, int(np.argmax(bad)), "a stretch reaches zero")
+        else:
+            sq = [1.0 + 2.0 * e[:, :3] for e in strains]
+            for k, q in enumerate(sq):
+                if np.any(q <= 0.0):
+                    bad = int(np.argwhere(q <= 0.0)[0, 0])
+                    raise MorphError(
+                        f"length-preserving interpolation is undefined for tetrahedron {bad} "
+                        f"(1 + 2 eps <= 0: it is flattened in key {k}); use linear interpolation")
+            lengths = [np.ones_like(sq[0])] + [np.sqrt(q) for q in sq[1:]]
+            shears = [e[:, 3:] for e in strains]
+
+            def strain_at(s):
+                w = spline.weights(s)
+                length = spline.combine(w, lengths)
+                if np.any(length <= 0.0):
+                    raise undefined(s, int(np.argwhere(length <= 0.0)[0, 0]),
+                                    "a stretch along a canonical axis reaches zero")
+                out = np.empty((len(length), 6))
+                out[:, :3] = 0.5 * (length**2 - 1.0)  # eq. (20)-(22)
+                out[:, 3:] = spline.combine(w, shears)
+                return out
+
+            def check(s, e):
+                pass
+
+        for s in np.unique(times_s):  # fail before solving
+            check(s, strain_at(s))
+        return strain_at
+
+    return model
+
+
+def _motion_model(spline, rigid):
+    """``motion_model`` for :func:`pipeline.morph_keys`."""
+
+    def slerp(frames):
+        rotation = RotationSpline(spline.times, [f.M.T for f in frames])
+        T = [f.T for f in frames]
+        return lambda s: (rotation(s), -spline(s, T))
+
+    def paper(frames):  # eq. (9)-(12) with each parameter on the spline
+        beta = [np.array(f.beta) for f in frames]
+        axis = [f.R for f in frames]
+        alpha = [np.array(f.alpha) for f in frames]
+        T = [f.T for f in frames]
+
+        def motion(s):
+            w = spline.weights(s)
+            beta_t = -spline.combine(w, beta)
+            R_t = spline.combine(w, axis)
+            norm = np.linalg.norm(R_t)
+            if norm < 1e-12:  # opposite axes: the angle there is immaterial, keep an axis
+                R_t, norm = axis[int(np.argmax(w))], 1.0
+            alpha_t = -spline.combine(w, alpha)
+            Q = axis_angle_matrix(R_t / norm, float(alpha_t)) @ x_rotation(float(beta_t))
+            return Q, -spline.combine(w, T)
+
+        return motion
+
+    return slerp if rigid == "slerp" else paper
+
+
+def _check_options(interpolation, rigid):
+    if interpolation not in METHODS:
+        raise MorphError(f"interpolation must be one of {METHODS}, not {interpolation!r}")
+    if rigid not in ("slerp", "paper"):
+        raise MorphError(f"rigid must be 'slerp' or 'paper', not {rigid!r}")
+
+
+def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
+                        interpolation="linear", rigid="slerp", progress=None, cancel=None,
+                        solver_options=None):
+    """Morph a tet mesh through K keys by strain-field interpolation, C1 in time.
+
+    rest : (n, 3) the source (it must equal ``keys[0]``; given for symmetry with
+    ``morph_tets``, pass None to take ``keys[0]``); tets : (m, 4) int;
+    keys : (K, n, 3) or K (n, 3) arrays, K >= 2, the first the source;
+    key_times : (K,) strictly increasing; times : (k,) sorted, also outside the key times
+    (extrapolation along the end tangents);
+    anchors, interpolation, rigid, progress, cancel, solver_options : as ``morph_tets``
+    (automatic anchors are chosen towards the last key).
+    Returns :class:`MorphResult`; the frames at the key times are the keys exactly. With two
+    keys at times (0, 1) it is ``morph_tets(keys[0], tets, keys[1], times)``.
+    Raises :class:`MorphError` for bad input and where the interpolated strain is undefined at
+    a requested time (the message names it), :class:`Cancelled` when cancelled.
+    """
+    keys, key_times = check_keys(keys, key_times)
+    if rest is not None:
+        rest = check_points(rest, "rest")
+        if rest.shape != keys[0].shape or not np.array_equal(rest, keys[0]):
+            raise MorphError("rest must be the first key (the source)")
+    rest = keys[0]
+    _check_options(interpolation, rigid)
+    rest, tets, _, times = _check_tets_input(rest, tets, keys[1], times)
+    if anchors is not None:
+        anchors = check_anchors(anchors, len(rest))
+    tets = _orient(rest, keys[1], tets)
+    for k, X in enumerate(keys[2:], 2):
+        inverted = signed_volumes(X, tets) <= 0
+        if np.any(inverted):
+            raise MorphError(
+                f"{int(inverted.sum())} tetrahedra are inverted or flat in key {k} "
+                f"(first: {int(np.argmax(inverted))}); a strain morph cannot pass through them")
+    key_s, times_s, to_time = _normalized(key_times, times)
+    spline = KeySpline(key_s)
+    names = ["source"] + [f"key {k}" for k in range(1, len(keys))]
+    if len(keys) == 2:
+        names[1] = "target"
+    r = morph_keys(rest, tets, keys, key_s, times_s, anchors=anchors,
+                   strain_model=_strain_model(spline, interpolation, times_s, to_time),
+                   blend=spline, motion_model=_motion_model(spline, rigid), progress=progress,
+                   cancel=cancel, solver_options=solver_options, names=names)
+    for s, stat in zip(times, r.stats):
+        stat["time"] = float(s)
+    r.times = times.copy()
+    return r
+
+
+def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation="linear",
+                   rigid="slerp", resolution=None, progress=None, cancel=None, in_process=False,
+                   cache_dir=None, solver_options=None):
+    """Morph a triangle surface through K keys (the same surface in K shapes), C1 in time.
+
+    keys : (K, n, 3) or K (n, 3) arrays, K >= 2, the first the source; faces : (f, 3) int;
+    key_times : (K,) strictly increasing; times : (k,) sorted, also outside the key times.
+    One tet mesh of the source (``surface.source_tet_mesh``), fitted to every key with the fit
+    of ``morph_surface`` (each fit cached under ``morph_surface``'s own key for that pair), is
+    morphed by :func:`morph_tets_sequence`; the surface rides on it with the gradient-domain
+    layer, each key's residual interpolated on the same spline
+    (``map_back.key_surface_frames``). Tets inverted in the fit of any key are left out of
+    the solve. The other arguments are ``morph_surface``'s (automatic anchors towards the last
+    key). Returns :class:`surface.SurfaceMorphResult` whose ``tet_mesh`` is (tet_points, tets,
+    fitted last key) and whose ``fit`` is the list of the keys' fit figures; frames at the key
+    times are the keys exactly; with two keys at (0, 1) it is ``morph_surface``'s result.
+    """
+    from . import surface as S
+
+    keys, key_times = check_keys(keys, key_times)
+    source = keys[0]
+    for k, X in enumerate(keys[1:], 1):  # faces, areas and times, as for a pair
+        _, _, faces_k, times_k = S._check_input(source, X, faces, times)
+    faces, times = faces_k, times_k
+    _check_options(interpolation, rigid)
+    res = S.check_resolution(resolution)
+    n = len(source)
+    if anchors is not None:
+        anchors = check_anchors(anchors, n, "surface vertex")
+    diag = float(np.linalg.norm(source.max(0) - source.min(0)))
+    settings = S._DEFAULTS
+    K = len(keys)
+
+    def stage(name, lo_frac=0.0, hi_frac=1.0):
+        lo, hi = S._STAGES[name]
+        lo, hi = lo + (hi - lo) * lo_frac, lo + (hi - lo) * hi_frac
+        if progress is None:
+            return None
+        return lambda f, msg: progress(lo + (hi - lo) * min(max(float(f), 0.0), 1.0), msg)
+
+    clock = S._Clock()
+    warnings = []
+    cache = S.ContentCache(cache_dir)
+    S._check_cancel(cancel)
+    tet_input, moved, tet_points, tets = S.source_tet_mesh(
+        source, faces, res, cache=cache, warnings=warnings, settings=settings, clock=clock,
+        progress=stage("tet"), cancel=cancel, in_process=in_process)
+    S._check_cancel(cancel)
+
+    key_tets, fits = [tet_points], []
+    keep = np.ones(len(tets), bool)
+    for k, X in enumerate(keys[1:]):
+        tet_index, bary, X_tets, fit = S.fit_stage(
+            source, X, tet_input, moved, tet_points, tets, cache=cache, settings=settings,
+            clock=clock, progress=stage("fit", k / (K - 1), (k + 1) / (K - 1)), cancel=cancel)
+        key_tets.append(X_tets)
+        fits.append(fit)
+        keep &= signed_volumes(X_tets, tets) * np.sign(signed_volumes(tet_points, tets)) > 0
+        S._check_cancel(cancel)
+    if not np.all(keep):
+        warnings.append(f"{int(np.sum(~keep))} tetrahedra of the fitted key tet meshes were "
+                        "inverted and left out of the solve; a higher resolution may avoid this")
+    repaired = np.zeros(len(tets), bool)
+    for fit in fits:
+        repaired[np.asarray(fit.get("repaired_tets", []), np.int64)] = True
+    keep = S._without(keep, repaired, tets, len(tet_points))
+
+    if anchors is None:
+        anchors = S._automatic_anchors(tet_points, tets, tet_index, source, key_tets[-1])
+    tet_anchors = S._tet_anchors(anchors, tet_index, bary, tets)
+    r = morph_tets_sequence(None, tets[keep], key_tets, key_times, times, anchors=tet_anchors,
+                            interpolation=interpolation, rigid=rigid, progress=stage("solve"),
+                            cancel=cancel, solver_options=solver_options)
+    crushed = np.ones(int(keep.sum()), bool)
+    for X_tets in key_tets[1:]:
+        crushed &= S._crushed(r.frames, tet_points, tets[keep], X_tets)
+    if np.any(crushed):
+        warnings.append(f"{int(crushed.sum())} tetrahedra are crushed to under a tenth of their "
+                        "volume on the way; a different resolution may avoid this")
+    clock.lap("solve")
+    S._check_cancel(cancel)
+    if progress is not None:
+        progress(0.98, "mapping the surface back")
+    key_s, times_s, _ = _normalized(key_times, times)
+    frames = key_surface_frames(keys, faces, (tet_points, tets, key_tets), (tet_index, bary),
+                                r.frames, times_s, diag, KeySpline(key_s))
+    clock.lap("map_back")
+    if progress is not None:
+        progress(1.0, "done")
+    return S.SurfaceMorphResult(
+        times=r.times, frames=frames, stats=r.stats,
+        warnings=list(dict.fromkeys(cache.warnings + warnings + list(r.warnings))),
+        anchors=tuple(int(a) for a in anchors), tet_mesh=(tet_points, tets, key_tets[-1]),
+        tet_anchors=tuple(int(a) for a in tet_anchors), fit=fits, timings=clock.laps)
+

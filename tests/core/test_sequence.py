@@ -1,0 +1,265 @@
+"""One morph through several keys: core.morph_tets_sequence and core.morph_sequence."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from strain_morph import core
+from strain_morph.core import MorphError, morph_tets, morph_tets_sequence
+from strain_morph.core.meshes import bend, box_tets, twist
+from strain_morph.core.splines import KeySpline, RotationSpline
+from strain_morph.core.strain import signed_volumes
+
+from test_surface import RES, bent, diagonal, ellipsoid, enclosed_volume
+
+ROD = box_tets((20, 2, 2), (10.0, 1.0, 1.0))
+BAR = box_tets((16, 2, 2), (8.0, 1.0, 1.0))
+
+
+def section(points, x):
+    return np.flatnonzero(np.isclose(points[:, 0], x))
+
+
+def corner(points, x, y, z):
+    return int(np.flatnonzero(np.all(np.isclose(points, [x, y, z]), axis=1))[0])
+
+
+def bend_angle(X, P, length):
+    """Degrees between the end sections of a bar along x (0 unbent, 180 a half circle)."""
+
+    def normal(x, inward):
+        idx = section(P, x)
+        d = X[idx] - X[idx].mean(axis=0)
+        n = np.linalg.svd(d)[2][2]
+        along = X[section(P, inward)].mean(axis=0) - X[idx].mean(axis=0)
+        return n * np.sign(n @ along)
+
+    u, v = normal(0.0, 0.5), -normal(length, length - 0.5)
+    return float(np.degrees(np.arccos(np.clip(u @ v, -1.0, 1.0))))
+
+
+def volume(X, T, sign):
+    return float(np.sum(signed_volumes(X, T) * sign))
+
+
+# ------------------------------------------------------------------------------- splines
+
+
+def test_key_spline_is_exact_c1_and_the_chord_for_two_keys():
+    kt = np.array([0.0, 0.25, 1.0, 1.5])
+    s = KeySpline(kt)
+    values = np.array([0.0, 3.0, -1.0, 2.0])
+    for k, t in enumerate(kt):
+        assert s(t, values) == values[k]
+    for t in (0.25, 1.0):  # one-sided slopes agree at the interior keys
+        h = 1e-6
+        left = (s(t, values) - s(t - h, values)) / h
+        right = (s(t + h, values) - s(t, values)) / h
+        assert abs(left - right) < 1e-4 * max(abs(left), 1.0)
+    # Bessel's tangent: exact for a quadratic on uneven key times
+    q = kt**2
+    assert abs((s(0.25 + 1e-7, q) - s(0.25 - 1e-7, q)) / 2e-7 - 0.5) < 1e-6
+    # beyond the ends: the end tangent (the chord of the end segment)
+    assert s(2.0, values) == pytest.approx(2.0 + 0.5 * (2.0 - -1.0) / 0.5)
+    two = KeySpline([0.0, 1.0])
+    for t in (-0.3, 0.0, 0.37, 1.0, 1.6):
+        assert two(t, [np.zeros(2), np.array([1.5, -2.0])]).tolist() == (t * np.array([1.5, -2.0])).tolist()
+
+
+def test_rotation_spline_continues_through_180_degrees_between_keys():
+    about_z = [Rotation.from_rotvec([0, 0, np.radians(a)]).as_matrix() for a in (0, 100, 290)]
+    r = RotationSpline([0.0, 0.5, 1.0], about_z)
+    angles = [Rotation.from_matrix(r(t)).as_rotvec()[2] for t in np.linspace(0, 1, 41)]
+    turned = np.degrees(np.unwrap(angles))
+    assert np.all(np.diff(turned) > 0)  # the long way on, never back through the short way
+    assert turned[-1] == pytest.approx(290.0)
+
+
+# ------------------------------------------------------------------------------- tet meshes
+
+
+def test_two_keys_are_morph_tets():
+    P, T = box_tets((8, 2, 2), (4.0, 1.0, 1.0))
+    R = Rotation.from_rotvec([0.3, 1.2, -0.4]).as_matrix()
+    times = [-0.3, 0.0, 0.13, 0.5, 0.77, 1.0, 1.4]
+    for target, kw in ((bend(P, np.pi / 2) @ R.T + [1, 2, 3], {}),
+                       (bend(P, np.pi / 2), dict(interpolation="length")),
+                       (twist(P, 2.0) @ R.T, dict(rigid="paper"))):
+        a = morph_tets(P, T, target, times, **kw)
+        b = morph_tets_sequence(P, T, [P, target], [0.0, 1.0], times, **kw)
+        assert np.abs(a.frames - b.frames).max() <= 1e-9 * np.abs(a.frames).max()
+        assert b.anchors == a.anchors and b.times.tolist() == list(times)
+
+
+def test_rod_twisted_0_90_270_stays_on_the_continuous_branch_c1_in_time():
+    P, T = ROD
+    keys = [P, twist(P, np.pi / 2), twist(P, 1.5 * np.pi)]
+    # A, B, C on the twisting end: the frames turn 90 and then 180 more degrees
+    anchors = (corner(P, 10, 0.5, 0.5), corner(P, 10, 0, 0), corner(P, 10, 0, 1))
+    h = 1e-3
+    times = np.sort(np.r_[np.linspace(0.0, 1.0, 41), 0.5 - h, 0.5 + h])
+    r = morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], times, anchors=anchors)
+    tip, base = corner(P, 10, 1, 1), corner(P, 0, 1, 1)
+    tip_c, base_c = corner(P, 10, 0.5, 0.5), corner(P, 0, 0.5, 0.5)
+
+    def turn(X):
+        axis = X[tip_c] - X[base_c]
+        axis /= np.linalg.norm(axis)
+        a, b = X[tip] - X[tip_c], X[base] - X[base_c]
+        a, b = a - (a @ axis) * axis, b - (b @ axis) * axis
+        return np.arctan2(np.cross(b, a) @ axis, a @ b)
+
+    angle = np.degrees(np.unwrap([turn(X) for X in r.frames]))
+    assert np.abs(r.frames[-1] - keys[2]).max() <= 1e-6 * diagonal(P)
+    assert angle[-1] == pytest.approx(270.0, abs=1e-6)  # not -90: the shortest path from the source
+    assert np.all(np.diff(angle) > 0)
+    i = int(np.flatnonzero(times == 0.5)[0])
+    assert angle[i] == pytest.approx(90.0, abs=1e-6)
+    left = (angle[i] - angle[i - 1]) / h
+    right = (angle[i + 1] - angle[i]) / h
+    assert abs(left - right) < 0.02 * abs(left)
+    # stitched pairwise, the twist rate jumps at the key (90 then 180 degrees per half)
+    assert left == pytest.approx(270.0, rel=0.05)
+
+
+def test_velocity_is_continuous_at_an_uneven_interior_key_where_stitching_jumps():
+    P, T = BAR
+    keys = [P, bend(P, np.radians(150)), bend(P, np.pi)]
+    kt, tk, h = [0.0, 0.25, 1.0], 0.25, 1e-3
+
+    def jump(left, right):
+        mean = 0.5 * (np.linalg.norm(left, axis=1).mean() + np.linalg.norm(right, axis=1).mean())
+        return np.linalg.norm(left - right, axis=1).max() / mean
+
+    r = morph_tets_sequence(P, T, keys, kt, [tk - h, tk, tk + h])
+    spline = jump((r.frames[1] - r.frames[0]) / h, (r.frames[2] - r.frames[1]) / h)
+    a = morph_tets(keys[0], T, keys[1], [1.0 - h / 0.25, 1.0])
+    b = morph_tets(keys[1], T, keys[2], [0.0, h / 0.75])
+    stitched = jump((a.frames[1] - a.frames[0]) / h, (b.frames[1] - b.frames[0]) / h)
+    assert spline < 0.05
+    assert stitched > 0.5
+
+
+@pytest.mark.parametrize("interpolation", ["linear", "length"])
+def test_exact_at_every_key_and_between_them_a_bend(interpolation):
+    P, T = BAR
+    angles = (0.0, 70.0, 100.0, 160.0)
+    keys = [bend(P, np.radians(a)) if a else P for a in angles]
+    kt = [0.0, 0.2, 0.7, 1.0]
+    times = np.array([0.0, 0.1, 0.2, 0.45, 0.7, 0.85, 1.0])
+    r = morph_tets_sequence(P, T, keys, kt, times, interpolation=interpolation)
+    d = diagonal(P)
+    for t, X in zip(kt, keys):
+        assert np.abs(r.frames[list(times).index(t)] - X).max() <= 1e-6 * d
+    # a bend's stretches grow with its curvature: its angle follows the spline of the key angles
+    expected = [KeySpline(kt)(t, np.array(angles)) for t in times]
+    got = [bend_angle(X, P, 8.0) for X in r.frames]
+    assert np.abs(np.subtract(got, expected)).max() < 0.5
+    assert abs(expected[3] - 85.0) > 5  # not the straight line between the keys
+    sign = np.sign(signed_volumes(P, T))
+    for X in r.frames:
+        assert abs(volume(X, T, sign) / volume(P, T, sign) - 1) < 0.02
+
+
+def test_a_frame_does_not_depend_on_the_other_times_nor_on_the_key_times_scale():
+    P, T = BAR
+    keys = [P, bend(P, np.radians(60)), bend(P, np.radians(80))]
+    a = morph_tets_sequence(P, T, keys, [0.0, 0.3, 1.0], [0.43])
+    many = np.sort(np.r_[np.linspace(0, 1, 9), 0.43])
+    b = morph_tets_sequence(P, T, keys, [0.0, 0.3, 1.0], many)
+    assert np.abs(a.frames[0] - b.frames[list(many).index(0.43)]).max() <= 1e-4 * diagonal(P)
+    # the same sequence on other key times is the same motion, rescaled in time
+    c = morph_tets_sequence(P, T, keys, [2.0, 2.6, 4.0], [2.86])
+    assert np.abs(c.frames[0] - a.frames[0]).max() <= 1e-6 * diagonal(P)
+    assert c.times.tolist() == [2.86]
+
+
+def test_exaggeration_past_the_last_key_keeps_the_volume():
+    P, T = BAR
+    keys = [P, bend(P, np.pi / 4), bend(P, np.pi / 2)]
+    r = morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], [1.0, 1.5])
+    assert bend_angle(r.frames[1], P, 8.0) == pytest.approx(135.0, abs=3.0)
+    sign = np.sign(signed_volumes(P, T))
+    v0 = volume(P, T, sign)
+    assert abs(volume(r.frames[1], T, sign) / v0 - 1) < 0.02
+    linear = P + 1.5 * (keys[-1] - P)  # extrapolating positions
+    assert abs(volume(linear, T, sign) / v0 - 1) > 0.2
+    assert bend_angle(linear, P, 8.0) < 115.0
+
+
+def test_extrapolation_where_a_stretch_vanishes_is_refused_naming_the_time():
+    P, T = box_tets((4, 2, 2), (4.0, 1.0, 1.0))
+    squashed = P * [0.5, 1.0, 1.0]
+    for interpolation in ("linear", "length"):
+        with pytest.raises(MorphError, match=r"t = 2\.5"):
+            morph_tets_sequence(P, T, [P, squashed], [0.0, 1.0], [0.0, 2.5],
+                                interpolation=interpolation)
+    # canonical axes = world axes: lengths along x linear in t, 1 + 1.5 (0.5 - 1) = 0.25
+    anchors = (corner(P, 0, 0, 0), corner(P, 4, 0, 0), corner(P, 0, 1, 0))
+    r = morph_tets_sequence(P, T, [P, squashed], [0.0, 1.0], [1.5], interpolation="length",
+                            anchors=anchors)
+    expected = P * [0.25, 1.0, 1.0]
+    dist = lambda X: np.linalg.norm(X[:, None] - X[None], axis=2)  # noqa: E731
+    assert np.abs(dist(r.frames[0]) - dist(expected)).max() < 1e-4
+
+
+def _bad_sequences():
+    P, T = box_tets((2, 1, 1))
+    Q = P * 1.1
+    nan = Q.copy()
+    nan[3, 1] = np.nan
+    flipped = P.copy()
+    flipped[:, 0] *= -1
+    return [
+        (dict(keys=[P], key_times=[0.0]), "at least two keys"),
+        (dict(keys=[P, Q, Q * 1.1], key_times=[0.0, 0.6, 0.5]), "strictly increasing"),
+        (dict(keys=[P, Q], key_times=[0.0, 0.0]), "strictly increasing"),
+        (dict(keys=[P, Q], key_times=[0.0, 0.5, 1.0]), "one time per key"),
+        (dict(keys=[P, Q[:-1]], key_times=[0.0, 1.0]), "key 1 has"),
+        (dict(keys=[P, nan], key_times=[0.0, 1.0]), "key 1 has NaN"),
+        (dict(keys=[P, Q], key_times=[0.0, np.nan]), "finite"),
+        (dict(keys=[P, Q, flipped], key_times=[0.0, 0.5, 1.0]), "inverted or flat in key 2"),
+        (dict(keys=[P, Q], key_times=[0.0, 1.0], times=[0.5, 0.2]), "sorted"),
+        (dict(keys=[P, Q], key_times=[0.0, 1.0], interpolation="cubic"), "interpolation"),
+    ]
+
+
+@pytest.mark.parametrize("args,message", _bad_sequences())
+def test_bad_sequence_input_is_a_morph_error(args, message):
+    P, T = box_tets((2, 1, 1))
+    args = dict(dict(times=[0.0, 0.5, 1.0]), **args)
+    with pytest.raises(MorphError, match=message):
+        morph_tets_sequence(None, T, args.pop("keys"), args.pop("key_times"), args.pop("times"),
+                            **args)
+
+
+# ------------------------------------------------------------------------------- surfaces
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("tets")
+
+
+def test_surface_two_keys_are_morph_surface_and_three_keys_exact(cache):
+    P, F = ellipsoid()
+    Q = bent(P)
+    times = np.array([0.0, 0.3, 0.6, 1.0, 1.2])
+    a = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache)
+    b = core.morph_sequence([P, Q], F, [0.0, 1.0], times, resolution=RES, cache_dir=cache)
+    assert np.abs(a.frames - b.frames).max() <= 1e-9 * np.abs(a.frames).max()
+    assert b.anchors == a.anchors and b.fit == [a.fit]
+
+    keys = [P, bent(P, np.pi / 4), bent(P, np.pi / 2)]
+    kt = [0.0, 0.4, 1.0]
+    times = np.array([0.0, 0.2, 0.4, 0.7, 1.0])
+    r = core.morph_sequence(keys, F, kt, times, resolution=RES, cache_dir=cache)
+    d = diagonal(P)
+    for t, X in zip(kt, keys):
+        assert np.abs(r.frames[list(times).index(t)] - X).max() <= 1e-6 * d
+    v0 = enclosed_volume(P, F)
+    for X in r.frames:
+        assert abs(enclosed_volume(X, F) / v0 - 1) < 0.03
+    with pytest.raises(MorphError, match="key 2 has"):
+        core.morph_sequence([P, Q, Q[:-1]], F, [0.0, 0.5, 1.0], [0.5], resolution=RES,
+                            cache_dir=cache)
