@@ -1,6 +1,7 @@
-"""Command line: morph one surface mesh into a consistent other and write the frames.
+"""Command line: morph one surface mesh into a consistent other (or through several) and write
+the frames.
 
-    python -m strain_morph SOURCE TARGET --frames N --out PATH [options]
+    python -m strain_morph SOURCE TARGET [TARGET ...] --frames N --out PATH [options]
 
 See ``python -m strain_morph --help``. Errors print one line (``strain_morph: error: ...``) and
 exit with status 1 (2 for bad arguments, 130 when interrupted).
@@ -28,7 +29,10 @@ vertices in the same order and the same faces (for example a mesh and an edited 
 Formats read: OBJ, PLY, OFF, STL and others meshio knows; polygons are triangulated.
 The volume is tetrahedralized with fTetWild at its own (coarse) resolution, so a first run on a
 mesh takes seconds to tens of seconds; the tet mesh is cached (in $STRAIN_MORPH_CACHE or
-~/.cache/strain_morph) and reused for the same mesh and resolution."""
+~/.cache/strain_morph) and reused for the same mesh and resolution.
+With more than one TARGET the morph runs through all of them in turn as keys, at the times
+--key-times, with a velocity that is continuous at every key (one morph, not a chain of pairs);
+--end-time past the last key exaggerates the motion beyond it."""
 
 _EPILOG = """\
 output:
@@ -39,11 +43,14 @@ output:
   existing directory or PATH ending in /
                          DIR/frame_0001.obj, DIR/frame_0002.obj, ...
   other PATH             PATH_0001.obj, ...
-  Frame 1 is SOURCE (t = 0) and frame N is TARGET (t = 1), evenly spaced in time.
+  Frame 1 is SOURCE (t = 0) and frame N is TARGET (t = 1), evenly spaced in time; with several
+  TARGETs frame N is the last (or, with --end-time, that time), the keys at their --key-times.
 
 examples:
   python -m strain_morph cat-5.off cat-0.off --frames 31 --out cat.pc2
   python -m strain_morph a.obj b.obj --frames 10 --out frames/ --interpolation length
+  python -m strain_morph a.obj b.obj c.obj --key-times 0 0.3 1 --frames 41 --out abc.pc2
+  python -m strain_morph a.obj b.obj --frames 25 --end-time 1.2 --out past.pc2
 """
 
 
@@ -58,8 +65,16 @@ def build_parser():
     p = _Parser(prog=PROG, description=_DESCRIPTION, epilog=_EPILOG,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("source", metavar="SOURCE", help="the mesh at t = 0 (frame 1)")
-    p.add_argument("target", metavar="TARGET",
-                   help="the mesh at t = 1 (last frame); same vertices and faces as SOURCE")
+    p.add_argument("targets", metavar="TARGET", nargs="+",
+                   help="the mesh at t = 1 (last frame); same vertices and faces as SOURCE. "
+                        "Several: the keys the morph passes through, in order")
+    p.add_argument("--key-times", type=float, nargs="+", default=None, metavar="T",
+                   help="the time of each mesh, SOURCE first, strictly increasing (default: "
+                        "evenly spaced from 0 to 1); frames are evenly spaced from the first "
+                        "to the last")
+    p.add_argument("--end-time", type=float, default=None, metavar="T",
+                   help="time of the last frame (default: the last key's); later than the last "
+                        "key continues the motion past it (e.g. 1.2 overshoots by a fifth)")
     p.add_argument("--frames", "-n", type=int, default=31, metavar="N",
                    help="number of frames written, SOURCE and TARGET included (at least 2; "
                         "default 31)")
@@ -141,6 +156,23 @@ def obj_sequence_paths(out, count):
     return [base.parent / f"{base.name}_{i:0{width}d}.obj" for i in range(1, count + 1)]
 
 
+def _check_consistent(source_name, name, source, faces, target, target_faces):
+    """MorphError unless ``target`` has the vertex count and faces of ``source``."""
+    if len(source) != len(target):
+        raise core.MorphError(f"{source_name} has {len(source)} vertices but {name} has "
+                              f"{len(target)}: the meshes must be consistent (same vertices "
+                              "in the same order)")
+    if faces.shape != target_faces.shape or not np.array_equal(faces, target_faces):
+        if faces.shape != target_faces.shape:
+            detail = f"{len(faces)} and {len(target_faces)} triangles"
+        else:
+            first = int(np.flatnonzero((faces != target_faces).any(axis=1))[0])
+            detail = (f"triangle {first} is {faces[first].tolist()} in SOURCE and "
+                      f"{target_faces[first].tolist()} in {name}")
+        raise core.MorphError(f"{source_name} and {name} have different faces "
+                              f"({detail}): the meshes must be consistent")
+
+
 def run(args, stderr=None):
     """Do the work for parsed ``args``; raises on errors. Returns the list of files written."""
     from . import io as mesh_io
@@ -149,6 +181,18 @@ def run(args, stderr=None):
     if args.frames < 2:
         raise core.MorphError(f"--frames must be at least 2 (source and target), got "
                               f"{args.frames}")
+    count = 1 + len(args.targets)
+    key_times = np.linspace(0.0, 1.0, count) if args.key_times is None else \
+        np.asarray(args.key_times, float)
+    if len(key_times) != count:
+        raise core.MorphError(f"--key-times gives {len(key_times)} times for {count} meshes; "
+                              "give one time per mesh, SOURCE first")
+    if not np.all(np.isfinite(key_times)) or np.any(np.diff(key_times) <= 0):
+        raise core.MorphError("--key-times must be finite and strictly increasing")
+    end = key_times[-1] if args.end_time is None else float(args.end_time)
+    if not (np.isfinite(end) and end > key_times[0]):
+        raise core.MorphError(f"--end-time {end:g} must come after the first key time "
+                              f"{key_times[0]:g}")
     fmt = args.format or ("pc2" if args.out.lower().endswith(".pc2") else "obj")
     # check where the output goes before the (long) work
     written = [Path(args.out)] if fmt == "pc2" else obj_sequence_paths(args.out, args.frames)
@@ -158,27 +202,24 @@ def run(args, stderr=None):
     if not parent.is_dir():
         raise FileNotFoundError(f"{parent}: no such directory for the output")
     source, faces = mesh_io.read_mesh(args.source)
-    target, target_faces = mesh_io.read_mesh(args.target)
-    if len(source) != len(target):
-        raise core.MorphError(f"{args.source} has {len(source)} vertices but {args.target} has "
-                              f"{len(target)}: the meshes must be consistent (same vertices "
-                              "in the same order)")
-    if faces.shape != target_faces.shape or not np.array_equal(faces, target_faces):
-        if faces.shape != target_faces.shape:
-            detail = f"{len(faces)} and {len(target_faces)} triangles"
-        else:
-            first = int(np.flatnonzero((faces != target_faces).any(axis=1))[0])
-            detail = (f"triangle {first} is {faces[first].tolist()} in SOURCE and "
-                      f"{target_faces[first].tolist()} in TARGET")
-        raise core.MorphError(f"{args.source} and {args.target} have different faces "
-                              f"({detail}): the meshes must be consistent")
-    times = np.linspace(0.0, 1.0, args.frames)
+    keys = [source]
+    for name in args.targets:
+        target, target_faces = mesh_io.read_mesh(name)
+        _check_consistent(args.source, name, source, faces, target, target_faces)
+        keys.append(target)
+    times = np.linspace(key_times[0], end, args.frames)
     bar = None if args.quiet else ProgressBar(stderr)
+    options = dict(anchors=tuple(args.anchors) if args.anchors else None,
+                   interpolation=args.interpolation, rigid=args.rigid,
+                   resolution=args.resolution, progress=bar)
     try:
-        result = core.morph_surface(source, target, faces, times,
-                                    anchors=tuple(args.anchors) if args.anchors else None,
-                                    interpolation=args.interpolation, rigid=args.rigid,
-                                    resolution=args.resolution, progress=bar)
+        if len(keys) == 2:
+            span = key_times[1] - key_times[0]
+            times = (times - key_times[0]) / span
+            times[-1] = (end - key_times[0]) / span
+            result = core.morph_surface(source, keys[1], faces, times, **options)
+        else:
+            result = core.morph_sequence(keys, faces, key_times, times, **options)
     finally:
         if bar is not None:
             bar.close()

@@ -253,3 +253,87 @@ def test_end_to_end_inconsistent_meshes(pair, tmp_path):
     r = run_cli([s, other, "--frames", 3, "--out", tmp_path / "x.pc2"], tmp_path)
     assert r.returncode == 1
     assert r.stderr.count("\n") == 1 and "vertices" in r.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# several targets: one morph through all of them
+
+
+@pytest.fixture
+def fake_sequence(monkeypatch):
+    """morph_sequence replaced by piecewise linear blending; records its arguments."""
+    calls = []
+
+    def fake(keys, faces, key_times, times, *, progress=None, **kwargs):
+        calls.append(dict(keys=keys, faces=faces, key_times=key_times, times=times, **kwargs))
+        keys = np.asarray(keys)
+        frames = np.stack([np.stack([np.interp(t, key_times, keys[:, v, d])
+                                     for v in range(keys.shape[1]) for d in range(3)]).reshape(-1, 3)
+                           for t in times])
+        return SimpleNamespace(times=times, frames=frames, warnings=[])
+
+    monkeypatch.setattr(strain_morph.core, "morph_sequence", fake)
+    return calls
+
+
+def test_three_meshes_with_key_times_make_one_sequence(pair, tmp_path, fake_sequence, capsys):
+    s, t, src, tgt, faces = pair
+    mid = tmp_path / "mid.obj"
+    write_obj(mid, src * [1.0, 1.2, 1.0], faces)
+    code, _, err = run_main([s, mid, t, "--key-times", 0, 0.3, 1, "--frames", 11,
+                             "--out", tmp_path / "abc.pc2", "-q", "--interpolation", "length"],
+                            capsys)
+    assert code == 0, err
+    call, = fake_sequence
+    assert len(call["keys"]) == 3 and call["key_times"].tolist() == [0.0, 0.3, 1.0]
+    np.testing.assert_allclose(call["times"], np.linspace(0, 1, 11))
+    assert call["interpolation"] == "length"
+    frames = read_pc2(tmp_path / "abc.pc2")
+    assert frames.shape == (11, len(src), 3)
+    np.testing.assert_allclose(frames[-1], tgt, atol=1e-6)
+    # past the last key
+    code, _, err = run_main([s, mid, t, "--frames", 5, "--end-time", 1.2,
+                             "--out", tmp_path / "past.pc2", "-q"], capsys)
+    assert code == 0, err
+    np.testing.assert_allclose(fake_sequence[-1]["times"], np.linspace(0, 1.2, 5))
+    np.testing.assert_allclose(fake_sequence[-1]["key_times"], [0.0, 0.5, 1.0])
+
+
+def test_two_meshes_past_the_target_and_on_their_own_key_times(pair, tmp_path, fake_morph, capsys):
+    s, t, *_ = pair
+    assert run_main([s, t, "-n", 3, "--end-time", 1.5, "-o", tmp_path / "x.pc2", "-q"],
+                    capsys)[0] == 0
+    assert fake_morph[-1]["times"].tolist() == [0.0, 0.75, 1.5]
+    assert run_main([s, t, "-n", 3, "--key-times", 2, 4, "-o", tmp_path / "y.pc2", "-q"],
+                    capsys)[0] == 0
+    assert fake_morph[-1]["times"].tolist() == [0.0, 0.5, 1.0]
+
+
+@pytest.mark.parametrize("extra,message", [
+    (["--key-times", "0", "1"], "2 times for 3 meshes"),
+    (["--key-times", "0", "0.5", "0.5"], "strictly increasing"),
+    (["--key-times", "0", "nan", "1"], "strictly increasing"),
+    (["--end-time", "-1"], "--end-time"),
+])
+def test_bad_key_times_are_one_line_before_any_work(pair, tmp_path, fake_sequence, capsys, extra,
+                                                     message):
+    s, t, *_ = pair
+    code, _, err = run_main([s, t, t, "-o", tmp_path / "o.pc2", "-q", *extra], capsys)
+    assert code == 1 and err.count("\n") == 1 and message in err, err
+    assert not fake_sequence
+
+
+def test_end_to_end_three_keys(pair, tmp_path):
+    s, t, src, tgt, faces = pair
+    mid = tmp_path / "mid.obj"
+    write_obj(mid, src * [1.0, 1.0, 1.25] + [0.0, 0.0, 0.1], faces)
+    r = run_cli([s, mid, t, "--key-times", 0, 0.3, 1, "--frames", 11, "--out",
+                 tmp_path / "abc.pc2", "--resolution", 6], tmp_path)
+    assert r.returncode == 0, r.stderr
+    frames = read_pc2(tmp_path / "abc.pc2")
+    diag = np.linalg.norm(src.max(0) - src.min(0))
+    assert frames.shape == (11, len(src), 3)
+    assert np.abs(frames[0] - src).max() <= 1e-6 * diag
+    assert np.abs(frames[-1] - tgt).max() <= 1e-6 * diag
+    m = read_mesh(mid)[0]
+    assert np.abs(frames[3] - m).max() <= 1e-6 * diag  # t = 0.3 is the middle key
