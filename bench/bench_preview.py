@@ -4,13 +4,24 @@ camel-01 -> camel-05 (21,887 vertices), ``core.morph_surface`` at low resolution
 frames and a looser stop rule, each run in a fresh temporary cache directory (so fTetWild,
 the contact search and the target fit all run). Prints the total and the time of each stage
 (contacts, tetrahedralize, embed, fit, solve, map_back) and the tet mesh size, so the
-preview settings can be chosen by what dominates.
+preview settings can be chosen by what dominates. Beside the wall time it prints the CPU
+time (this process and the fTetWild child), which a busy shared machine inflates less, and
+how far each preview frame is from a strict solve at the full resolution (``--reference``,
+default 20; fraction of the bounding-box diagonal, largest over the vertices): a preview is
+only useful while it shows the path the full bake will take.
+``--prepared`` also times the morph after ``core.prepare_surface`` of the same source and
+resolution (what a Preview click costs once the work before the click is done).
+``--copy-out`` times, in Blender (the bpy module), what the panel's work before the click
+does on the main thread for the camel as a Blender mesh: the panel's cheap signature, and
+the copy of the Basis and the triangles when the work starts.
 
 Usage: python bench/bench_preview.py [--resolutions 6 8 10] [--frames 5] [--ftol 1e-6]
-       [--repeat 2] [--pair camel] [--in-process]
+       [--repeat 2] [--pair camel] [--in-process] [--prepared] [--copy-out]
+       [--reference 20]
 """
 
 import argparse
+import resource
 import sys
 import tempfile
 import time
@@ -28,20 +39,64 @@ from bench_quality import read_off  # noqa: E402
 from bench_surface import PAIRS  # noqa: E402
 
 
-def run(src, dst, faces, resolution, frames, ftol, in_process):
-    """One preview-like morph in a fresh cache; (total seconds, result)."""
+def cpu_seconds():
+    """CPU seconds used so far by this process (all threads) and by its finished children."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time(), children.ru_utime + children.ru_stime
+
+
+def run(src, dst, faces, resolution, frames, ftol, in_process, prepared):
+    """One preview-like morph in a fresh cache: (wall s, own CPU s, child CPU s, result)."""
     options = {"ftol": ftol} if ftol else None
     with tempfile.TemporaryDirectory() as tmp:
+        if prepared:
+            core.prepare_surface(src, faces, resolution=resolution, cache_dir=tmp,
+                                 in_process=in_process)
+        own0, child0 = cpu_seconds()
         t0 = time.perf_counter()
         r = core.morph_surface(src, dst, faces, np.linspace(0.0, 1.0, frames),
                                resolution=resolution, cache_dir=tmp, in_process=in_process,
                                solver_options=options)
-        return time.perf_counter() - t0, r
+        wall = time.perf_counter() - t0
+        own1, child1 = cpu_seconds()
+        return wall, own1 - own0, child1 - child0, r
+
+
+def copy_out(src, faces, repeat=20):
+    """Seconds (best of ``repeat``) of the main-thread steps of the work before the click."""
+    import bpy
+
+    import strain_morph
+    from strain_morph.blender import prework, reading
+
+    strain_morph.register()
+    try:
+        mesh = bpy.data.meshes.new("bench")
+        mesh.from_pydata(src.tolist(), [], faces.tolist())
+        obj = bpy.data.objects.new("bench", mesh)
+        bpy.context.scene.collection.objects.link(obj)
+        obj.shape_key_add(name="Basis", from_mix=False)
+        steps = {
+            "signature (each panel draw)": lambda: prework.signature(obj, obj, obj.strain_morph),
+            "Basis positions": lambda: reading.basis_positions(obj),
+            "triangles": lambda: reading.triangles(obj.data),
+        }
+        out = {}
+        for name, fn in steps.items():
+            best = np.inf
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                fn()
+                best = min(best, time.perf_counter() - t0)
+            out[name] = best
+        return len(mesh.vertices), out
+    finally:
+        strain_morph.unregister()
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--resolutions", type=float, nargs="+", default=[6, 8, 10, 12])
+    ap.add_argument("--resolutions", type=float, nargs="+", default=[8, 10, 12])
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--ftol", type=float, default=1e-6,
                     help="the solver's stop rule for the preview (0: the strict default)")
@@ -49,23 +104,49 @@ def main(argv=None):
     ap.add_argument("--pair", choices=sorted(PAIRS), default="camel")
     ap.add_argument("--in-process", action="store_true",
                     help="run fTetWild in this process (no child process start-up)")
+    ap.add_argument("--reference", type=float, default=20,
+                    help="resolution of the strict solve the previews are compared with (0: none)")
+    ap.add_argument("--copy-out", action="store_true",
+                    help="time the main-thread steps of the work before the click in Blender")
+    ap.add_argument("--prepared", action="store_true",
+                    help="time the morph after core.prepare_surface (contacts and tets cached)")
     a = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"no data at {DATA}: nothing to measure")
         return
     src, faces = read_off(DATA / PAIRS[a.pair][0])
     dst, _ = read_off(DATA / PAIRS[a.pair][1])
+    if a.copy_out:
+        n, steps = copy_out(src, faces)
+        print(f"{a.pair} as a Blender mesh ({n} vertices), main thread, best of 20:")
+        for name, sec in steps.items():
+            print(f"  {name:28s} {1000 * sec:7.2f} ms")
+        return
     print(f"{a.pair}: {len(src)} vertices, {len(faces)} faces, {a.frames} frames, "
-          f"ftol {a.ftol or 'strict'}, empty cache each run, "
+          f"ftol {a.ftol or 'strict'}, "
+          f"{'after prepare_surface' if a.prepared else 'empty cache'} each run, "
           f"fTetWild {'in process' if a.in_process else 'in a child process'}")
+    times = np.linspace(0.0, 1.0, a.frames)
+    diag = float(np.linalg.norm(src.max(0) - src.min(0)))
+    reference = None
+    if a.reference:
+        with tempfile.TemporaryDirectory() as tmp:
+            reference = core.morph_surface(src, dst, faces, times, resolution=a.reference,
+                                           cache_dir=tmp).frames
     for res in a.resolutions:
         for k in range(a.repeat):
-            total, r = run(src, dst, faces, res, a.frames, a.ftol, a.in_process)
+            total, own, child, r = run(src, dst, faces, res, a.frames, a.ftol, a.in_process,
+                                       a.prepared)
             parts = "  ".join(f"{name} {sec:.2f}" for name, sec in r.timings.items())
             its = sum(s["iterations"] for s in r.stats)
-            print(f"R {res:4g} run {k + 1}: total {total:5.2f} s   {parts}   "
+            off = ""
+            if reference is not None:
+                dist = np.linalg.norm(r.frames - reference, axis=2).max(axis=1) / diag
+                off = f", from strict R {a.reference:g}: {100 * dist.max():.2f}% of the diagonal"
+            print(f"R {res:4g} run {k + 1}: total {total:5.2f} s (CPU {own:.2f} s + fTetWild "
+                  f"child {child:.2f} s)   {parts}   "
                   f"tets {len(r.tet_mesh[0])} v / {len(r.tet_mesh[1])} t, "
-                  f"{its} Newton iterations", flush=True)
+                  f"{its} Newton iterations{off}", flush=True)
 
 
 if __name__ == "__main__":

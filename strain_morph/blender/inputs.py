@@ -18,7 +18,7 @@ from ..core.tetrahedralize import DEFAULT_RESOLUTION
 
 #: A preview: at most this resolution, this many frames, and this looser stop rule of the
 #: solver; baked as "<name> Preview" over the frames the full bake would take.
-PREVIEW_RESOLUTION = 8
+PREVIEW_RESOLUTION = 12
 PREVIEW_FRAMES = 5
 PREVIEW_SOLVER = {"ftol": 1e-6}
 PREVIEW_SUFFIX = " Preview"
@@ -44,6 +44,11 @@ class MorphInputs:
     a coarse morph baked as ``preview_name(settings["name"])``; solver_options :
     the solver's stop rule (None: the engine's); timeline_frames : how many
     timeline frames the slider's keyframes span (None: one per baked frame).
+
+    A morph through several keys (``sequence.gather_sequence``) also has keys : the K
+    (n, 3) shapes, ``source`` first and ``target`` last; key_times : (K,); slider : (k,)
+    the slider value of each baked frame; slider_keys : (frame, value) keyframes of the
+    slider. None for a morph of two shapes.
     """
 
     source_name: str
@@ -68,6 +73,19 @@ class MorphInputs:
     preview: bool = False
     solver_options: dict | None = None
     timeline_frames: int | None = None
+    keys: list | None = None
+    key_times: np.ndarray | None = None
+    slider: np.ndarray | None = None
+    slider_keys: list | None = None
+
+    def morph(self, progress=None, cancel=None):
+        """Run the engine on these inputs: ``core.morph_surface``, or ``core.morph_sequence``
+        through ``keys``."""
+        if self.keys is not None:
+            return core.morph_sequence(self.keys, self.faces, self.key_times, self.times,
+                                       progress=progress, cancel=cancel, **self.solve_kwargs())
+        return core.morph_surface(self.source, self.target, self.faces, self.times,
+                                  progress=progress, cancel=cancel, **self.solve_kwargs())
 
     def solve_kwargs(self):
         kwargs = dict(anchors=self.anchors, interpolation=self.interpolation, rigid=self.rigid,

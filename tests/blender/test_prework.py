@@ -78,12 +78,12 @@ def test_the_bake_waits_for_running_work_instead_of_repeating_it(pair, helpers, 
 
 def test_the_preview_resolution_is_prepared_first(pair, ui):
     src, tgt = pair
-    src.strain_morph.resolution = 11
+    src.strain_morph.resolution = RES + 3
     draw_panel()
     run_timer()
-    assert prework.current().resolutions == (RES, 11.0) and len(ui.runs) == 2
+    assert prework.current().resolutions == (RES, RES + 3.0) and len(ui.runs) == 2
     api.bake(src, tgt, frames=3, preview=True)
-    api.bake(src, tgt, frames=3, resolution=11)
+    api.bake(src, tgt, frames=3, resolution=RES + 3)
     assert len(ui.runs) == 2
 
 
