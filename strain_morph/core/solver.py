@@ -61,6 +61,7 @@ from .strain import (
     signed_volumes,
     strain_jacobian,
     strain_of,
+    strain_to_tensor,
     voigt_to_tensor,
 )
 
@@ -166,8 +167,7 @@ class StrainSolver:
     def set_volume_target(self, target):
         """log J* (m,) of the strain field ``target`` (m, 6), J* = sqrt(det(I + 2 eps*)): the
         volume ratio a tet takes with that strain, aimed at by the volume term."""
-        E = voigt_to_tensor(target)
-        d = det3(np.eye(3) + 2.0 * E)
+        d = det3(np.eye(3) + 2.0 * strain_to_tensor(target))  # det C*
         self._log_j_target = 0.5 * np.log(np.maximum(d, 1e-300))
 
     def _volume_residual(self, F):
