@@ -11,13 +11,16 @@ default 20; fraction of the bounding-box diagonal, largest over the vertices): a
 only useful while it shows the path the full bake will take.
 ``--prepared`` also times the morph after ``core.prepare_surface`` of the same source and
 resolution (what a Preview click costs once the work before the click is done).
+``--knobs`` times fTetWild alone (in this process, CPU seconds) on the reduced camel surface
+at each resolution with looser envelopes and fewer optimisation passes than the engine uses,
+the floor of any preview that tetrahedralizes.
 ``--copy-out`` times, in Blender (the bpy module), what the panel's work before the click
 does on the main thread for the camel as a Blender mesh: the panel's cheap signature, and
 the copy of the Basis and the triangles when the work starts.
 
 Usage: python bench/bench_preview.py [--resolutions 6 8 10] [--frames 5] [--ftol 1e-6]
        [--repeat 2] [--pair camel] [--in-process] [--prepared] [--copy-out]
-       [--reference 20]
+       [--reference 20] [--knobs]
 """
 
 import argparse
@@ -60,6 +63,34 @@ def run(src, dst, faces, resolution, frames, ftol, in_process, prepared):
         wall = time.perf_counter() - t0
         own1, child1 = cpu_seconds()
         return wall, own1 - own0, child1 - child0, r
+
+
+def ftetwild_knobs(src, faces, resolutions):
+    """CPU seconds and tet mesh size of fTetWild on the engine's reduced surface, per setting."""
+    import os
+
+    import pytetwild
+    from strain_morph.core import tetrahedralize as T
+
+    diag = float(np.linalg.norm(src.max(0) - src.min(0)))
+    rows = []
+    old = os.getcwd()
+    with tempfile.TemporaryDirectory() as tmp:
+        os.chdir(tmp)               # fTetWild writes a debug file into its working directory
+        try:
+            for res in resolutions:
+                p, f = T._cluster_vertices(src, faces, T._CLUSTER_FRACTION * diag / res)
+                for eps in (T._ENVELOPE, 5e-3, 1e-2):
+                    for stop, passes in ((T._STOP_ENERGY, T._NUM_OPT_ITER), (50.0, 5)):
+                        c0 = time.process_time()
+                        v, t = pytetwild.tetrahedralize(
+                            p, f.astype(np.int32), edge_length_fac=1.0 / res, epsilon=eps,
+                            simplify=False, stop_energy=stop, num_opt_iter=passes, quiet=True)
+                        rows.append((res, len(f), eps, stop, passes, time.process_time() - c0,
+                                     len(v), len(t)))
+        finally:
+            os.chdir(old)
+    return rows
 
 
 def copy_out(src, faces, repeat=20):
@@ -106,6 +137,8 @@ def main(argv=None):
                     help="run fTetWild in this process (no child process start-up)")
     ap.add_argument("--reference", type=float, default=20,
                     help="resolution of the strict solve the previews are compared with (0: none)")
+    ap.add_argument("--knobs", action="store_true",
+                    help="time fTetWild alone with looser envelopes and fewer passes")
     ap.add_argument("--copy-out", action="store_true",
                     help="time the main-thread steps of the work before the click in Blender")
     ap.add_argument("--prepared", action="store_true",
@@ -116,6 +149,12 @@ def main(argv=None):
         return
     src, faces = read_off(DATA / PAIRS[a.pair][0])
     dst, _ = read_off(DATA / PAIRS[a.pair][1])
+    if a.knobs:
+        print(f"{a.pair}: fTetWild alone, in process, CPU seconds")
+        for res, nf, eps, stop, passes, cpu, nv, nt in ftetwild_knobs(src, faces, a.resolutions):
+            print(f"R {res:4g} ({nf} faces in) envelope {eps:g} stop energy {stop:g} passes "
+                  f"{passes:2d}: {cpu:5.2f} s -> {nv} vertices, {nt} tets", flush=True)
+        return
     if a.copy_out:
         n, steps = copy_out(src, faces)
         print(f"{a.pair} as a Blender mesh ({n} vertices), main thread, best of 20:")
