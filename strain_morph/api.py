@@ -16,6 +16,9 @@ Example (inside Blender, or ``blender -b scene.blend --python-expr ...``)::
     print([k.name for k in keys])          # ['Pose 0001', ..., 'Pose 0040']
     cat["Pose"] = 0.37                     # the slider: 0 is the source, 1 the target
     api.bake(cat, target_key="Smile", name="Smile morph", frames=20)
+    # one morph through several keys, each at its frame; the slider runs 0, 1, 2 at the keys
+    api.bake(cat, targets=[bpy.data.objects["Cat.half"], "Smile"], key_frames=[12, 40],
+             name="Curl", frame_start=1, overshoot=1.2)
     api.bakes(cat)                         # ['Pose', 'Smile morph']
     api.remove_bake(cat, name="Pose")      # its keys, drivers, slider and animation
 
@@ -53,7 +56,8 @@ def _scene_start(obj):
 
 def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame_start=None,
          frames=30, anchors=None, interpolation="LINEAR", rigid="SLERP", space="LOCAL",
-         resolution=None, use_evaluated=True, preview=False, progress=None):
+         resolution=None, use_evaluated=True, preview=False, progress=None, targets=None,
+         key_frames=None, overshoot=1.0):
     """Morph ``source`` into ``target`` (or into its shape key ``target_key``) and bake it.
 
     source : the mesh object that morphs; its Basis is the start. target : a mesh
@@ -76,6 +80,16 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
     over the frames the full bake would take; the full bake of ``name`` replaces
     it, and the settings stored on ``source`` stay those of the full bake.
 
+    targets, key_frames : instead of ``target``, one morph through several keys: ``targets``
+    lists them after the source (each a mesh object or the name of a shape key of
+    ``source``) and ``key_frames`` gives each its timeline frame (increasing, after
+    ``frame_start``, where the source is). The morph's velocity does not stop at the keys;
+    one shape key is baked per timeline frame and the slider ``source[name]`` runs from 0
+    (the source) to K - 1 (the last key), the integers being the keys. overshoot : >= 1,
+    carries the motion on past the last key by that fraction of the last key's stretch of
+    frames (1.2: a fifth more, the slider ending at K - 1 + 0.2). ``frames`` and
+    ``preview`` do not apply.
+
     Returns the created ``bpy.types.ShapeKey`` list in frame order. The Basis,
     the other bakes and the user's own shape keys are untouched. The settings are
     stored on ``source.strain_morph``.
@@ -83,19 +97,31 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
     _registered(source)
     if frame_start is None:
         frame_start = _scene_start(source)
-    inputs = _job.gather(source, target, target_key=target_key, name=name,
-                         frame_start=frame_start, frames=frames, anchors=anchors,
-                         interpolation=interpolation, rigid=rigid, space=space,
-                         resolution=resolution, use_evaluated=use_evaluated, preview=preview)
+    if targets is not None or key_frames is not None:
+        if target is not None or target_key or preview:
+            raise core.MorphError("Give either targets with key_frames (a morph through several "
+                                  "keys) or one target / target_key, not both; no preview of "
+                                  "a morph through keys")
+        from .blender.sequence import gather_sequence
+
+        inputs = gather_sequence(source, targets or [], key_frames or [], name=name,
+                                 frame_start=frame_start, anchors=anchors,
+                                 interpolation=interpolation, rigid=rigid, space=space,
+                                 resolution=resolution, use_evaluated=use_evaluated,
+                                 overshoot=overshoot)
+    else:
+        inputs = _job.gather(source, target, target_key=target_key, name=name,
+                             frame_start=frame_start, frames=frames, anchors=anchors,
+                             interpolation=interpolation, rigid=rigid, space=space,
+                             resolution=resolution, use_evaluated=use_evaluated,
+                             preview=preview)
     _bake.check_name(source, inputs.name)
     if _job.job_for(source) is not None:
         raise core.MorphError(f"'{source.name}' is already being morphed; wait or cancel")
     if progress is None:
         result = _job.solve_blocking(inputs)
     else:
-        result = core.morph_surface(inputs.source, inputs.target, inputs.faces, inputs.times,
-                                    progress=progress, **inputs.solve_kwargs())
-        result = _job.check_result(inputs, result)
+        result = _job.check_result(inputs, inputs.morph(progress=progress))
     return _bake.write_bake(source, inputs, result)
 
 

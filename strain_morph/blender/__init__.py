@@ -7,10 +7,10 @@ Only imported by :func:`strain_morph.register` (and :mod:`strain_morph.api`), so
 import bpy
 from bpy.app.handlers import persistent
 
-from . import anchor_ops, draw, job, modal, operators, panel, prefs, prework, properties
+from . import anchor_ops, draw, job, modal, operators, panel, prefs, prework, properties, sequence
 
 #: Modules whose ``classes`` are registered in this order (and unregistered in reverse).
-UI_MODULES = (properties, prefs, operators, anchor_ops, panel)
+UI_MODULES = (properties, prefs, operators, anchor_ops, panel, sequence)
 
 
 @persistent

@@ -125,6 +125,22 @@ def driver_expression(i, count):
     return f"max(0, 1 - abs({t}*{m} - {i}))"
 
 
+def hat_expression(i, values):
+    """Simple expression of the slider ``t`` giving the weight of key ``i`` when the baked
+    frames sit at the slider values ``values`` (increasing; a morph through several keys,
+    whose frames are evenly spaced between consecutive keys but not over the whole slider).
+    A hat that is 1 at ``values[i]`` and 0 at its neighbours; the ends hold at 1 beyond."""
+    m = len(values) - 1
+    t = VARIABLE
+    v = [repr(float(x)) for x in values]
+    if i == 0:
+        return f"min(1, max(0, ({v[1]} - {t})/({v[1]} - {v[0]})))"
+    if i == m:
+        return f"min(1, max(0, ({t} - {v[m - 1]})/({v[m]} - {v[m - 1]})))"
+    return (f"max(0, min(({t} - {v[i - 1]})/({v[i]} - {v[i - 1]}), "
+            f"({v[i + 1]} - {t})/({v[i + 1]} - {v[i]})))")
+
+
 def check_name(obj, name):
     """``name`` as a bake name for ``obj``, or :class:`core.MorphError` saying why not."""
     if not isinstance(name, str):
@@ -242,8 +258,19 @@ def _set_linear_keys(fc, frame_start, count):
     fc.update()
 
 
-def _add_driver(kb, obj, name, i, count):
-    """Drive ``kb.value`` by bake ``name``'s slider on ``obj`` (key ``i`` of ``count``)."""
+def _set_keys(fc, points):
+    """LINEAR keyframes at ``points`` ((frame, value) pairs); constant beyond."""
+    fc.keyframe_points.clear()
+    fc.keyframe_points.add(len(points))
+    fc.keyframe_points.foreach_set("co", [float(x) for p in points for x in p])
+    fc.keyframe_points.foreach_set("interpolation", [_linear()] * len(points))
+    fc.extrapolation = 'CONSTANT'
+    fc.update()
+
+
+def _add_driver(kb, obj, name, i, count, expression=None):
+    """Drive ``kb.value`` by bake ``name``'s slider on ``obj`` (key ``i`` of ``count``, or the
+    given ``expression``)."""
     fc = kb.driver_add("value")
     driver = fc.driver
     driver.type = 'SCRIPTED'
@@ -256,7 +283,7 @@ def _add_driver(kb, obj, name, i, count):
     target.id_type = 'OBJECT'
     target.id = obj
     target.data_path = slider_path(name)
-    driver.expression = driver_expression(i, count)
+    driver.expression = expression or driver_expression(i, count)
     return fc
 
 
@@ -599,20 +626,26 @@ def _write_new(obj, inputs, result, name, count, frame_start, undo, span):
         kb.value = 0.0
 
     undo.fcurve_path = slider_path(name)
+    slider = getattr(inputs, "slider", None)
+    top = 1.0 if slider is None else float(slider[-1])
+    if slider is None:
+        description = f"Strain Morph '{name}': 0 is the source, 1 the target; drives its shape keys"
+    else:
+        description = (f"Strain Morph '{name}': 0 is the source, 1, 2, ... the keys it passes "
+                       "through; drives its shape keys")
     if name not in obj.keys():
         obj[name] = 0.0
         undo.made_property = name
-        obj.id_properties_ui(name).update(
-            min=0.0, max=1.0, soft_min=0.0, soft_max=1.0, default=0.0,
-            description=f"Strain Morph '{name}': 0 is the source, 1 the target; drives its "
-                        "shape keys")
         obj.property_overridable_library_set(slider_path(name), True)
+    obj.id_properties_ui(name).update(min=0.0, max=top, soft_min=0.0, soft_max=top, default=0.0,
+                                      description=description)
 
     if key.animation_data is None:
         key.animation_data_create()
         undo.made_key_anim = True
     for i, kb in enumerate(undo.keys):
-        _add_driver(kb, obj, name, i, count)
+        _add_driver(kb, obj, name, i, count,
+                    None if slider is None else hat_expression(i, slider))
 
     if obj.animation_data is None:
         obj.animation_data_create()
@@ -627,7 +660,10 @@ def _write_new(obj, inputs, result, name, count, frame_start, undo, span):
         undo.made_fcurve = True
     else:
         undo.saved_keyframes = _keyframes_state(fc)
-    _set_linear_keys(fc, frame_start, span)
+    if slider is None:
+        _set_linear_keys(fc, frame_start, span)
+    else:
+        _set_keys(fc, inputs.slider_keys)
     return list(undo.keys)
 
 
@@ -639,18 +675,21 @@ def store_settings(obj, inputs, created, used_anchors=None):
     """
     s = inputs.settings
     props = obj.strain_morph
-    target = bpy.data.objects.get(s["target"]) if s.get("target") else None
+    sequence = bool(s.get("sequence"))  # a morph through keys keeps the pair's target, frames
+    target = bpy.data.objects.get(s["target"]) if s.get("target") and not sequence else None
     if target is not None and target != obj and target.type == 'MESH':
         obj.strain_morph_target = target
     props.name = s.get("name", inputs.name)
-    props.target_key = inputs.target_key or ""
+    if not sequence:
+        props.target_key = inputs.target_key or ""
     if "use_evaluated" in s:
         props.use_evaluated = s["use_evaluated"]
     if inputs.anchors is None and used_anchors is not None:
         set_anchors(props, used_anchors)
     else:
         set_anchors(props, s["anchors"])
-    props.frames = s["frames"]
+    if not sequence:
+        props.frames = s["frames"]
     props.frame_start = s["frame_start"]
     props.interpolation = s["interpolation"]
     props.rigid = s["rigid"]
@@ -671,6 +710,8 @@ def summary(inputs, created, used_anchors=None):
         anchors = "auto"
     last = inputs.frame_start + (getattr(inputs, "timeline_frames", None) or len(created)) - 1
     into = f"key '{inputs.target_key}'" if inputs.target_key else f"'{s.get('target')}'"
+    if s.get("sequence"):
+        into = ", ".join(s["sequence"])
     return (f"'{inputs.name}': {len(created)} keys on frames {inputs.frame_start}-{last} into "
             f"{into} ({s['interpolation'].lower()}, {s['rigid'].lower()}, "
             f"{s['space'].lower()}, anchors {anchors})")

@@ -76,8 +76,7 @@ def solve_blocking(inputs, *, out=None):
             print(f"Strain Morph: {100.0 * float(fraction):5.1f}%  {message}", file=out, flush=True)
             last[0], last[1] = message, now
 
-    result = core.morph_surface(inputs.source, inputs.target, inputs.faces, inputs.times,
-                                progress=progress, **inputs.solve_kwargs())
+    result = inputs.morph(progress=progress)
     print("Strain Morph: 100.0%  solved", file=out, flush=True)
     return check_result(inputs, result)
 
@@ -114,9 +113,7 @@ class Job:
             if self.prework is not None:
                 work, resolution = self.prework
                 work.wait(resolution, cancel=self._cancel, progress=self._progress)
-            result = core.morph_surface(inputs.source, inputs.target, inputs.faces, inputs.times,
-                                        progress=self._progress, cancel=self._cancel,
-                                        **inputs.solve_kwargs())
+            result = inputs.morph(progress=self._progress, cancel=self._cancel)
             result = check_result(inputs, result)
             if self.kind == ANCHORS:
                 result = chosen_anchors(result)

@@ -128,24 +128,13 @@ class _JobModal:
         self._end(context)
 
 
-class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
-    """Morph the source into the target and bake the frames to shape keys on the timeline"""
-
-    bl_idname = "strain_morph.bake"
-    bl_label = "Strain Morph: Morph & Bake"
-    bl_options = {'UNDO'}
+class BakeOptions:
+    """The options every bake operator shares (a mixin: its properties are the operators')."""
 
     source: StringProperty(
         name="Source", options={'SKIP_SAVE'}, default="",
         description="Name of the mesh object that morphs; empty uses the panel's source "
                     "(the active object)")
-    target: StringProperty(
-        name="Target", options={'SKIP_SAVE'}, default="",
-        description="Name of the mesh object to morph into; empty uses the panel's target "
-                    "(the other selected mesh)")
-    target_key: StringProperty(
-        name="Target Shape Key", options={'SKIP_SAVE'}, default="",
-        description="Name of a shape key of the source to morph into instead of a target object")
     name: StringProperty(
         name="Name", options={'SKIP_SAVE'}, default="Morph",
         description="Name of the bake; a bake with the same name is replaced, others are kept")
@@ -153,9 +142,6 @@ class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
         name="Start Frame", options={'SKIP_SAVE'}, default=1,
         description="Timeline frame where the morph starts; unset uses the panel's (at first "
                     "the scene's start frame)")
-    frames: IntProperty(
-        name="Frames", options={'SKIP_SAVE'}, default=30, min=2,
-        description="Number of baked frames, counting the source and the target")
     anchors: IntVectorProperty(
         name="Anchors", options={'SKIP_SAVE'}, size=3, default=(-1, -1, -1), min=-1,
         description="Vertex indices of reference points A, B, C; -1s use the panel's points "
@@ -176,6 +162,73 @@ class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
         name="Evaluated Target", options={'SKIP_SAVE'}, default=True,
         description="Morph into the target as seen (modifiers, pose, shape keys); off uses "
                     "its mesh without them")
+
+    def _value(self, props, name):
+        if self.properties.is_property_set(name) or props is None:
+            return getattr(self, name)
+        return getattr(props, name)
+
+    def _source_and_start(self, context):
+        """(source object, its settings or None, anchors, start frame) as the options say."""
+        source = _object(self.source) if self.source else context_source(context)
+        props = getattr(source, "strain_morph", None) if source is not None else None
+        anchors = tuple(self.anchors)
+        if all(a < 0 for a in anchors) and props is not None:
+            anchors = get_anchors(props)
+        if source is not None and job_runner.job_for(source) is not None:
+            raise core.MorphError(f"'{source.name}' is already being morphed; wait or cancel")
+        if self.properties.is_property_set("frame_start") or props is None:
+            frame_start = self.frame_start
+        else:
+            frame_start = effective_frame_start(props, context.scene)
+        return source, props, anchors, frame_start
+
+    def _options(self, props):
+        """The solve options as keywords of ``gather``."""
+        return dict(name=self._value(props, "name"),
+                    interpolation=self._value(props, "interpolation"),
+                    rigid=self._value(props, "rigid"), space=self._value(props, "space"),
+                    resolution=self._value(props, "resolution"),
+                    use_evaluated=self._value(props, "use_evaluated"))
+
+    # --- synchronous (scripts, background) -------------------------------
+    def execute(self, context):
+        try:
+            inputs = self._inputs(context)
+            result = job_runner.solve_blocking(inputs)
+            obj = job_runner.source_object(inputs)
+            bake.write_bake(obj, inputs, result)
+        except core.MorphError as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        except core.Cancelled:
+            self.report({'WARNING'}, "Strain Morph cancelled; nothing was baked")
+            return {'CANCELLED'}
+        except Exception as e:  # a solver bug: one report, details on stderr
+            traceback.print_exc()
+            self.report({'ERROR'}, f"The solver failed unexpectedly: {type(e).__name__}: {e}")
+            return {'CANCELLED'}
+        job_runner.report_done(obj, inputs, result, self.report)
+        return {'FINISHED'}
+
+
+class STRAINMORPH_OT_bake(BakeOptions, _JobModal, bpy.types.Operator):
+    """Morph the source into the target and bake the frames to shape keys on the timeline"""
+
+    bl_idname = "strain_morph.bake"
+    bl_label = "Strain Morph: Morph & Bake"
+    bl_options = {'UNDO'}
+
+    target: StringProperty(
+        name="Target", options={'SKIP_SAVE'}, default="",
+        description="Name of the mesh object to morph into; empty uses the panel's target "
+                    "(the other selected mesh)")
+    target_key: StringProperty(
+        name="Target Shape Key", options={'SKIP_SAVE'}, default="",
+        description="Name of a shape key of the source to morph into instead of a target object")
+    frames: IntProperty(
+        name="Frames", options={'SKIP_SAVE'}, default=30, min=2,
+        description="Number of baked frames, counting the source and the target")
     preview: BoolProperty(
         name="Preview", options={'SKIP_SAVE'}, default=False,
         description="Bake a quick coarse morph of a few frames as '<name> Preview'; the full "
@@ -197,15 +250,8 @@ class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
             problem = None
         return True if problem is None else poll_fail(cls, problem)
 
-    # --- settings -------------------------------------------------------
-    def _value(self, props, name):
-        if self.properties.is_property_set(name) or props is None:
-            return getattr(self, name)
-        return getattr(props, name)
-
     def _inputs(self, context):
-        source = _object(self.source) if self.source else context_source(context)
-        props = getattr(source, "strain_morph", None) if source is not None else None
+        source, props, anchors, frame_start = self._source_and_start(context)
         target_key = self.target_key
         if self.target:
             target = _object(self.target)
@@ -214,41 +260,10 @@ class STRAINMORPH_OT_bake(_JobModal, bpy.types.Operator):
         else:
             target_key = props.target_key if props is not None else ""
             target = context_target(context, source)
-        anchors = tuple(self.anchors)
-        if all(a < 0 for a in anchors) and props is not None:
-            anchors = get_anchors(props)
-        if source is not None and job_runner.job_for(source) is not None:
-            raise core.MorphError(f"'{source.name}' is already being morphed; wait or cancel")
-        if self.properties.is_property_set("frame_start") or props is None:
-            frame_start = self.frame_start
-        else:
-            frame_start = effective_frame_start(props, context.scene)
         return job_runner.gather(
-            source, target, target_key=target_key or None, name=self._value(props, "name"),
-            frame_start=frame_start, frames=self._value(props, "frames"), anchors=anchors,
-            interpolation=self._value(props, "interpolation"), rigid=self._value(props, "rigid"),
-            space=self._value(props, "space"), resolution=self._value(props, "resolution"),
-            use_evaluated=self._value(props, "use_evaluated"), preview=self.preview)
-
-    # --- synchronous (scripts, background) -------------------------------
-    def execute(self, context):
-        try:
-            inputs = self._inputs(context)
-            result = job_runner.solve_blocking(inputs)
-            obj = job_runner.source_object(inputs)
-            bake.write_bake(obj, inputs, result)
-        except core.MorphError as e:
-            self.report({'ERROR'}, str(e))
-            return {'CANCELLED'}
-        except core.Cancelled:
-            self.report({'WARNING'}, "Strain Morph cancelled; nothing was baked")
-            return {'CANCELLED'}
-        except Exception as e:  # a solver bug: one report, details on stderr
-            traceback.print_exc()
-            self.report({'ERROR'}, f"The solver failed unexpectedly: {type(e).__name__}: {e}")
-            return {'CANCELLED'}
-        job_runner.report_done(obj, inputs, result, self.report)
-        return {'FINISHED'}
+            source, target, target_key=target_key or None, frame_start=frame_start,
+            frames=self._value(props, "frames"), anchors=anchors, preview=self.preview,
+            **self._options(props))
 
 
 def _job_to_act_on(context, source_name):

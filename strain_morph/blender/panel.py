@@ -99,7 +99,9 @@ class STRAINMORPH_PT_main(bpy.types.Panel):
         col.label(text=iface("End Frame: {}").format(start + props.frames - 1), translate=False)
 
         job = job_runner.job_for(source)
-        problem = None if job is not None else context_problem(context)
+        through_keys = props.use_sequence and len(props.sequence_keys) > 0
+        problem = None if job is not None else context_problem(context,
+                                                               check_pair=not through_keys)
         if job is None:
             prework.notice(source, target, props, problem)
         if problem:
@@ -119,8 +121,12 @@ class STRAINMORPH_PT_main(bpy.types.Panel):
         if job is None:
             row = layout.row(align=True)
             row.scale_y = 1.4
-            row.operator("strain_morph.bake", text="Morph & Bake", icon='SHAPEKEY_DATA')
-            row.operator("strain_morph.bake", text="Preview", icon='HIDE_OFF').preview = True
+            if through_keys:
+                row.operator("strain_morph.bake_sequence", text="Morph & Bake",
+                             icon='SHAPEKEY_DATA')
+            else:
+                row.operator("strain_morph.bake", text="Morph & Bake", icon='SHAPEKEY_DATA')
+                row.operator("strain_morph.bake", text="Preview", icon='HIDE_OFF').preview = True
 
         names = bake_names(source)
         if names:

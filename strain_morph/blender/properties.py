@@ -15,8 +15,8 @@ does not.
 """
 
 import bpy
-from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, IntProperty,
-                       PointerProperty, StringProperty)
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
+                       IntProperty, PointerProperty, StringProperty)
 
 INTERPOLATION_ITEMS = [
     ("LINEAR", "Linear", "Blend the strain linearly in time; simple and robust"),
@@ -83,6 +83,20 @@ class StrainMorphBake(bpy.types.PropertyGroup):
         name="Preview",
         description="Whether this bake is a quick preview, replaced by the full bake of its name")
 
+class StrainMorphSequenceKey(bpy.types.PropertyGroup):
+    """One key of a morph through several shapes: a target object or shape key, and its frame."""
+
+    target: StringProperty(
+        name="Target", default="",
+        description="Name of the mesh object this key takes its shape from (empty: use the "
+                    "shape key)")
+    target_key: StringProperty(
+        name="Shape Key", default="",
+        description="A shape key of the source this key takes its shape from instead of an object")
+    frame: IntProperty(
+        name="Frame", default=20,
+        description="Timeline frame where the morph passes through this key exactly")
+
 # ---------------------------------------------------------------------------
 
 
@@ -130,6 +144,18 @@ class StrainMorphSettings(bpy.types.PropertyGroup):
     bake_info: StringProperty(
         name="Last Bake", default="",
         description="Summary of the settings the last bake used")
+    use_sequence: BoolProperty(
+        name="Through Several Keys", default=False,
+        description="Morph & Bake makes one morph through the keys listed here, each at its "
+                    "frame, with a velocity that does not stop at the keys")
+    sequence_keys: CollectionProperty(
+        type=StrainMorphSequenceKey, name="Keys",
+        description="The shapes the morph passes through after the source, in order, each at "
+                    "its frame")
+    overshoot: FloatProperty(
+        name="Overshoot", default=1.0, min=1.0, soft_max=2.0,
+        description="Carry the motion on past the last key: 1.2 adds a fifth of the last "
+                    "key's stretch of frames, moving as it was moving there")
 
 
 def get_anchors(props):
@@ -147,7 +173,7 @@ def is_mesh_object(_owner, obj):
     return obj.type == 'MESH'
 
 
-classes = (StrainMorphBakedKey, StrainMorphBake, StrainMorphSettings)
+classes = (StrainMorphBakedKey, StrainMorphBake, StrainMorphSequenceKey, StrainMorphSettings)
 
 
 def effective_frame_start(props, scene):
