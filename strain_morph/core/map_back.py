@@ -17,7 +17,6 @@ stretches are measured at that key and interpolated on the sequence's C1 spline 
 import numpy as np
 
 from .embedding import apply_embedding
-from .splines import KeySpline
 from .surface_layer import SurfaceLayer
 from .target_fit import closest_rotations, vertex_rotations
 
@@ -37,8 +36,33 @@ def surface_frames(source, target, faces, tet_mesh, embedding, tet_frames, times
     Returns (k, n, 3); frames at t = 0 and t = 1 are ``source`` and ``target`` exactly.
     """
     tet_points, tets, target_tets = tet_mesh
-    return key_surface_frames([source, target], faces, (tet_points, tets, [tet_points, target_tets]),
-                              embedding, tet_frames, times, scale, KeySpline([0.0, 1.0]))
+    tet_index, bary = embedding
+    times = np.asarray(times, float)
+    frames = apply_embedding(tet_index, bary, tets, tet_frames)
+    residual = target - apply_embedding(tet_index, bary, tets, target_tets)
+    corners = tets[tet_index]                                         # (n, 4)
+    wts = np.clip(bary, 0.0, None)
+    wts /= np.maximum(wts.sum(axis=1, keepdims=True), 1e-300)
+
+    def frame_field(V):
+        M = np.einsum("nc,ncij->nij", wts, V[corners])
+        M[flat] = np.eye(3)
+        return M
+
+    # corners turned far apart (det of the blend near 0): that residual stays in world axes
+    V1 = vertex_rotations(tet_points, tets, target_tets)
+    flat = np.abs(np.linalg.det(np.einsum("nc,ncij->nij", wts, V1[corners]))) < 1e-3
+    M1 = frame_field(V1)
+    local = np.linalg.solve(M1, residual[:, :, None])[:, :, 0]
+    layer = SurfaceLayer(source, target, faces, face_rotations(M1, faces), scale)
+    for i, t in enumerate(times):  # per frame: (n, 3, 3) frames, no (k, n, 3, 3) array
+        if t != 0.0:
+            Mt = frame_field(vertex_rotations(tet_points, tets, tet_frames[i]))
+            frames[i] += t * np.einsum("nij,nj->ni", Mt, local)
+            frames[i] = layer.frame(t, face_rotations(Mt, faces), frames[i])
+    frames[times == 0.0] = source
+    frames[times == 1.0] = target
+    return frames
 
 
 def key_surface_frames(keys, faces, tet_mesh, embedding, tet_frames, times, scale, spline):
@@ -47,10 +71,10 @@ def key_surface_frames(keys, faces, tet_mesh, embedding, tet_frames, times, scal
     keys : K (n, 3) surfaces, the first the source; tet_mesh : (tet_points (p, 3), tets (m, 4),
     key_tets: K (p, 3) fitted key tet meshes, the first ``tet_points``); embedding, scale as
     :func:`surface_frames`; tet_frames : (k, p, 3) at ``times`` (k,), in the time of
-    ``spline`` (a :class:`splines.KeySpline` through the keys). Each key's residual (in the
+    ``spline`` (a :class:`splines.KeySpline` of the key times). Each key's residual (in the
     vertex frames at that key) and each triangle's residual rotation vector and stretch (against
     the volume's rotations at that key) are interpolated by ``spline``; with two keys at 0 and 1
-    this is :func:`surface_frames` bit for bit. Frames at the key times are the keys exactly.
+    this is :func:`surface_frames` (to rounding). Frames at the key times are the keys exactly.
     """
     tet_points, tets, key_tets = tet_mesh
     tet_index, bary = embedding
@@ -76,7 +100,7 @@ def key_surface_frames(keys, faces, tet_mesh, embedding, tet_frames, times, scal
         M[flat] = np.eye(3)
         return M
 
-    local, omega, stretch = [None], [np.zeros((len(faces), 3))], [np.eye(3)]
+    local, omega, stretch = [np.zeros((len(source), 3))], [np.zeros((len(faces), 3))], [np.eye(3)]
     layer = None
     for Vk, X, Xt in zip(V, keys[1:], key_tets[1:]):
         Mk = frame_field(Vk)
@@ -90,18 +114,12 @@ def key_surface_frames(keys, faces, tet_mesh, embedding, tet_frames, times, scal
             w, s = layer.residual(X, face_rotations(Mk, faces))
             omega.append(w)
             stretch.append(s)
+    local, omega, stretch = (spline.curve(v) for v in (local, omega, stretch))
     for i, t in enumerate(times):  # per frame: (n, 3, 3) frames, no (k, n, 3, 3) array
         if t != 0.0:
             Mt = frame_field(vertex_rotations(tet_points, tets, tet_frames[i]))
-            w = spline.weights(t)
-            carried = None  # sum_k w_k M(t) local_k (the source's residual is zero)
-            for k in np.flatnonzero(w[1:]) + 1:
-                term = w[k] * np.einsum("nij,nj->ni", Mt, local[k])
-                carried = term if carried is None else carried + term
-            if carried is not None:
-                frames[i] += carried
-            frames[i] = layer.solve(face_rotations(Mt, faces), frames[i],
-                                    spline.combine(w, omega), spline.combine(w, stretch))
+            frames[i] += np.einsum("nij,nj->ni", Mt, local(t))
+            frames[i] = layer.solve(face_rotations(Mt, faces), frames[i], omega(t), stretch(t))
     for k, X in enumerate(keys):
         frames[times == spline.times[k]] = X
     return frames

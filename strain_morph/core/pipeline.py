@@ -191,20 +191,21 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
         interpolate_strain(strain1, times.min(), interpolation)
         return lambda t: interpolate_strain(strain1, t, interpolation)
 
-    def blend(t, values):
-        return (1 - t) * values[0] + t * values[1]
+    def blend_model(values):
+        return lambda t: (1 - t) * values[0] + t * values[1]
 
     def motion_model(frames):
         return lambda t: interpolated_motion(frames[0], frames[1], t, rigid)
 
     return morph_keys(rest, tets, [rest, target], np.array([0.0, 1.0]), times, anchors=anchors,
-                      strain_model=strain_model, blend=blend, motion_model=motion_model,
+                      strain_model=strain_model, blend_model=blend_model,
+                      motion_model=motion_model,
                       progress=progress, cancel=cancel, solver_options=solver_options,
                       names=("source", "target"))
 
 
-def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, blend, motion_model,
-               progress=None, cancel=None, solver_options=None, names=None):
+def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, blend_model,
+               motion_model, progress=None, cancel=None, solver_options=None, names=None):
     """The strain morph through keys: pieces, frames, gauge, march, rigid motion (5.1-5.5).
 
     rest : (n, 3) checked positions; tets : (m, 4) positively oriented in ``rest`` and in
@@ -215,7 +216,8 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
 
     - ``strain_model(strains)`` with the K (m, 6) key strains in the source's canonical axes
       (the first exactly zero) returns ``strain_at(t) -> (m, 6)``;
-    - ``blend(t, values)`` interpolates K per-key arrays (vertices in no tet ride on it);
+    - ``blend_model(values)`` with K per-key arrays returns ``at(t)``, their interpolation
+      (vertices in no tet ride on it);
     - ``motion_model(frames)`` with one piece's K canonical frames returns
       ``motion(t) -> (Q, d)``, ``world = canonical @ Q.T + d``.
 
@@ -284,11 +286,11 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
     solver = StrainSolver(rest_c, tets, fixed, **(solver_options or {}))
 
     # unused vertices ride on the blend of their canonical positions
-    unused_keys = [X[unused] for X in keys_c]
+    unused_at = blend_model([X[unused] for X in keys_c])
 
     def place(t, X):
         X = X.copy()
-        X[unused] = blend(t, unused_keys)
+        X[unused] = unused_at(t)
         return X
 
     c_of_piece = [pa[2] if pa is not None else -1 for pa in piece_anchors]

@@ -8,7 +8,8 @@ to K >= 2 keys at strictly increasing ``key_times``:
   the strain follows a C1 cubic Hermite spline in time through the keys (``splines``: Bessel
   tangents on uneven key times, chords at the ends): for ``interpolation="linear"`` the six
   strain components, for ``"length"`` the stretches along the canonical axes (eq. 17, so the
-  tension components follow eq. 20-22 between any two keys) and the shears;
+  tension components follow eq. 20-22 between any two keys) and the shears; the spline is
+  monotone between keys (no strain beyond its keys' values, so no bend past its keys);
 - the rigid part of each piece is a C1 rotation spline on the frames of 5.1 (each key's
   rotation taken nearest the previous key's, so turns past 180 degrees stay on their branch)
   and A follows the same Hermite spline as the strains (``rigid="slerp"``); ``rigid="paper"``
@@ -79,8 +80,7 @@ def _strain_model(spline, interpolation, times_s, to_time):
 
     def model(strains):
         if interpolation == "linear":
-            def strain_at(s):
-                return spline(s, strains)
+            strain_at = spline.curve(strains)
 
             def check(s, e):
                 C = np.eye(3) + 2.0 * strain_to_tensor(e)  # Cauchy-Green: positive definite
@@ -97,18 +97,17 @@ def _strain_model(spline, interpolation, times_s, to_time):
                     raise MorphError(
                         f"length-preserving interpolation is undefined for tetrahedron {bad} "
                         f"(1 + 2 eps <= 0: it is flattened in key {k}); use linear interpolation")
-            lengths = [np.ones_like(sq[0])] + [np.sqrt(q) for q in sq[1:]]
-            shears = [e[:, 3:] for e in strains]
+            lengths = spline.curve([np.ones_like(sq[0])] + [np.sqrt(q) for q in sq[1:]])
+            shears = spline.curve([e[:, 3:] for e in strains])
 
             def strain_at(s):
-                w = spline.weights(s)
-                length = spline.combine(w, lengths)
+                length = lengths(s)
                 if np.any(length <= 0.0):
                     raise undefined(s, int(np.argwhere(length <= 0.0)[0, 0]),
                                     "a stretch along a canonical axis reaches zero")
                 out = np.empty((len(length), 6))
                 out[:, :3] = 0.5 * (length**2 - 1.0)  # eq. (20)-(22)
-                out[:, 3:] = spline.combine(w, shears)
+                out[:, 3:] = shears(s)
                 return out
 
             def check(s, e):
@@ -125,33 +124,39 @@ def _motion_model(spline, rigid):
     """``motion_model`` for :func:`pipeline.morph_keys`."""
 
     def slerp(frames):
-        rotation = RotationSpline(spline.times, [f.M.T for f in frames])
-        T = [f.T for f in frames]
-        return lambda s: (rotation(s), -spline(s, T))
+        rotation = RotationSpline(spline.times, [f.M.T for f in frames], spline.monotone)
+        T = spline.curve([f.T for f in frames])
+        return lambda s: (rotation(s), -T(s))
 
     def paper(frames):  # eq. (9)-(12) with each parameter on the spline
-        beta = [np.array(f.beta) for f in frames]
-        axis = [f.R for f in frames]
-        alpha = [np.array(f.alpha) for f in frames]
-        T = [f.T for f in frames]
+        beta = spline.curve([f.beta for f in frames])
+        axis = spline.curve([f.R for f in frames])
+        alpha = spline.curve([f.alpha for f in frames])
+        T = spline.curve([f.T for f in frames])
 
         def motion(s):
-            w = spline.weights(s)
-            beta_t = -spline.combine(w, beta)
-            R_t = spline.combine(w, axis)
+            beta_t = -beta(s)
+            R_t = axis(s)
             norm = np.linalg.norm(R_t)
             if norm < 1e-12:  # opposite axes: the angle there is immaterial, keep an axis
-                R_t, norm = axis[int(np.argmax(w))], 1.0
-            alpha_t = -spline.combine(w, alpha)
+                k, u = spline.segment(s)
+                R_t, norm = frames[k + (u >= 0.5)].R, 1.0
+            alpha_t = -alpha(s)
             Q = axis_angle_matrix(R_t / norm, float(alpha_t)) @ x_rotation(float(beta_t))
-            return Q, -spline.combine(w, T)
+            return Q, -T(s)
 
         return motion
 
     return slerp if rigid == "slerp" else paper
 
 
-def _check_options(interpolation, rigid):
+#: How the tangents at interior keys are chosen (see ``splines``).
+TANGENTS = ("smooth", "monotone")
+
+
+def _check_options(interpolation, rigid, tangents="smooth"):
+    if tangents not in TANGENTS:
+        raise MorphError(f"tangents must be one of {TANGENTS}, not {tangents!r}")
     if interpolation not in METHODS:
         raise MorphError(f"interpolation must be one of {METHODS}, not {interpolation!r}")
     if rigid not in ("slerp", "paper"):
@@ -159,8 +164,8 @@ def _check_options(interpolation, rigid):
 
 
 def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
-                        interpolation="linear", rigid="slerp", progress=None, cancel=None,
-                        solver_options=None):
+                        interpolation="linear", rigid="slerp", tangents="smooth", progress=None,
+                        cancel=None, solver_options=None):
     """Morph a tet mesh through K keys by strain-field interpolation, C1 in time.
 
     rest : (n, 3) the source (it must equal ``keys[0]``; given for symmetry with
@@ -169,7 +174,10 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
     key_times : (K,) strictly increasing; times : (k,) sorted, also outside the key times
     (extrapolation along the end tangents);
     anchors, interpolation, rigid, progress, cancel, solver_options : as ``morph_tets``
-    (automatic anchors are chosen towards the last key).
+    (automatic anchors are chosen towards the last key);
+    tangents : "smooth" (default: the parabola's slope at a key, zero where a quantity turns
+    back there) or "monotone" (also limited so that nothing overshoots its keys between them;
+    slows down harder into an early key), see ``splines``.
     Returns :class:`MorphResult`; the frames at the key times are the keys exactly. With two
     keys at times (0, 1) it is ``morph_tets(keys[0], tets, keys[1], times)``.
     Raises :class:`MorphError` for bad input and where the interpolated strain is undefined at
@@ -181,7 +189,7 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
         if rest.shape != keys[0].shape or not np.array_equal(rest, keys[0]):
             raise MorphError("rest must be the first key (the source)")
     rest = keys[0]
-    _check_options(interpolation, rigid)
+    _check_options(interpolation, rigid, tangents)
     rest, tets, _, times = _check_tets_input(rest, tets, keys[1], times)
     if anchors is not None:
         anchors = check_anchors(anchors, len(rest))
@@ -193,13 +201,14 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
                 f"{int(inverted.sum())} tetrahedra are inverted or flat in key {k} "
                 f"(first: {int(np.argmax(inverted))}); a strain morph cannot pass through them")
     key_s, times_s, to_time = _normalized(key_times, times)
-    spline = KeySpline(key_s)
+    spline = KeySpline(key_s, monotone=tangents == "monotone")
     names = ["source"] + [f"key {k}" for k in range(1, len(keys))]
     if len(keys) == 2:
         names[1] = "target"
     r = morph_keys(rest, tets, keys, key_s, times_s, anchors=anchors,
                    strain_model=_strain_model(spline, interpolation, times_s, to_time),
-                   blend=spline, motion_model=_motion_model(spline, rigid), progress=progress,
+                   blend_model=spline.curve, motion_model=_motion_model(spline, rigid),
+                   progress=progress,
                    cancel=cancel, solver_options=solver_options, names=names)
     for s, stat in zip(times, r.stats):
         stat["time"] = float(s)
@@ -208,8 +217,8 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
 
 
 def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation="linear",
-                   rigid="slerp", resolution=None, progress=None, cancel=None, in_process=False,
-                   cache_dir=None, solver_options=None):
+                   rigid="slerp", tangents="smooth", resolution=None, progress=None, cancel=None,
+                   in_process=False, cache_dir=None, solver_options=None):
     """Morph a triangle surface through K keys (the same surface in K shapes), C1 in time.
 
     keys : (K, n, 3) or K (n, 3) arrays, K >= 2, the first the source; faces : (f, 3) int;
@@ -217,7 +226,8 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
     One tet mesh of the source (``surface.source_tet_mesh``), fitted to every key with the fit
     of ``morph_surface`` (each fit cached under ``morph_surface``'s own key for that pair), is
     morphed by :func:`morph_tets_sequence`; the surface rides on it with the gradient-domain
-    layer, each key's residual interpolated on the same spline
+    layer, each key's residual interpolated on the same spline (``tangents`` as
+    :func:`morph_tets_sequence`)
     (``map_back.key_surface_frames``). Tets inverted in the fit of any key are left out of
     the solve. The other arguments are ``morph_surface``'s (automatic anchors towards the last
     key). Returns :class:`surface.SurfaceMorphResult` whose ``tet_mesh`` is (tet_points, tets,
@@ -231,7 +241,7 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
     for k, X in enumerate(keys[1:], 1):  # faces, areas and times, as for a pair
         _, _, faces_k, times_k = S._check_input(source, X, faces, times)
     faces, times = faces_k, times_k
-    _check_options(interpolation, rigid)
+    _check_options(interpolation, rigid, tangents)
     res = S.check_resolution(resolution)
     n = len(source)
     if anchors is not None:
@@ -278,7 +288,8 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
         anchors = S._automatic_anchors(tet_points, tets, tet_index, source, key_tets[-1])
     tet_anchors = S._tet_anchors(anchors, tet_index, bary, tets)
     r = morph_tets_sequence(None, tets[keep], key_tets, key_times, times, anchors=tet_anchors,
-                            interpolation=interpolation, rigid=rigid, progress=stage("solve"),
+                            interpolation=interpolation, rigid=rigid, tangents=tangents,
+                            progress=stage("solve"),
                             cancel=cancel, solver_options=solver_options)
     crushed = np.ones(int(keep.sum()), bool)
     for X_tets in key_tets[1:]:
@@ -292,7 +303,8 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
         progress(0.98, "mapping the surface back")
     key_s, times_s, _ = _normalized(key_times, times)
     frames = key_surface_frames(keys, faces, (tet_points, tets, key_tets), (tet_index, bary),
-                                r.frames, times_s, diag, KeySpline(key_s))
+                                r.frames, times_s, diag,
+                                KeySpline(key_s, monotone=tangents == "monotone"))
     clock.lap("map_back")
     if progress is not None:
         progress(1.0, "done")

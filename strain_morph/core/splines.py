@@ -1,14 +1,17 @@
 """C1 splines in time through K keys at strictly increasing, not necessarily even, times.
 
-Values (strains, stretches, positions) use a cubic Hermite spline whose tangent at an interior
+Every quantity (a strain component, a stretch, a coordinate, a component of an angular
+velocity) follows a cubic Hermite spline through its key values. The tangent at an interior
 key is the slope of the parabola through that key and its two neighbours (Bessel's tangent,
-exact for quadratics on uneven spacing), and whose end tangents are the chords of the end
-segments. Beyond the ends the spline continues along its end tangent, so extrapolation is
-the chord of the end segment carried on: with two keys the spline is the straight line
-through them, the linear interpolation in time of eq. (4), for every t. The spline is
-linear in the key values: ``value(t) = sum_k w_k(t) value_k``; :meth:`KeySpline.weights`
-gives the w_k, and :meth:`KeySpline.combine` sums ``w_k value_k`` over the nonzero weights
-only, in key order, so two keys give ``(1 - u) v_0 + u v_1`` bit for bit.
+exact for quadratics on uneven spacing), and zero where the quantity turns back at the key
+(like Blender's Auto Clamped F-curve handles: no overshoot at an extreme). With
+``monotone=True`` the tangents are also limited as Fritsch and Carlson do (at most three
+times either neighbouring chord slope), so the spline never leaves the range of its two keys
+on any segment: no overshoot where the keys are unevenly spaced, at the price of slowing
+down harder into a key that comes early. The end tangents are the chords of the end
+segments, and beyond the ends the spline continues along them, so extrapolation is the chord
+of the end segment carried on. With two keys the spline is the straight line through
+them for every t, ``(1 - u) v_0 + u v_1`` bit for bit: the linear interpolation of eq. (4).
 
 Rotations use the same tangents on angular velocities (body axes), see
 :class:`RotationSpline`.
@@ -26,56 +29,66 @@ def _h11(u):
     return u * u * (u - 1.0)
 
 
-class KeySpline:
-    """Weights of the C1 cubic Hermite spline through keys at ``key_times`` (K,), K >= 2."""
+def key_tangents(h, slopes, monotone=False):
+    """Tangents (K, ...) at the keys from the chord slopes (K-1, ...) of segments of lengths h
+    (K-1,): the chords at the ends, clamped (and with ``monotone`` limited) Bessel tangents
+    inside (see the module)."""
+    K = len(slopes) + 1
+    m = np.empty((K,) + slopes.shape[1:])
+    m[0], m[-1] = slopes[0], slopes[-1]
+    for k in range(1, K - 1):
+        a, b = h[k - 1], h[k]
+        left, right = slopes[k - 1], slopes[k]
+        bessel = (b * left + a * right) / (a + b)
+        limit = 3.0 * np.minimum(np.abs(left), np.abs(right)) if monotone else np.inf
+        m[k] = np.where(left * right > 0, np.sign(bessel) * np.minimum(np.abs(bessel), limit),
+                        0.0)
+    return m
 
-    def __init__(self, key_times):
-        t = np.asarray(key_times, float)
-        self.times = t
-        K = len(t)
-        self.h = np.diff(t)
-        eye = np.eye(K)
-        #: chord[k] @ values is the slope of segment k
-        self.chord = (eye[1:] - eye[:-1]) / self.h[:, None]
-        #: tangent[k] @ values is the spline's derivative at key k
-        self.tangent = np.empty((K, K))
-        self.tangent[0] = self.chord[0]
-        self.tangent[-1] = self.chord[-1]
-        for k in range(1, K - 1):
-            a, b = self.h[k - 1], self.h[k]
-            self.tangent[k] = (b * self.chord[k - 1] + a * self.chord[k]) / (a + b)
+
+class KeySpline:
+    """The time axis of the keys: ``key_times`` (K,), K >= 2, strictly increasing; monotone :
+    the tangent rule (see the module)."""
+
+    def __init__(self, key_times, monotone=False):
+        self.times = np.asarray(key_times, float)
+        self.h = np.diff(self.times)
+        self.monotone = bool(monotone)
 
     def segment(self, t):
         """(k, u): the segment holding t (the end segments beyond the keys) and u in it."""
         k = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.h) - 1))
         return k, (t - self.times[k]) / self.h[k]
 
-    def weights(self, t):
-        """w (K,) with ``value(t) = sum_k w_k value_k``."""
-        t = float(t)
-        k, u = self.segment(t)
-        w = np.zeros(len(self.times))
-        if 0.0 <= u <= 1.0:  # beyond the ends the end tangent is the chord: no correction
-            h = self.h[k]
-            w += h * (_h10(u) * (self.tangent[k] - self.chord[k])
-                      + _h11(u) * (self.tangent[k + 1] - self.chord[k]))
-        w[k] += 1.0 - u
-        w[k + 1] += u
-        return w
-
-    def combine(self, weights, values):
-        """``sum_k weights_k values_k`` over the nonzero weights, in key order."""
-        out = None
-        for k in np.flatnonzero(weights):
-            term = weights[k] * values[k]
-            out = term if out is None else out + term
-        if out is None:
-            return np.zeros_like(np.asarray(values[0], float))
-        return out
+    def curve(self, values):
+        """The spline through ``values`` (K, ...) (arrays broadcast to one shape):
+        a :class:`KeyCurve`."""
+        return KeyCurve(self, values)
 
     def __call__(self, t, values):
-        """The spline of ``values`` (K, ...) at time t."""
-        return self.combine(self.weights(t), values)
+        """The spline of ``values`` at time t (builds the curve; keep a curve to reuse it)."""
+        return self.curve(values)(t)
+
+
+class KeyCurve:
+    """One quantity's spline over a :class:`KeySpline`; call it with a time."""
+
+    def __init__(self, spline, values):
+        self.spline = spline
+        arrays = np.broadcast_arrays(*[np.asarray(v, float) for v in values])
+        self.values = np.stack(arrays)
+        h = spline.h.reshape((-1,) + (1,) * (self.values.ndim - 1))
+        self.chords = (self.values[1:] - self.values[:-1]) / h
+        tangents = key_tangents(spline.h, self.chords, spline.monotone)
+        self.start = tangents[:-1] - self.chords  # Hermite corrections of each segment
+        self.end = tangents[1:] - self.chords      # (exactly zero with two keys)
+
+    def __call__(self, t):
+        k, u = self.spline.segment(float(t))
+        out = (1.0 - u) * self.values[k] + u * self.values[k + 1]
+        if 0.0 <= u <= 1.0:  # beyond the ends the end tangent is the chord: no correction
+            out = out + self.spline.h[k] * (_h10(u) * self.start[k] + _h11(u) * self.end[k])
+        return out
 
 
 def right_jacobian_inverse(phi):
@@ -101,12 +114,12 @@ class RotationSpline:
     so the total turn is never folded back to the shortest path from the first key.
     On segment k, ``R(t) = R_k exp(v(u))`` with v a cubic Hermite curve from 0 to the segment's
     rotation vector whose end derivatives give the key angular velocities: the
-    :class:`KeySpline` tangents of the segments' mean angular velocities (chords at the ends).
+    :func:`key_tangents` of the segments' mean angular velocities (chords at the ends).
     Beyond the ends the end segment's rotation continues at its mean rate: with two keys
     ``R(t) = R_0 exp(u log(R_0^T R_1))``, the slerp.
     """
 
-    def __init__(self, key_times, rotations):
+    def __init__(self, key_times, rotations, monotone=False):
         self.times = np.asarray(key_times, float)
         self.matrices = np.asarray(rotations, float)
         self.R = [Rotation.from_matrix(M) for M in self.matrices]
@@ -125,11 +138,7 @@ class RotationSpline:
             omega.append(w)
         self.omega = np.array(omega)
         rate = self.omega / h[:, None]
-        W = np.empty((K, 3))
-        W[0], W[-1] = rate[0], rate[-1]
-        for k in range(1, K - 1):
-            W[k] = (h[k] * rate[k - 1] + h[k - 1] * rate[k]) / (h[k - 1] + h[k])
-        self.rate = rate
+        W = key_tangents(h, rate, monotone)
         self.start = W[:-1] - rate  # Hermite corrections, zero at the ends
         end = np.array([right_jacobian_inverse(self.omega[k]) @ W[k + 1] for k in range(K - 1)])
         end[-1] = rate[-1]  # J_r^-1(w) w = w: the chord, exactly

@@ -52,7 +52,7 @@ def test_key_spline_is_exact_c1_and_the_chord_for_two_keys():
     for k, t in enumerate(kt):
         assert s(t, values) == values[k]
     for t in (0.25, 1.0):  # one-sided slopes agree at the interior keys
-        h = 1e-6
+        h = 1e-7
         left = (s(t, values) - s(t - h, values)) / h
         right = (s(t + h, values) - s(t, values)) / h
         assert abs(left - right) < 1e-4 * max(abs(left), 1.0)
@@ -64,6 +64,19 @@ def test_key_spline_is_exact_c1_and_the_chord_for_two_keys():
     two = KeySpline([0.0, 1.0])
     for t in (-0.3, 0.0, 0.37, 1.0, 1.6):
         assert two(t, [np.zeros(2), np.array([1.5, -2.0])]).tolist() == (t * np.array([1.5, -2.0])).tolist()
+
+
+def test_key_spline_stops_at_a_turn_and_when_monotone_never_overshoots():
+    kt = [0.0, 0.25, 1.0]
+    s = KeySpline(kt, monotone=True).curve([0.0, 150.0, 180.0])  # fast, then slow
+    ts = np.linspace(0.25, 1.0, 301)
+    got = np.array([s(t) for t in ts])
+    assert np.all(np.diff(got) >= 0) and got.max() <= 180.0
+    back = KeySpline(kt).curve([0.0, 150.0, 100.0])  # turning back at the key: it rests there
+    h = 1e-6
+    for side in (h, -h):  # zero slope beside chords of 600 and 67 per unit of time
+        assert abs(back(0.25 + side) - back(0.25)) / h < 1e-2
+    assert max(back(t) for t in np.linspace(0, 1, 201)) <= 150.0
 
 
 def test_rotation_spline_continues_through_180_degrees_between_keys():
@@ -138,6 +151,24 @@ def test_velocity_is_continuous_at_an_uneven_interior_key_where_stitching_jumps(
     stitched = jump((a.frames[1] - a.frames[0]) / h, (b.frames[1] - b.frames[0]) / h)
     assert spline < 0.05
     assert stitched > 0.5
+
+
+def test_monotone_tangents_do_not_bend_past_a_late_key_where_smooth_ones_do():
+    P, T = BAR
+    keys = [P, bend(P, np.radians(150)), bend(P, np.pi)]
+
+    def turn(X):  # degrees between the end cells' directions, 0 to 360 (about z)
+        u = X[section(P, 0.5)].mean(0) - X[section(P, 0.0)].mean(0)
+        v = X[section(P, 8.0)].mean(0) - X[section(P, 7.5)].mean(0)
+        return np.degrees(np.arctan2(np.cross(u, v)[2], u @ v)) % 360
+
+    times = np.linspace(0.25, 1.0, 31)
+    last = turn(keys[2])
+    smooth = [turn(X) for X in morph_tets_sequence(P, T, keys, [0, 0.25, 1], times).frames]
+    monotone = [turn(X) for X in morph_tets_sequence(P, T, keys, [0, 0.25, 1], times,
+                                                      tangents="monotone").frames]
+    assert max(smooth) > last + 10.0  # carried on by its speed at the early key, and back
+    assert max(monotone) <= last + 1e-6 and np.all(np.diff(monotone) > -1e-6)
 
 
 @pytest.mark.parametrize("interpolation", ["linear", "length"])
@@ -221,6 +252,7 @@ def _bad_sequences():
         (dict(keys=[P, Q, flipped], key_times=[0.0, 0.5, 1.0]), "inverted or flat in key 2"),
         (dict(keys=[P, Q], key_times=[0.0, 1.0], times=[0.5, 0.2]), "sorted"),
         (dict(keys=[P, Q], key_times=[0.0, 1.0], interpolation="cubic"), "interpolation"),
+        (dict(keys=[P, Q], key_times=[0.0, 1.0], tangents="cubic"), "tangents"),
     ]
 
 
