@@ -72,6 +72,12 @@ def build_parser():
                    help="the time of each mesh, SOURCE first, strictly increasing (default: "
                         "evenly spaced from 0 to 1); frames are evenly spaced from the first "
                         "to the last")
+    p.add_argument("--tangents", choices=("smooth", "monotone"), default="smooth",
+                   help="with several TARGETs, the velocity at a key: 'smooth' takes the slope "
+                        "of the parabola through the key and its neighbours (zero where a "
+                        "quantity turns back there); 'monotone' also limits it so that nothing "
+                        "overshoots its keys between them, slowing down harder into a key that "
+                        "comes early (default: smooth)")
     p.add_argument("--end-time", type=float, default=None, metavar="T",
                    help="time of the last frame (default: the last key's); later than the last "
                         "key continues the motion past it (e.g. 1.2 overshoots by a fifth)")
@@ -219,7 +225,8 @@ def run(args, stderr=None):
             times[-1] = (end - key_times[0]) / span
             result = core.morph_surface(source, keys[1], faces, times, **options)
         else:
-            result = core.morph_sequence(keys, faces, key_times, times, **options)
+            result = core.morph_sequence(keys, faces, key_times, times, tangents=args.tangents,
+                                         **options)
     finally:
         if bar is not None:
             bar.close()

@@ -287,16 +287,17 @@ def test_three_meshes_with_key_times_make_one_sequence(pair, tmp_path, fake_sequ
     call, = fake_sequence
     assert len(call["keys"]) == 3 and call["key_times"].tolist() == [0.0, 0.3, 1.0]
     np.testing.assert_allclose(call["times"], np.linspace(0, 1, 11))
-    assert call["interpolation"] == "length"
+    assert call["interpolation"] == "length" and call["tangents"] == "smooth"
     frames = read_pc2(tmp_path / "abc.pc2")
     assert frames.shape == (11, len(src), 3)
     np.testing.assert_allclose(frames[-1], tgt, atol=1e-6)
     # past the last key
-    code, _, err = run_main([s, mid, t, "--frames", 5, "--end-time", 1.2,
-                             "--out", tmp_path / "past.pc2", "-q"], capsys)
+    code, _, err = run_main([s, mid, t, "--frames", 5, "--end-time", 1.2, "--tangents",
+                             "monotone", "--out", tmp_path / "past.pc2", "-q"], capsys)
     assert code == 0, err
     np.testing.assert_allclose(fake_sequence[-1]["times"], np.linspace(0, 1.2, 5))
     np.testing.assert_allclose(fake_sequence[-1]["key_times"], [0.0, 0.5, 1.0])
+    assert fake_sequence[-1]["tangents"] == "monotone"
 
 
 def test_two_meshes_past_the_target_and_on_their_own_key_times(pair, tmp_path, fake_morph, capsys):
