@@ -136,3 +136,15 @@ def test_preview_button_has_its_own_tooltip():
     full = STRAINMORPH_OT_bake.description(bpy.context, type("P", (), {"preview": False})())
     quick = STRAINMORPH_OT_bake.description(bpy.context, type("P", (), {"preview": True})())
     assert full == STRAINMORPH_OT_bake.__doc__ and "coarse" in quick and quick != full
+
+
+def test_preview_through_the_job_runner(pair, helpers, solves):
+    from strain_morph.blender import job
+
+    src, tgt = pair
+    j = job.start(job.gather(src, tgt, frames=20, resolution=RES, preview=True))
+    helpers.drive(j)
+    result, keys = job.finish(j, lambda *a: None)
+    assert result == {'FINISHED'} and len(keys) == PREVIEW
+    assert api.bakes(src) == ["Morph Preview"] and solves[0]["frames"] == PREVIEW
+    assert "frames 1-20" in src.strain_morph.bakes["Morph Preview"].info

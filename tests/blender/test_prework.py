@@ -164,3 +164,24 @@ def test_unregister_stops_the_work(pair, ui):
         assert prework.current() is None
     finally:
         strain_morph.register()
+
+
+def test_world_space_work_is_what_the_bake_needs(pair, ui):
+    src, tgt = pair
+    src.strain_morph.resolution = RES
+    src.strain_morph.space = 'WORLD'
+    src.location = (0.5, -1.0, 2.0)
+    src.rotation_euler = (0.3, 0.0, 0.7)
+    bpy.context.view_layer.update()
+    draw_panel()
+    run_timer()
+    assert prework.current().state == prework.DONE and len(ui.runs) == 1
+    assert prework.current().matches(job.gather(src, tgt, frames=2, space='WORLD',
+                                                resolution=RES)) == RES
+    assert bpy.ops.strain_morph.bake(frames=3) == {'FINISHED'}
+    assert len(ui.runs) == 1
+    src.location = (0.0, 0.0, 0.0)              # another world position: another volume mesh
+    bpy.context.view_layer.update()
+    draw_panel()
+    run_timer()
+    assert len(ui.runs) == 2
