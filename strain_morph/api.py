@@ -57,7 +57,7 @@ def _scene_start(obj):
 def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame_start=None,
          frames=30, anchors=None, interpolation="LINEAR", rigid="SLERP", space="LOCAL",
          resolution=None, use_evaluated=True, preview=False, progress=None, targets=None,
-         key_frames=None, overshoot=1.0):
+         key_frames=None, overshoot=1.0, tangents="SMOOTH"):
     """Morph ``source`` into ``target`` (or into its shape key ``target_key``) and bake it.
 
     source : the mesh object that morphs; its Basis is the start. target : a mesh
@@ -87,8 +87,9 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
     one shape key is baked per timeline frame and the slider ``source[name]`` runs from 0
     (the source) to K - 1 (the last key), the integers being the keys. overshoot : >= 1,
     carries the motion on past the last key by that fraction of the last key's stretch of
-    frames (1.2: a fifth more, the slider ending at K - 1 + 0.2). ``frames`` and
-    ``preview`` do not apply.
+    frames (1.2: a fifth more, the slider ending at K - 1 + 0.2). tangents : "SMOOTH" (keeps
+    the speed through each key) or "MONOTONE" (never passes a key between keys). ``frames``
+    and ``preview`` do not apply.
 
     Returns the created ``bpy.types.ShapeKey`` list in frame order. The Basis,
     the other bakes and the user's own shape keys are untouched. The settings are
@@ -108,7 +109,7 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
                                  frame_start=frame_start, anchors=anchors,
                                  interpolation=interpolation, rigid=rigid, space=space,
                                  resolution=resolution, use_evaluated=use_evaluated,
-                                 overshoot=overshoot)
+                                 overshoot=overshoot, tangents=tangents)
     else:
         inputs = _job.gather(source, target, target_key=target_key, name=name,
                              frame_start=frame_start, frames=frames, anchors=anchors,

@@ -48,7 +48,7 @@ class MorphInputs:
     A morph through several keys (``sequence.gather_sequence``) also has keys : the K
     (n, 3) shapes, ``source`` first and ``target`` last; key_times : (K,); slider : (k,)
     the slider value of each baked frame; slider_keys : (frame, value) keyframes of the
-    slider. None for a morph of two shapes.
+    slider; tangents : "smooth" | "monotone". None for a morph of two shapes.
     """
 
     source_name: str
@@ -77,13 +77,15 @@ class MorphInputs:
     key_times: np.ndarray | None = None
     slider: np.ndarray | None = None
     slider_keys: list | None = None
+    tangents: str = "smooth"
 
     def morph(self, progress=None, cancel=None):
         """Run the engine on these inputs: ``core.morph_surface``, or ``core.morph_sequence``
         through ``keys``."""
         if self.keys is not None:
             return core.morph_sequence(self.keys, self.faces, self.key_times, self.times,
-                                       progress=progress, cancel=cancel, **self.solve_kwargs())
+                                       tangents=self.tangents, progress=progress,
+                                       cancel=cancel, **self.solve_kwargs())
         return core.morph_surface(self.source, self.target, self.faces, self.times,
                                   progress=progress, cancel=cancel, **self.solve_kwargs())
 

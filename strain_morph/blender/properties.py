@@ -30,6 +30,13 @@ RIGID_ITEMS = [
     ("PAPER", "Axis and Twist",
      "Blend the rotation's axis, angle and twist linearly in time"),
 ]
+TANGENT_ITEMS = [
+    ("SMOOTH", "Smooth",
+     "Keep the speed through each key (the slope of the curve through it and its neighbours); "
+     "a key that comes early may be passed a little and come back to"),
+    ("MONOTONE", "No Overshoot",
+     "Never go past a key between keys; slows down harder into a key that comes early"),
+]
 SPACE_ITEMS = [
     ("LOCAL", "Local",
      "Use each mesh's own coordinates, like Join as Shapes: a copy moved aside for editing "
@@ -152,6 +159,9 @@ class StrainMorphSettings(bpy.types.PropertyGroup):
         type=StrainMorphSequenceKey, name="Keys",
         description="The shapes the morph passes through after the source, in order, each at "
                     "its frame")
+    tangents: EnumProperty(
+        name="Through Keys", items=TANGENT_ITEMS, default="SMOOTH",
+        description="How the motion passes through each key of a morph through several keys")
     overshoot: FloatProperty(
         name="Overshoot", default=1.0, min=1.0, soft_max=2.0,
         description="Carry the motion on past the last key: 1.2 adds a fifth of the last "

@@ -16,12 +16,12 @@ import dataclasses
 
 import bpy
 import numpy as np
-from bpy.props import CollectionProperty, FloatProperty, IntProperty, StringProperty
+from bpy.props import CollectionProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from .. import core
 from .inputs import gather
 from .operators import BakeOptions, _JobModal, _object
-from .properties import StrainMorphSequenceKey, effective_frame_start
+from .properties import TANGENT_ITEMS, effective_frame_start
 from .selection import context_problem, context_source, poll_fail
 
 
@@ -39,14 +39,15 @@ def slider_values(key_frames, frames):
 
 def gather_sequence(source, targets, key_frames, *, name="Morph", frame_start=1, anchors=None,
                     interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=None,
-                    use_evaluated=True, overshoot=1.0):
+                    use_evaluated=True, overshoot=1.0, tangents="SMOOTH"):
     """Validate a morph of ``source`` through ``targets`` and copy its inputs out of Blender.
 
     targets : the keys after the source, in order: each a mesh object (read as seen unless
     ``use_evaluated`` is False) or the name (str) of a shape key of ``source``; key_frames : one
     timeline frame per target, strictly increasing and after ``frame_start`` (the source's
     frame); overshoot : >= 1, how far past the last key the morph goes, in units of the last
-    key's stretch of frames (1: it ends at the last key). The other arguments are
+    key's stretch of frames (1: it ends at the last key); tangents : "SMOOTH" | "MONOTONE"
+    (``core.morph_sequence``'s ``tangents``). The other arguments are
     ``inputs.gather``'s; every target is checked against the source as a pair is. Returns
     :class:`inputs.MorphInputs` with ``keys``, ``key_times``, ``slider`` and ``slider_keys``.
     Raises :class:`core.MorphError`; reads only.
@@ -68,6 +69,9 @@ def gather_sequence(source, targets, key_frames, *, name="Morph", frame_start=1,
             before = "the start frame" if k == 1 else f"key {k - 1}"
             raise core.MorphError(f"Key {k} is at frame {times[k]}, not after {before} "
                                   f"({times[k - 1]}); the keys' frames must increase")
+    tangents = str(tangents).upper()
+    if tangents not in ("SMOOTH", "MONOTONE"):
+        raise core.MorphError(f"Through Keys must be SMOOTH or MONOTONE, not {tangents!r}")
     try:
         overshoot = float(overshoot)
     except (TypeError, ValueError) as exc:
@@ -98,14 +102,15 @@ def gather_sequence(source, targets, key_frames, *, name="Morph", frame_start=1,
     slider_keys = [(float(f), float(k)) for k, f in enumerate(times)]
     if last_frame > times[-1]:
         slider_keys.append((float(last_frame), float(slider[-1])))
-    settings = dict(first.settings, frames=len(frames), sequence=labels,
+    settings = dict(first.settings, frames=len(frames), sequence=labels, tangents=tangents,
                     target=parts[-1].settings.get("target"), target_key="")
     warnings = list(dict.fromkeys(w for p in parts for w in p.warnings))
     return dataclasses.replace(
         first, target=parts[-1].target, target_name=parts[-1].target_name,
         keys=[first.source] + [p.target for p in parts],
         key_times=np.array(times, float), times=frames.astype(float), slider=slider,
-        slider_keys=slider_keys, settings=settings, warnings=warnings, target_key=None)
+        slider_keys=slider_keys, settings=settings, warnings=warnings, target_key=None,
+        tangents=tangents.lower())
 
 
 class StrainMorphKeyArgument(bpy.types.PropertyGroup):
@@ -146,6 +151,9 @@ class STRAINMORPH_OT_bake_sequence(BakeOptions, _JobModal, bpy.types.Operator):
         name="Overshoot", options={'SKIP_SAVE'}, default=1.0, min=1.0,
         description="How far past the last key the morph goes, in units of the last key's "
                     "stretch of frames (1: it ends at the last key)")
+    tangents: EnumProperty(
+        name="Through Keys", options={'SKIP_SAVE'}, items=TANGENT_ITEMS, default="SMOOTH",
+        description="How the motion passes through each key")
 
     @classmethod
     def poll(cls, context):
@@ -168,7 +176,8 @@ class STRAINMORPH_OT_bake_sequence(BakeOptions, _JobModal, bpy.types.Operator):
                                (_object(item.target, "target object") if item.target else None))
                 frames.append(item.frame)
         return gather_sequence(source, targets, frames, frame_start=frame_start, anchors=anchors,
-                               overshoot=self._value(props, "overshoot"), **self._options(props))
+                               overshoot=self._value(props, "overshoot"),
+                               tangents=self._value(props, "tangents"), **self._options(props))
 
 
 class STRAINMORPH_OT_sequence_add(bpy.types.Operator):
@@ -251,6 +260,7 @@ class STRAINMORPH_PT_sequence(bpy.types.Panel):
             row.prop(item, "frame", text="")
             row.operator("strain_morph.sequence_remove", text="", icon='X').index = i
         layout.operator("strain_morph.sequence_add", icon='ADD')
+        layout.prop(props, "tangents")
         layout.prop(props, "overshoot")
 
 

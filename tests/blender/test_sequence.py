@@ -55,6 +55,7 @@ def test_operator_bakes_one_morph_through_a_shape_key_and_an_object(keyed, helpe
     (args, kwargs, r), = recorder
     keys, _faces, key_times, times = args
     assert list(key_times) == [1.0, 5.0, 15.0] and list(times) == list(range(1, 18))
+    assert kwargs["tangents"] == "smooth" and kwargs["resolution"] == RES
     names = [kb.name for kb in src.data.shape_keys.key_blocks]
     assert names == ["Basis", "Half"] + [f"Morph {i:04d}" for i in range(1, 18)]
     source, target = helpers.positions(src.data), helpers.positions(tgt.data)
@@ -81,10 +82,11 @@ def test_operator_bakes_one_morph_through_a_shape_key_and_an_object(keyed, helpe
     assert src.strain_morph.frames == 30          # the pair's settings stay the pair's
 
 
-def test_slider_between_baked_frames_blends_its_two_neighbours(keyed, helpers):
+def test_slider_between_baked_frames_blends_its_two_neighbours(keyed, helpers, recorder):
     src, tgt, _ = keyed
     keys = api.bake(src, targets=["Half", tgt], key_frames=[4, 10], frame_start=2,
-                    resolution=RES, name="Curl")
+                    resolution=RES, name="Curl", tangents="MONOTONE")
+    assert recorder[0][1]["tangents"] == "monotone"
     assert [k.name for k in keys] == [f"Curl {i:04d}" for i in range(1, 10)]
     frames = [helpers.positions(src.data)]
     for kb in keys:
@@ -114,6 +116,7 @@ def test_slider_between_baked_frames_blends_its_two_neighbours(keyed, helpers):
     (dict(targets=["Half"], key_frames=[5], overshoot=0.5), "overshoot must be at least 1"),
     (dict(targets=["Nope"], key_frames=[5]), "Key 1"),
     (dict(targets=["Half"], key_frames=[5], target_key="Half"), "not both"),
+    (dict(targets=["Half"], key_frames=[5], tangents="CUBIC"), "Through Keys"),
 ])
 def test_bad_sequences_are_refused_and_change_nothing(keyed, helpers, kwargs, message):
     src, tgt, _ = keyed
@@ -150,7 +153,7 @@ def test_panel_lists_the_keys_and_its_bake_button_bakes_through_them(keyed):
     sequence.STRAINMORPH_PT_sequence.draw(fake, bpy.context)
     drawn = [e[1] for e in log if e[0] in ("prop", "prop_search")]
     assert drawn.count("frame") == 2 and "target_key" in drawn and "target" in drawn
-    assert "overshoot" in drawn
+    assert "overshoot" in drawn and "tangents" in drawn
     assert len(operators_drawn(log, "strain_morph.sequence_remove")) == 2
     # the list is what the operator bakes when it is given no keys
     props.sequence_keys[0].frame, props.sequence_keys[1].frame = 3, 6
