@@ -162,3 +162,45 @@ def test_panel_lists_the_keys_and_its_bake_button_bakes_through_them(keyed):
     assert len(api.baked_keys(src)) == 6
     assert bpy.ops.strain_morph.sequence_remove(index=0) == {'FINISHED'}
     assert [k.target for k in props.sequence_keys] == ["Target"]
+
+
+def test_a_sequence_solved_in_the_worker_bakes_and_cancelled_changes_nothing(keyed, helpers,
+                                                                              monkeypatch):
+    from strain_morph.blender import job
+
+    src, tgt, half = keyed
+    fake = helpers.fake_morph(delay=0.02)
+
+    def through(keys, faces, key_times, times, *, tangents="smooth", cache_dir=None, **kwargs):
+        # piecewise linear blend of the keys, with the fake's progress, cancel and thread
+        keys = np.asarray(keys)
+        frames = []
+        for t in times:
+            k = min(int(np.searchsorted(key_times, t, side="right")) - 1, len(keys) - 2)
+            u = (t - key_times[k]) / (key_times[k + 1] - key_times[k])
+            frames.append(fake(keys[k], keys[k + 1], faces, [u], **kwargs).frames[0])
+        return core.pipeline.MorphResult(times=np.asarray(times, float), frames=np.array(frames),
+                                         stats=[{} for _ in times], warnings=[],
+                                         anchors=(0, 1, 2))
+
+    monkeypatch.setattr(core, "morph_sequence", through)
+    before = helpers.snapshot()
+    inputs = sequence.gather_sequence(src, ["Half", tgt], [5, 9], frame_start=1, resolution=RES)
+    j = job.start(inputs)
+    helpers.drive(j, until=lambda j: "frame" in j.message)
+    j.cancel()
+    helpers.drive(j)
+    assert j.poll() == job.CANCELLED
+    assert job.finish(j, lambda *a: None) == ({'CANCELLED'}, [])
+    assert helpers.snapshot() == before
+    assert any(c["thread"] == "strain-morph-solve" for c in fake.calls)
+
+    j = job.start(sequence.gather_sequence(src, ["Half", tgt], [5, 9], frame_start=1,
+                                           resolution=RES))
+    helpers.drive(j)
+    result, keys = job.finish(j, lambda *a: None)
+    assert result == {'FINISHED'} and len(keys) == 9
+    tol = _tol(half)
+    np.testing.assert_allclose(helpers.evaluated_positions(src, 5), half, atol=tol)
+    np.testing.assert_allclose(helpers.evaluated_positions(src, 9), helpers.positions(tgt.data),
+                               atol=tol)
