@@ -5,7 +5,17 @@ Minimise, over the free vertex coordinates X of a tet mesh,
     W(X) = 1/2 sum_e V_e |eps(X)_e - eps*_e|^2                       (eq. 5)
 
 whose gradient is eq. (7), ``phi = sum_e V_e B_e^T (eps(X)_e - eps*_e)``, with B
-the strain matrix of eq. (8). Each Newton-type iteration solves
+the strain matrix of eq. (8), plus a volume term
+
+    beta/2 sum_e V_e (log det F_e - log J*_e)^2,     J* = sqrt(det(I + 2 eps*))
+
+(the volume ratio the interpolated strain asks for). W alone has no barrier: where
+the interpolated strains are incompatible it can trade crushing a few tets flat for
+fitting the rest (seen on surface morphs of curling animals, half-way). The log
+makes a crushed tet infinitely expensive; beta = 1 (``volume_weight``) weighs a
+relative volume error like a strain of the same size. Its gradient is
+``beta V_e (log J - log J*) F^-T g_k`` and its Hessian is added to the matrix below.
+Each Newton-type iteration solves
 
     (sum_e V_e [B_e^T B_e + (G_e S_e G_e^T) (x) I3]) dX = -phi
 
@@ -97,15 +107,14 @@ class StrainSolver:
     krylov_max, krylov_rtol, gmres_rtol : GMRES restart length, the residual
     that is good enough for a step, and GMRES's own target; factor_dtype :
     precision of the reused factors (single precision halves their cost);
-    volume_weight : beta of the volume term (see :meth:`solve`), 0 for none.
+    volume_weight : beta of the volume term (module docstring), 0 for the paper's W alone.
     """
 
     def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-10, wtol=0.0, max_iter=30,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
-                 gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=0.0):
+                 gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=1.0):
         self.rest = np.asarray(rest, float)
         self.volume_weight = float(volume_weight)
-        self._log_j_target = None
         self.tets = np.asarray(tets, np.int64)
         n, m = len(self.rest), len(self.tets)
         self.G = shape_gradients(self.rest, self.tets)  # (m, 4, 3)
@@ -164,16 +173,11 @@ class StrainSolver:
         self.factorizations = 0
 
     # -- one vectorised pass over all elements ---------------------------------
-    def set_volume_target(self, target):
-        """log J* (m,) of the strain field ``target`` (m, 6), J* = sqrt(det(I + 2 eps*)): the
-        volume ratio a tet takes with that strain, aimed at by the volume term."""
-        d = det3(np.eye(3) + 2.0 * strain_to_tensor(target))  # det C*
-        self._log_j_target = 0.5 * np.log(np.maximum(d, 1e-300))
-
-    def _volume_residual(self, F):
-        """log det F - log J* (m,) and the rows d log det F / dx_k = G F^-1, (m, 4, 3)."""
-        J = det3(F)
-        rb = np.log(np.maximum(J, 1e-300)) - self._log_j_target
+    def _volume_residual(self, F, r):
+        """log det F - log J* (m,) and the rows d log det F / dx_k = G F^-1, (m, 4, 3); J* from
+        the target strain eps* = eps(F) - r (r the strain residual)."""
+        det_c = det3(np.eye(3) + 2.0 * strain_to_tensor(strain_of(F) - r))  # det C*
+        rb = np.log(np.maximum(det3(F), 1e-300)) - 0.5 * np.log(np.maximum(det_c, 1e-300))
         return rb, self.G @ inv3(F)
 
     def energy_terms(self, X, target):
@@ -182,7 +186,7 @@ class StrainSolver:
         r = strain_of(F) - target
         W = 0.5 * float(self.vol @ np.einsum("ec,ec->e", r, r))
         if self.volume_weight:
-            rb, _ = self._volume_residual(F)
+            rb, _ = self._volume_residual(F, r)
             W += 0.5 * self.volume_weight * float(self.vol @ (rb * rb))
         return F, r, W
 
@@ -190,10 +194,10 @@ class StrainSolver:
         """det F of every element: deformed over rest volume, (m,)."""
         return det3(deformation_gradient(self.G, X[self.tets]))
 
-    def _gradient(self, F, GS):
+    def _gradient(self, F, GS, r):
         grad = (GS @ np.swapaxes(F, 1, 2)) * self.vol[:, None, None]  # eq. (7): V_e F S g_k
         if self.volume_weight:  # beta V_e (log J - log J*) F^-T g_k
-            rb, GFi = self._volume_residual(F)
+            rb, GFi = self._volume_residual(F, r)
             grad = grad + (self.volume_weight * self.vol * rb)[:, None, None] * GFi
         phi = np.bincount(self.dof.ravel(), grad.ravel(), 3 * len(self.rest))
         phi[self.fixed] = 0.0
@@ -201,7 +205,7 @@ class StrainSolver:
 
     def gradient(self, F, r):
         """Gradient phi (3n,) of W, eq. (7), zero at the fixed dofs."""
-        return self._gradient(F, self.G @ voigt_to_tensor(r))
+        return self._gradient(F, self.G @ voigt_to_tensor(r), r)
 
     def linearize(self, F, r, mode="newton"):
         """Gradient phi (3n,) of eq. (7) and the matrix of one Newton-type step (CSR, 3n x 3n).
@@ -213,7 +217,7 @@ class StrainSolver:
         m = len(self.tets)
         S = voigt_to_tensor(r)  # residual as a stress-like tensor
         GS = self.G @ S
-        phi = self._gradient(F, GS)
+        phi = self._gradient(F, GS, r)
         if self._work is None:  # reused buffers: fresh 100 MB arrays cost page faults every call
             self._work = (np.empty((6, 4, 3, m)), np.empty((m, 12, 6)), np.empty((m, 12, 12)))
         Bs, Bt, Ke = self._work
@@ -221,7 +225,7 @@ class StrainSolver:
         Bt[...] = np.swapaxes(B, 1, 2)
         np.matmul(Bt, np.swapaxes(Bt, 1, 2), out=Ke)  # Gauss-Newton part (m, 12, 12)
         if self.volume_weight:  # beta V_e [b b^T + (log J - log J*) d2 log J], b = G F^-1
-            rb, GFi = self._volume_residual(F)
+            rb, GFi = self._volume_residual(F, r)
             b = GFi.reshape(m, 12)
             bw = b * (self.volume_weight * self.vol)[:, None]
             Ke += bw[:, :, None] * b[:, None, :]
@@ -330,8 +334,6 @@ class StrainSolver:
         Raises :class:`Cancelled` when ``cancel`` is set (checked every iteration).
         """
         X = np.array(X0, float)
-        if self.volume_weight:
-            self.set_volume_target(target)
         F, r, W = self.energy_terms(X, target)
         scale = 0.5 * float(self.vol @ np.einsum("ec,ec->e", target, target)) + 1e-30
         f0 = self.factorizations

@@ -125,10 +125,6 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
         # solve (their vertices still move with the rest of the mesh)
         warnings.append(f"{int(np.sum(~keep))} tetrahedra of the fitted target tet mesh were "
                         "inverted and left out of the solve; a higher resolution may avoid this")
-    # tets the fit unfolded have a made-up target shape: they ride along with their neighbours
-    repaired = np.zeros(len(tets), bool)
-    repaired[np.asarray(fit.get("repaired_tets", []), np.int64)] = True
-    keep = _without(keep, repaired, tets, len(tet_points))
 
     if anchors is None:
         anchors = _automatic_anchors(tet_points, tets, tet_index, source, target_tets)

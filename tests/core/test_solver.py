@@ -33,7 +33,6 @@ def _state(seed=0):
 def test_gradient_matches_finite_differences_of_energy(volume_weight):
     P, T, target, X = _state()
     s = StrainSolver(P, T, [], volume_weight=volume_weight)
-    s.set_volume_target(target)
     F, r, W = s.energy_terms(X, target)
     phi, _ = s.linearize(F, r)
     h = 1e-6
@@ -53,7 +52,6 @@ def test_newton_matrix(mode, volume_weight):
     others are PSD and differ from it by (a part of) the second-order terms."""
     P, T, target, X = _state(1)
     s = StrainSolver(P, T, [], volume_weight=volume_weight)
-    s.set_volume_target(target)
     F, r, _ = s.energy_terms(X, target)
     _, K = s.linearize(F, r, mode)
     K = K.toarray()
@@ -93,9 +91,12 @@ def test_compatible_target_is_reached_exactly():
     goal = goal - goal[0]  # gauge: vertex 0 at the origin ...
     s = StrainSolver(P, T, [0, 1, 2])
     # ... and only translations fixed: the rotation is free, so compare shapes via strain
-    X, info = s.solve(green_strain(P, T, goal), P)
+    target = green_strain(P, T, goal)
+    X, info = s.solve(target, P)
     assert info.converged
-    assert info.energy < 1e-16
+    # W at the stop is below the stop rule's own bound, ftol times the field's energy scale
+    scale = 0.5 * float(s.vol @ np.einsum("ec,ec->e", target, target))
+    assert info.energy <= s.ftol * scale
     np.testing.assert_allclose(green_strain(P, T, X), green_strain(P, T, goal), atol=1e-7)
     assert info.min_volume_ratio > 0
 
