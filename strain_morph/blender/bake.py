@@ -21,7 +21,9 @@ Main thread only. A bake named ``"Morph"`` (any name) of ``k`` solved frames mak
 
 A preview (``inputs.preview``) is a bake named ``"<name> Preview"`` of a few coarse
 frames whose slider is keyed over the frames the full bake would take; its record
-says it is a preview, and writing the full bake ``"<name>"`` removes it.
+says it is a preview, and writing the full bake ``"<name>"`` removes it. While a
+preview exists, the full bake of its name rests at the source (its slider's F-curve
+muted, the slider at 0), so the two do not add up; removing the preview releases it.
 
 Several bakes with different names coexist; a record per bake
 (``obj.strain_morph.bakes``) names its keys. Re-baking a name replaces exactly that
@@ -442,6 +444,7 @@ def remove_bake(obj, name=DEFAULT_NAME):
         raise core.MorphError(f"'{obj.name}' has no bake named '{name}' (its bakes: {have})")
     props = obj.strain_morph
     rec = record(obj, name)
+    held = _full_name(rec)
     _remove_keys(obj, key_names(obj, name))
     if name == DEFAULT_NAME:
         _drop_legacy(obj)
@@ -450,7 +453,31 @@ def remove_bake(obj, name=DEFAULT_NAME):
         props.bakes.remove(props.bakes.find(name))
         if pass_on and len(props.bakes):
             props.bakes[0].owns_action = True
+    if held is not None:
+        _hold(obj, held, False)
     obj.data.update()
+
+
+def _full_name(rec):
+    """The name of the full bake a preview record stands in for, or None for a full bake."""
+    from .inputs import PREVIEW_SUFFIX
+
+    if rec is None or not rec.preview or not rec.name.endswith(PREVIEW_SUFFIX):
+        return None
+    return rec.name[:-len(PREVIEW_SUFFIX)]
+
+
+def _hold(obj, name, hold):
+    """While its preview exists, bake ``name`` rests at the source: its slider's F-curve is
+    muted and the slider 0 (the two would add up otherwise); released, it plays again."""
+    rec = record(obj, name)
+    if rec is None or rec.preview:
+        return
+    fc = _find_fcurve(obj, slider_path(name))
+    if fc is not None:
+        fc.mute = hold
+    if hold and name in obj.keys():
+        obj[name] = 0.0
 
 
 # ---------------------------------------------------------------------------
@@ -594,7 +621,11 @@ def write_bake(obj, inputs, result):
     used = tuple(int(a) for a in used) if used is not None and len(used) == 3 else None
     rec.info = summary(inputs, created, used)
     store_settings(obj, inputs, created, used)
-    if not rec.preview:
+    held = _full_name(rec)
+    if held is not None:
+        _hold(obj, held, True)
+    else:
+        _hold(obj, name, False)
         _remove_preview(obj, name)
     obj.data.update()
     return created

@@ -148,3 +148,29 @@ def test_preview_through_the_job_runner(pair, helpers, solves):
     assert result == {'FINISHED'} and len(keys) == PREVIEW
     assert api.bakes(src) == ["Morph Preview"] and solves[0]["frames"] == PREVIEW
     assert "frames 1-20" in src.strain_morph.bakes["Morph Preview"].info
+
+
+def test_a_preview_over_a_full_bake_holds_it_at_the_source(pair, helpers, solves):
+    from strain_morph.blender.bake import fcurve_collection, slider_path
+
+    src, tgt = pair
+    full = api.bake(src, tgt, name="Morph", frames=4, resolution=RES)
+    last_full = helpers.evaluated_positions(src, 4)
+    api.bake(src, tgt, name="Morph", frames=4, resolution=RES, preview=True)
+    slider = fcurve_collection(src).find(slider_path("Morph"))
+    assert slider.mute
+    # only the preview plays: it ends at the target, not at the target plus the full bake
+    np.testing.assert_allclose(helpers.evaluated_positions(src, 4),
+                               helpers.positions(tgt.data), atol=1e-5)
+    assert src["Morph"] == 0.0 and src["Morph Preview"] == 1.0
+    api.remove_bake(src, "Morph Preview")
+    assert not slider.mute and api.bakes(src) == ["Morph"]
+    np.testing.assert_allclose(helpers.evaluated_positions(src, 4), last_full, atol=1e-6)
+    assert [k.name for k in api.baked_keys(src, "Morph")] == [k.name for k in full]
+    # previewed again, then replaced by a new full bake: that one plays
+    api.bake(src, tgt, name="Morph", frames=4, resolution=RES, preview=True)
+    api.bake(src, tgt, name="Morph", frames=4, resolution=RES)
+    assert not fcurve_collection(src).find(slider_path("Morph")).mute
+    assert api.bakes(src) == ["Morph"]
+    np.testing.assert_allclose(helpers.evaluated_positions(src, 4),
+                               helpers.positions(tgt.data), atol=1e-5)
