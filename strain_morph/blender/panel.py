@@ -3,6 +3,7 @@
 import bpy
 
 from . import job as job_runner, prework, reading
+from .inputs import preview_name
 from .operators import bake_names, status_line
 from .properties import effective_frame_start
 from .selection import context_problem, context_source, context_target
@@ -138,6 +139,9 @@ class STRAINMORPH_PT_main(bpy.types.Panel):
                 if rec is not None and rec.preview:
                     row.label(text=iface("{} (preview)").format(name), icon='HIDE_OFF',
                               translate=False)
+                elif getattr(props.bakes.get(preview_name(name)), "preview", False):
+                    row.label(text=iface("{} (held while its preview exists)").format(name),
+                              icon='PAUSE', translate=False)
                 else:
                     row.label(text=name, icon='SHAPEKEY_DATA', translate=False)
                 op = row.operator("strain_morph.remove_bake", text="", icon='X')

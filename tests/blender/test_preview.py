@@ -120,8 +120,10 @@ def test_panel_has_a_preview_button_and_labels_previews(pair, helpers, monkeypat
     assert bpy.ops.strain_morph.bake(frames=3, name="Grow") == {'FINISHED'}
     monkeypatch.setattr(core, "morph_surface", _accepting_solver_options(helpers.fake_morph()))
     assert bpy.ops.strain_morph.bake(frames=3, name="Grow", preview=True) == {'FINISHED'}
+    assert bpy.ops.strain_morph.bake(frames=3, name="Shrink", preview=True) == {'FINISHED'}
     log = draw_panel()
-    assert "Grow" in labels(log) and "Grow Preview (preview)" in labels(log)
+    assert "Grow (held while its preview exists)" in labels(log)
+    assert "Grow Preview (preview)" in labels(log) and "Shrink Preview (preview)" in labels(log)
 
 
 def _accepting_solver_options(morph):
