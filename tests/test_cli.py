@@ -220,8 +220,6 @@ def test_end_to_end_real_engine_both_formats(pair, tmp_path):
     s, t, src, tgt, faces = pair
     r = run_cli([s, t, "--frames", 3, "--out", tmp_path / "e2e.pc2", "--resolution", 6],
                 tmp_path)
-    if r.returncode != 0 and "not implemented" in r.stderr:
-        pytest.skip("core.morph_surface is still the placeholder")
     assert r.returncode == 0, r.stderr
     assert r.stdout == ""
     frames = read_pc2(tmp_path / "e2e.pc2")

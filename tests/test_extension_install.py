@@ -330,8 +330,6 @@ def test_bake_through_installed_operator(blender_run):
     report, output = blender_run
     bake = report["bake"]
     assert bake, "the installed add-on has no strain_morph.bake operator"
-    if bake["result"] != ["FINISHED"] and "not implemented" in bake.get("traceback", output):
-        pytest.skip("the core's morph_surface is not implemented yet")
     assert bake["result"] == ["FINISHED"], bake.get("traceback") or output[-4000:]
     assert len(bake["keys"]) == bake["frames"]
     assert bake["finite"]

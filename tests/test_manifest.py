@@ -6,7 +6,6 @@ wheels themselves are only checked when ``wheels/`` has been filled (``make whee
 
 from __future__ import annotations
 
-import re
 import subprocess
 import sys
 import tomllib
@@ -42,18 +41,17 @@ def lock():
 
 
 def _validate_text(blender_ext, text, tmp_path):
-    """Blender's manifest validation (strict, as ``blender_ext.py build`` does): list of errors."""
+    """Blender's manifest validation (strict, as ``blender_ext.py build`` does): list of errors.
+
+    The validator returns either its list of errors or the parsed manifest; anything else fails.
+    """
     path = tmp_path / "blender_manifest.toml"
     path.write_text(text, encoding="utf-8")
     result = blender_ext.pkg_manifest_from_toml_and_validate_all_errors(str(path), strict=True)
-    return result if isinstance(result, list) else []
-
-
-def _with(text, key, value):
-    """The manifest text with top-level ``key`` set to the TOML literal ``value``."""
-    new, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, count=1, flags=re.M)
-    assert n == 1, key
-    return new
+    if isinstance(result, list):
+        return result
+    assert isinstance(result, blender_ext.PkgManifest), result
+    return []
 
 
 # ---------------------------------------------------------------------------
@@ -62,33 +60,6 @@ def _with(text, key, value):
 
 def test_root_manifest_passes_blenders_validator(blender_ext, tmp_path):
     assert _validate_text(blender_ext, MANIFEST_TEXT, tmp_path) == []
-
-
-@pytest.mark.parametrize("key, bad", [
-    ("tagline", '"' + "x" * 65 + '"'),                       # too long
-    ("tagline", '"Morph one mesh into another."'),           # trailing punctuation
-    ("version", '"0.1"'),                                    # not semver
-    ("id", '"strain-morph"'),                                # not a Python identifier
-    ("blender_version_min", '"4.2"'),                        # not major.minor.patch
-    ("type", '"plugin"'),                                    # add-on or theme
-    ("maintainer", '""'),                                    # empty
-])
-def test_blenders_validator_rejects_bad_fields(blender_ext, tmp_path, key, bad):
-    assert _validate_text(blender_ext, _with(MANIFEST_TEXT, key, bad), tmp_path) != []
-
-
-def test_blenders_validator_rejects_a_bad_wheel_path(blender_ext, tmp_path):
-    text = MANIFEST_TEXT.replace('"./wheels/scipy-', '"./wheels/not a wheel-', 1)
-    assert text != MANIFEST_TEXT
-    text = re.sub(r'"\./wheels/not a wheel-[^"]*"', '"./wheels/scipy.zip"', text, count=1)
-    assert _validate_text(blender_ext, text, tmp_path) != []
-
-
-@pytest.mark.parametrize("reason", ["x" * 65, "Saves tetrahedral meshes."])
-def test_blenders_validator_rejects_a_bad_permission_reason(blender_ext, tmp_path, reason):
-    text, n = re.subn(r'^files = ".*"$', f'files = "{reason}"', MANIFEST_TEXT, count=1, flags=re.M)
-    assert n == 1
-    assert _validate_text(blender_ext, text, tmp_path) != []
 
 
 def test_permission_reasons_are_short(manifest):

@@ -122,10 +122,14 @@ def test_negative_orientation_and_given_anchors_are_handled():
 
 def test_rest_shape_gauge_keeps_c_on_positive_y():
     P, T = ROD
-    r = morph_tets(P, T, twist(P, np.pi), np.linspace(0, 1, 5), anchors=(0, 20, 2))
-    # the canonical C stays at y > 0: no frame is the 180-degree turned branch
+    a, b, c = 0, 20, 2
+    r = morph_tets(P, T, twist(P, np.pi), np.linspace(0, 1, 5), anchors=(a, b, c))
+    # the canonical C stays at y > 0: no frame is the branch turned 180 degrees about AB,
+    # which leaves A and B where they are and puts C at its mirror image across the line AB
+    ab = (P[b] - P[a]) / np.linalg.norm(P[b] - P[a])
+    off_line = np.linalg.norm((P[c] - P[a]) - ((P[c] - P[a]) @ ab) * ab)
     for X in r.frames[1:-1]:
-        assert np.abs(X[20] - P[20]).max() < 3.0
+        assert np.linalg.norm(X[c] - P[c]) < 0.5 * off_line  # the turned branch is 2 * off_line away
 
 
 def test_automatic_anchors_are_deterministic_and_sensible():
@@ -152,9 +156,9 @@ def test_progress_is_called_per_frame():
     P, T = ROD
     calls = []
     morph_tets(P, T, twist(P, 1.0), np.linspace(0, 1, 6), progress=lambda f, m: calls.append((f, m)))
-    assert len(calls) >= 6
+    assert len(calls) == 6
     fr = [f for f, _ in calls]
-    assert fr == sorted(fr) and fr[-1] == pytest.approx(1.0)
+    assert fr == pytest.approx(np.arange(1, 7) / 6)
 
 
 class CountingEvent(threading.Event):

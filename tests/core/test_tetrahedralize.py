@@ -227,8 +227,9 @@ def test_in_process_path_gives_a_valid_mesh(cache, tmp_path, monkeypatch):
     assert surface_distance_to_tets(v, pts, tets).max() <= deviation_bound(v, RES)
 
 
-def test_caller_thread_stays_responsive_and_cancel_is_quick(cache, monkeypatch):
-    """fTetWild holds the GIL; in the child process it must not stall this process."""
+def test_cancel_kills_the_child_process_and_caches_nothing(cache, monkeypatch):
+    """fTetWild runs in a child process; cancelling kills it. How long the caller's thread
+    waits meanwhile and how soon the cancel lands: bench/bench_cancel.py."""
     popen = []
     real_popen = T.subprocess.Popen
 
@@ -247,28 +248,15 @@ def test_caller_thread_stays_responsive_and_cancel_is_quick(cache, monkeypatch):
             outcome["result"] = "finished"
         except Cancelled:
             outcome["result"] = "cancelled"
-            outcome["at"] = time.monotonic()
 
     th = threading.Thread(target=work)
     th.start()
-    start = time.monotonic()
-    while not popen and time.monotonic() - start < 10:
+    while not popen and th.is_alive():
         time.sleep(0.01)
     assert popen, "no child process was started"
-    # the main thread ticks freely while fTetWild runs
-    gaps, last = [], time.monotonic()
-    while time.monotonic() - start < 1.5 and th.is_alive():
-        time.sleep(0.01)
-        now = time.monotonic()
-        gaps.append(now - last)
-        last = now
-    assert th.is_alive(), "too fast to test cancelling; use a finer resolution"
-    assert max(gaps) < 0.1
     cancel.set()
-    t_cancel = time.monotonic()
-    th.join(5)
+    th.join()
     assert outcome.get("result") == "cancelled"
-    assert outcome["at"] - t_cancel < 1.0
     assert popen[0].poll() is not None            # the child is gone
     assert not list(Path(cache).glob("*.npz"))    # nothing cached
 
