@@ -21,16 +21,14 @@ test: $(STAMP)
 clean:
 	rm -rf $(VENV) out dist build .pytest_cache
 
-# ---- targets owned by later issues are appended below this line ----
-
-# demo (issue 6): bake, render and plot a bundled pair (assets/), headless with bpy.
-# make demo PAIR=twist   (pairs: trunk twist bend grow suzanne)   DEMO_ARGS="--resolution 800"
+# ---- the demo: bake, render and plot a bundled pair (assets/), headless with bpy ----
+# make demo PAIR=twist   (pairs: trunk twist bend grow suzanne)   DEMO_ARGS="--size 800"
 PAIR ?= trunk
 DEMO_ARGS ?=
 demo: $(STAMP)
 	$(PY) tools/demo.py --pair $(PAIR) --out out $(DEMO_ARGS)
 
-# ---- issue 5: installable extension (blender_manifest.toml, tools/) ----
+# ---- the installable extension (blender_manifest.toml, tools/) ----
 .PHONY: wheels extension
 
 # Download exactly the wheels pinned in tools/wheels.lock into wheels/ (sha256-checked).
@@ -42,7 +40,7 @@ wheels: $(STAMP)
 extension: wheels $(STAMP)
 	$(PY) tools/build_extension.py
 
-# ---- issue 4: the Blender tests against the oldest supported Blender (4.2 LTS) ----
+# ---- the Blender tests against the oldest supported Blender (4.2 LTS) ----
 # A second virtual environment with bpy 4.2 (about 350 MB download); tests/blender only.
 .PHONY: test-blender42
 VENV42  ?= .venv42

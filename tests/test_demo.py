@@ -1,4 +1,4 @@
-"""The demo (tools/demo.py): its data functions and one small end-to-end run in bpy."""
+"""The demo (tools/demo.py): its measures (tools/demo_metrics.py) and one small end-to-end run in bpy."""
 
 import importlib.util
 import sys
@@ -10,6 +10,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tools"))
 import demo  # noqa: E402
+import demo_metrics  # noqa: E402
 import make_assets as M  # noqa: E402
 
 HAVE_BPY = importlib.util.find_spec("bpy") is not None
@@ -18,13 +19,13 @@ HAVE_BPY = importlib.util.find_spec("bpy") is not None
 @pytest.fixture(scope="module")
 def trunk_curves():
     """Strain of the trunk's tip tetrahedron, on a coarser grid than the asset (faster)."""
-    return demo.strain_curve_data("trunk", 9, n_along=20, n_cross=4)
+    return demo_metrics.strain_curve_data("trunk", 9, n_along=20, n_cross=4)
 
 
 def test_linear_blend_is_what_shape_keys_do():
     a = np.zeros((2, 3))
     b = np.array([[2.0, 0, 0], [0, 4.0, 0]])
-    f = demo.linear_blend(a, b, [0.0, 0.25, 1.0])
+    f = demo_metrics.linear_blend(a, b, [0.0, 0.25, 1.0])
     np.testing.assert_allclose(f[1], 0.25 * b)
     np.testing.assert_allclose(f[0], a)
     np.testing.assert_allclose(f[2], b)
@@ -32,17 +33,17 @@ def test_linear_blend_is_what_shape_keys_do():
 
 def test_monotone_check():
     t = np.linspace(0, 1, 9)[:, None]
-    assert demo.is_monotone(np.hstack([t, -t, 0 * t]), 1e-12)
+    assert demo_metrics.is_monotone(np.hstack([t, -t, 0 * t]), 1e-12)
     dip = (t - 0.5) ** 2  # falls by 0.25, rises by 0.25
-    np.testing.assert_allclose(demo.reversal(dip), [0.25])
-    np.testing.assert_allclose(demo.reversal(np.hstack([t, 2 * dip])), [0.0, 0.5], atol=1e-12)
-    assert not demo.is_monotone(dip, 0.2)
-    assert demo.is_monotone(dip, 0.3)  # a reversal below the tolerance is accepted
+    np.testing.assert_allclose(demo_metrics.reversal(dip), [0.25])
+    np.testing.assert_allclose(demo_metrics.reversal(np.hstack([t, 2 * dip])), [0.0, 0.5], atol=1e-12)
+    assert not demo_metrics.is_monotone(dip, 0.2)
+    assert demo_metrics.is_monotone(dip, 0.3)  # a reversal below the tolerance is accepted
 
 
 def test_tip_tet_is_in_the_last_layer_on_the_axis():
     p = M.build_pair("trunk", n_along=12, n_cross=2)
-    k = demo.tip_tet(p)
+    k = demo_metrics.tip_tet(p)
     assert p.axis_param[p.tets[k]].min() == pytest.approx(11 / 12)
     # touches the axis: one of its vertices is a cross-section centre
     assert np.any(np.linalg.norm(p.rest[p.tets[k], :2], axis=1) < 1e-12)
@@ -54,11 +55,11 @@ def test_volume_deviation_of_a_collapsing_blend():
     tets = np.array([[0, 1, 2, 3]])
     goal = rest * np.array([-1.0, -1.0, 1.0])  # rotated by 180 degrees about z
     times = np.linspace(0, 1, 5)
-    d = demo.volume_deviation(rest, tets, goal, demo.linear_blend(rest, goal, times), times)
+    d = demo_metrics.volume_deviation(rest, tets, goal, demo_metrics.linear_blend(rest, goal, times), times)
     assert d["worst"] == pytest.approx(0.0, abs=1e-12)
     assert d["total"] == pytest.approx(1.0) and d["element"] == pytest.approx(1.0)
     rigid = np.array([rest, goal])  # the ends only: no deviation
-    assert demo.volume_deviation(rest, tets, goal, rigid, [0.0, 1.0])["total"] == 0.0
+    assert demo_metrics.volume_deviation(rest, tets, goal, rigid, [0.0, 1.0])["total"] == 0.0
 
 
 def test_tip_strain_linear_blend_is_not_monotone_strain_field_is(trunk_curves):
@@ -76,9 +77,9 @@ def test_tip_strain_linear_blend_is_not_monotone_strain_field_is(trunk_curves):
     # component, shrinking as the grid is refined. Linear blending reverses by
     # most of the scale (the tip is squeezed and released).
     tol = 0.05 * scale
-    assert not demo.is_monotone(lin, tol)
-    assert demo.is_monotone(st, tol)
-    assert demo.reversal(lin).max() > 0.5 * scale  # squeezed and released
+    assert not demo_metrics.is_monotone(lin, tol)
+    assert demo_metrics.is_monotone(st, tol)
+    assert demo_metrics.reversal(lin).max() > 0.5 * scale  # squeezed and released
     # the tip turns by 270 degrees: blending I and that rotation halves the
     # squared lengths in the bending plane at t = 0.5 (strain about -1/4)
     assert lin.min() < -0.15
@@ -105,7 +106,7 @@ def test_demo_runs_end_to_end_on_the_smallest_pair(tmp_path):
 
     pair = smallest_pair()
     lines = []
-    r = demo.run(pair, tmp_path, resolution=160, frames=5, plot_frames=5,
+    r = demo.run(pair, tmp_path, size=160, frames=5, plot_frames=5,
                  grid=dict(n_along=6, n_cross=2), log=lines.append)
     for key in ("blend", "png", "curves"):
         assert r[key].exists() and r[key].stat().st_size > 1000, key
@@ -130,13 +131,13 @@ def demo_image(path):
     return plt.imread(str(path))
 
 
-def test_enclosed_volume_only_for_closed_triangle_surfaces():
+def test_closed_surface_volume_only_for_closed_triangle_surfaces():
     P = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
     closed = [(1, 2, 3), (0, 3, 2), (0, 1, 3), (0, 2, 1)]  # outward faces of a tet
-    assert demo.enclosed_volume(P, closed) == pytest.approx(1 / 6)
-    assert demo.enclosed_volume(P, closed[:3]) is None  # open
-    assert demo.enclosed_volume(P, [(0, 1, 2, 3)] + closed[1:]) is None  # not triangles
+    assert demo_metrics.closed_surface_volume(P, closed) == pytest.approx(1 / 6)
+    assert demo_metrics.closed_surface_volume(P, closed[:3]) is None  # open
+    assert demo_metrics.closed_surface_volume(P, [(0, 1, 2, 3)] + closed[1:]) is None  # not triangles
     frames = np.array([P, 2 * P])  # scaling by 2: volume 8x, straight path at t=0.5 is 4.5x
-    dev = demo.surface_volume_deviation(np.array([P, 1.5 * P, 2 * P]), closed, [0.0, 0.5, 1.0])
+    dev = demo_metrics.surface_volume_deviation(np.array([P, 1.5 * P, 2 * P]), closed, [0.0, 0.5, 1.0])
     assert dev == pytest.approx(abs(1.5**3 / 4.5 - 1))
-    assert demo.surface_volume_deviation(frames, closed[:3], [0.0, 1.0]) is None
+    assert demo_metrics.surface_volume_deviation(frames, closed[:3], [0.0, 1.0]) is None
