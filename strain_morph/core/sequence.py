@@ -6,10 +6,11 @@ to K >= 2 keys at strictly increasing ``key_times``:
 
 - each key's Green strain is taken in the source's canonical frame (5.1), and per tetrahedron
   the strain follows a C1 cubic Hermite spline in time through the keys (``splines``: Bessel
-  tangents on uneven key times, chords at the ends): for ``interpolation="linear"`` the six
+  tangents on uneven key times, zero where a quantity turns back, chords at the ends): for ``interpolation="linear"`` the six
   strain components, for ``"length"`` the stretches along the canonical axes (eq. 17, so the
-  tension components follow eq. 20-22 between any two keys) and the shears; the spline is
-  monotone between keys (no strain beyond its keys' values, so no bend past its keys);
+  tension components follow eq. 20-22 between any two keys) and the shears; with
+  ``tangents="monotone"`` no quantity leaves the range of its two keys between them (no bend
+  past a key), at the price of slowing down harder into a key that comes early;
 - the rigid part of each piece is a C1 rotation spline on the frames of 5.1 (each key's
   rotation taken nearest the previous key's, so turns past 180 degrees stay on their branch)
   and A follows the same Hermite spline as the strains (``rigid="slerp"``); ``rigid="paper"``
