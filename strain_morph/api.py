@@ -122,6 +122,7 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
     if progress is None:
         result = _job.solve_blocking(inputs)
     else:
+        _job.wait_for_prework(inputs, progress)
         result = _job.check_result(inputs, inputs.morph(progress=progress))
     return _bake.write_bake(source, inputs, result)
 

@@ -76,9 +76,20 @@ def solve_blocking(inputs, *, out=None):
             print(f"Strain Morph: {100.0 * float(fraction):5.1f}%  {message}", file=out, flush=True)
             last[0], last[1] = message, now
 
+    wait_for_prework(inputs, progress)
     result = inputs.morph(progress=progress)
     print("Strain Morph: 100.0%  solved", file=out, flush=True)
     return check_result(inputs, result)
+
+
+def wait_for_prework(inputs, progress=None):
+    """Block until running work before the click that makes this solve's volume mesh is done
+    (synchronous solves; a :class:`Job` waits in its worker instead)."""
+    from . import prework
+
+    work = prework.handoff(inputs)
+    if work is not None:
+        work[0].wait(work[1], progress=progress)
 
 
 class Job:

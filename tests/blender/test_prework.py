@@ -185,3 +185,19 @@ def test_world_space_work_is_what_the_bake_needs(pair, ui):
     draw_panel()
     run_timer()
     assert len(ui.runs) == 2
+
+
+@pytest.mark.parametrize("how", ["operator", "api"])
+def test_a_synchronous_bake_waits_for_running_work(pair, ui, how):
+    src, tgt = pair
+    src.strain_morph.resolution = RES
+    draw_panel()
+    prework.tick()
+    work = prework.current()
+    assert work.running
+    if how == "operator":                       # a script's call: execute(), on this thread
+        assert bpy.ops.strain_morph.bake(frames=3) == {'FINISHED'}
+    else:
+        api.bake(src, tgt, frames=3, resolution=RES, progress=lambda f, m: None)
+    assert not work.running and work.state == prework.DONE
+    assert len(ui.runs) == 1
