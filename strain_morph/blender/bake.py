@@ -706,10 +706,9 @@ def store_settings(obj, inputs, created, used_anchors=None):
     """
     s = inputs.settings
     props = obj.strain_morph
-    sequence = bool(s.get("sequence"))  # a morph through keys keeps the pair's target, frames
-    target = bpy.data.objects.get(s["target"]) if s.get("target") and not sequence else None
-    if target is not None and target != obj and target.type == 'MESH':
-        obj.strain_morph_target = target
+    # the Target field is the user's: left as it is (empty means "the other selected mesh"),
+    # so the next bake follows the selection; the bake's own record names its target
+    sequence = bool(s.get("sequence"))  # a morph through keys keeps the pair's target key, frames
     props.name = s.get("name", inputs.name)
     if not sequence:
         props.target_key = inputs.target_key or ""

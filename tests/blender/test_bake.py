@@ -108,8 +108,8 @@ def test_settings_and_record_are_stored_on_the_object(pair, helpers):
                     interpolation="LENGTH", rigid="PAPER", space="WORLD", resolution=500)
     bake.write_bake(src, inputs, helpers.known_frames(inputs))
     p = src.strain_morph
-    assert (src.strain_morph_target, get_anchors(p), p.frames, p.frame_start) == \
-        (tgt, (0, 5, 9), 4, 3)
+    assert (get_anchors(p), p.frames, p.frame_start) == ((0, 5, 9), 4, 3)
+    assert src.strain_morph_target is None  # the Target field is left to the user
     assert (p.interpolation, p.rigid, p.space, p.resolution) == ("LENGTH", "PAPER", "WORLD", 500)
     (rec,) = p.bakes
     assert rec.name == "Morph" and [k.name for k in rec.keys] == \
@@ -318,7 +318,7 @@ def test_saved_file_keeps_keys_drivers_slider_and_settings(pair, helpers, tmp_pa
     bpy.context.scene.frame_set(3)
     assert helpers.snapshot() == before
     p = src.strain_morph
-    assert (src.strain_morph_target.name, get_anchors(p), p.interpolation, p.frames) == \
+    assert (p.bakes[0].target, get_anchors(p), p.interpolation, p.frames) == \
         ("Target", (1, 7, 12), "LENGTH", 4)
     assert bake.bakes(src) == ["Morph"]
     for i in range(4):
@@ -340,3 +340,15 @@ def test_nothing_is_written_or_removed_in_edit_mode(pair, helpers):
     finally:
         bpy.ops.object.mode_set(mode='OBJECT')
     assert bake.bakes(src) == ["Morph"] and len(bake.key_names(src)) == 5
+
+
+def test_a_bake_leaves_the_target_field_to_the_user(pair, helpers):
+    # baking from the selection must not pin the target: the next bake follows the selection
+    from strain_morph.blender import operators
+
+    src, tgt = pair
+    bake.write_bake(src, gather(src, tgt, frames=3), helpers.known_frames(gather(src, tgt, frames=3)))
+    assert src.strain_morph_target is None
+    other = helpers.link("Other", helpers.bar_mesh("OtherMesh"))
+    helpers.select(src, other)
+    assert operators.context_target(bpy.context, src) == other
