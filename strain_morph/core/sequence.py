@@ -280,10 +280,6 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
     if not np.all(keep):
         warnings.append(f"{int(np.sum(~keep))} tetrahedra of the fitted key tet meshes were "
                         "inverted and left out of the solve; a higher resolution may avoid this")
-    repaired = np.zeros(len(tets), bool)
-    for fit in fits:
-        repaired[np.asarray(fit.get("repaired_tets", []), np.int64)] = True
-    keep = S._without(keep, repaired, tets, len(tet_points))
 
     if anchors is None:
         anchors = S._automatic_anchors(tet_points, tets, tet_index, source, key_tets[-1])
