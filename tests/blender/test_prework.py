@@ -44,6 +44,16 @@ def run_timer():
         delay = prework.tick()
 
 
+def start_work(src):
+    """Show the pair at the preview's resolution and start its work; the running Prework."""
+    src.strain_morph.resolution = RES
+    draw_panel()
+    prework.tick()
+    work = prework.current()
+    assert work.running
+    return work
+
+
 def test_a_valid_pair_is_prepared_and_the_bake_finds_it(pair, ui):
     src, _ = pair
     src.strain_morph.resolution = RES
@@ -90,11 +100,7 @@ def test_the_preview_resolution_is_prepared_first(pair, ui):
 @pytest.mark.parametrize("change", ["selection", "resolution", "target key", "edit mode"])
 def test_a_change_cancels_the_running_work(pair, helpers, ui, change):
     src, tgt = pair
-    src.strain_morph.resolution = RES
-    draw_panel()
-    prework.tick()
-    work = prework.current()
-    assert work.running
+    work = start_work(src)
     if change == "selection":
         other = helpers.link("Other", tgt.data.copy())
         helpers.select(src, other)
@@ -154,10 +160,7 @@ def test_the_panel_reads_no_mesh_data_for_it(pair, ui, monkeypatch):
 def test_unregister_stops_the_work(pair, ui):
     import strain_morph
 
-    pair[0].strain_morph.resolution = RES
-    draw_panel()
-    prework.tick()
-    work = prework.current()
+    work = start_work(pair[0])
     strain_morph.unregister()
     try:
         assert not work.running and work.state == prework.CANCELLED
@@ -190,11 +193,7 @@ def test_world_space_work_is_what_the_bake_needs(pair, ui):
 @pytest.mark.parametrize("how", ["operator", "api"])
 def test_a_synchronous_bake_waits_for_running_work(pair, ui, how):
     src, tgt = pair
-    src.strain_morph.resolution = RES
-    draw_panel()
-    prework.tick()
-    work = prework.current()
-    assert work.running
+    work = start_work(src)
     if how == "operator":                       # a script's call: execute(), on this thread
         assert bpy.ops.strain_morph.bake(frames=3) == {'FINISHED'}
     else:
