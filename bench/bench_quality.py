@@ -46,7 +46,9 @@ DATA = ROOT / ".." / "shared" / "data"
 
 from strain_morph import core  # noqa: E402
 from strain_morph.core import surface as _surface  # noqa: E402
+from strain_morph.core.meshes import orient_tets  # noqa: E402
 from strain_morph.core.strain import signed_volumes  # noqa: E402
+from strain_morph.core.surface_layer import enclosed_volume  # noqa: E402
 
 PAIRS = {
     "cat-5->cat-0": ("cat/cat-5.off", "cat/cat-0.off", "cat/arap_surface_morph_5to0"),
@@ -72,12 +74,6 @@ def read_off(path):
     return pts, rest[:, 1:]
 
 
-def enclosed_volume(frames, faces):
-    """(k,) signed volume of each frame (k, n, 3)."""
-    a, b, c = (frames[:, faces[:, i]] for i in range(3))
-    return np.einsum("kfi,kfi->k", a, np.cross(b, c)) / 6.0
-
-
 def tet_volume(frames, tets):
     """(k,) total signed volume of the tets in each frame (k, p, 3)."""
     return np.array([signed_volumes(X, tets).sum() for X in frames])
@@ -100,7 +96,7 @@ def deviation_from_linear(times, V):
 
 
 def volume_deviation(times, frames, faces):
-    return deviation_from_linear(times, enclosed_volume(frames, faces))
+    return deviation_from_linear(times, np.array([enclosed_volume(X, faces) for X in frames]))
 
 
 def edge_wobble(frames, e):
@@ -197,9 +193,8 @@ def fresh_run(src, dst, faces, times, resolution, interpolation):
                                interpolation=interpolation, cache_dir=cache)
         seconds = time.time() - t0
     P, T, Q = r.tet_mesh
-    sign = np.sign(signed_volumes(P, T))
-    ok = signed_volumes(Q, T) * sign > 0  # morph_tets takes no tet inverted in the target
-    tets = np.where(sign[ok, None] > 0, T[ok], T[ok][:, [1, 0, 2, 3]])
+    ok = signed_volumes(Q, T) * np.sign(signed_volumes(P, T)) > 0  # none inverted in the target
+    tets = orient_tets(P, T[ok])
     rt = core.morph_tets(P, tets, Q, times, anchors=r.tet_anchors, interpolation=interpolation)
     # what morph_surface leaves out of its solve: tets inverted in the fitted target, and
     # those the fit repaired unless leaving them out would cut the mesh

@@ -13,6 +13,7 @@ sys.path.insert(0, str(REPO / "tools"))
 import make_assets as M  # noqa: E402
 
 from strain_morph.core.strain import signed_volumes  # noqa: E402
+from strain_morph.core.surface_layer import enclosed_volume  # noqa: E402
 
 PROCEDURAL = [p for p in M.PAIRS if p != "suzanne"]
 HAVE_BPY = importlib.util.find_spec("bpy") is not None
@@ -55,8 +56,7 @@ def test_tet_grid_and_surface_agree(name):
     assert set(map(tuple, E)) == set(map(tuple, E[:, ::-1]))
     # outward: enclosed volume of the surface equals the tet volume, at both ends
     for X, V in ((p.source, v0.sum()), (p.target, v1.sum())):
-        enclosed = np.einsum("ij,ij->i", X[F[:, 0]], np.cross(X[F[:, 1]], X[F[:, 2]])).sum() / 6
-        assert enclosed == pytest.approx(V, rel=1e-9)
+        assert enclosed_volume(X, F) == pytest.approx(V, rel=1e-9)
 
 
 def test_twist_target_is_source_twisted_by_180_degrees():

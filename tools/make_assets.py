@@ -25,6 +25,7 @@ Blender axes.
 
 import argparse
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +33,10 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 ASSETS = REPO / "assets"
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from strain_morph.core.meshes import boundary_faces, box_tets, orient_tets  # noqa: E402
 
 #: The bundled pairs; the first is the demo's default.
 PAIRS = ("trunk", "twist", "bend", "grow", "suzanne")
@@ -79,59 +84,15 @@ class Pair:
 # Structured tetrahedral grids of tube-like bodies
 # --------------------------------------------------------------------------
 
-#: The 6 tetrahedra of the Kuhn (Freudenthal) subdivision of the unit cube:
-#: each follows one monotone path 000 -> 111, so neighbouring cubes agree on
-#: the diagonals of their shared faces. Corner index = 4*a + 2*b + c.
-_KUHN = np.array([
-    [0, 4, 6, 7], [0, 4, 5, 7], [0, 2, 6, 7],
-    [0, 2, 3, 7], [0, 1, 5, 7], [0, 1, 3, 7],
-])
-
-
 def tube_grid(n_along, n_cross):
-    """Parameter grid of a tube: vertices and Kuhn tetrahedra.
+    """Parameter grid of a tube: vertices and Kuhn tetrahedra (``core.meshes.box_tets``).
 
     Returns P : (N, 3) with ``P[:, 0] = s`` in [0, 1] along the axis and
     ``P[:, 1:] = (u, v)`` in [-1, 1]^2 across; tets : (m, 4) int64 (not yet
     oriented). N = (n_along+1)(n_cross+1)^2, m = 6 n_along n_cross^2.
     """
-    s = np.linspace(0.0, 1.0, n_along + 1)
-    u = np.linspace(-1.0, 1.0, n_cross + 1)
-    S, U, V = np.meshgrid(s, u, u, indexing="ij")
-    P = np.stack([S.ravel(), U.ravel(), V.ravel()], axis=1)
-    idx = np.arange(len(P)).reshape(S.shape)
-    base = idx[:-1, :-1, :-1].ravel()
-    da, db, dc = idx[1, 0, 0] - idx[0, 0, 0], idx[0, 1, 0] - idx[0, 0, 0], 1
-    corner = np.array([a * da + b * db + c * dc
-                       for a in (0, 1) for b in (0, 1) for c in (0, 1)])
-    tets = (base[:, None, None] + corner[_KUHN][None]).reshape(-1, 4)
-    return P, tets.astype(np.int64)
-
-
-def orient_tets(points, tets):
-    """Swap two vertices of every negatively oriented tetrahedron.
-
-    points : (n, 3); tets : (m, 4) int. Returns a new (m, 4) array whose
-    signed volumes in ``points`` are all positive.
-    """
-    D = points[tets[:, 1:]] - points[tets[:, :1]]
-    neg = np.linalg.det(D) < 0
-    out = tets.copy()
-    out[neg, 1], out[neg, 2] = tets[neg, 2], tets[neg, 1]
-    return out
-
-
-def boundary_faces(tets):
-    """Boundary triangles of a positively oriented tetrahedral mesh.
-
-    tets : (m, 4) int. Returns (f, 3) int64 triangles, outward facing, in a
-    deterministic order (sorted by their sorted vertex triple).
-    """
-    local = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
-    F = tets[:, local].reshape(-1, 3)
-    key = np.sort(F, axis=1)
-    _, first, count = np.unique(key, axis=0, return_index=True, return_counts=True)
-    return F[np.sort(first[count == 1])].astype(np.int64)
+    P, tets = box_tets((n_along, n_cross, n_cross), (1.0, 2.0, 2.0))
+    return P - [0.0, 1.0, 1.0], tets
 
 
 def square_to_disk(u, v):

@@ -21,7 +21,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .checks import check_cells
 from .errors import MorphError
+from .strain import cofactor3, edge_matrix, inv3
 
 __all__ = ["embed_points", "apply_embedding", "barycentric"]
 
@@ -59,11 +61,7 @@ def embed_points(points, tet_points, tets):
         raise MorphError(f"points must have shape (n, 3), got {points.shape}")
     if tet_points.ndim != 2 or tet_points.shape[1] != 3:
         raise MorphError(f"tet_points must have shape (p, 3), got {tet_points.shape}")
-    if tets.ndim != 2 or tets.shape[1] != 4 or len(tets) == 0:
-        raise MorphError(f"tets must be a non-empty (m, 4) array, got {tets.shape}")
-    tets = tets.astype(np.int64)
-    if tets.min() < 0 or tets.max() >= len(tet_points):
-        raise MorphError("tets refer to vertices that tet_points does not have")
+    tets = check_cells(tets, len(tet_points), 4, name="tets", cell="tetrahedron", distinct=False)
     if not (np.isfinite(points).all() and np.isfinite(tet_points).all()):
         raise MorphError("points and tet vertices must be finite (no NaN or infinity)")
     n = len(points)
@@ -80,13 +78,20 @@ def embed_points(points, tet_points, tets):
     return tet_index, bary
 
 
-def barycentric(points, corners):
+def barycentric(points, corners, inverse=None):
     """Barycentric coordinates of points in given tetrahedra (not clamped).
 
-    points : (n, 3); corners : (n, 4, 3). Returns (n, 4), rows sum to 1.
+    points : (n, 3); corners : (n, 4, 3); inverse : (n, 3, 3) inverses of the edge
+    matrices ``[x1-x0, x2-x0, x3-x0]`` when already at hand. One step of iterative
+    refinement follows the solve. Returns (n, 4), rows sum to 1 (not finite for a flat tet).
     """
-    D = np.swapaxes(corners[:, 1:] - corners[:, :1], 1, 2)
-    lam = np.linalg.solve(D, (points - corners[:, 0])[:, :, None])[:, :, 0]
+    E = edge_matrix(corners)
+    if inverse is None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inverse = inv3(E)
+    r = points - corners[:, 0]
+    lam = np.einsum("nij,nj->ni", inverse, r)
+    lam += np.einsum("nij,nj->ni", inverse, r - np.einsum("nij,nj->ni", E, lam))
     return np.concatenate([1.0 - lam.sum(axis=1, keepdims=True), lam], axis=1)
 
 
@@ -107,10 +112,10 @@ def apply_embedding(tet_index, bary, tets, positions):
 
 def _inverse_edge_matrices(x):
     """Inverse of [x1-x0, x2-x0, x3-x0] per tet (m, 3, 3), and a mask of singular tets."""
-    a, b, c = x[:, 1] - x[:, 0], x[:, 2] - x[:, 0], x[:, 3] - x[:, 0]
-    rows = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=1)   # (m, 3, 3)
-    det = np.einsum("ij,ij->i", a, rows[:, 0])
-    scale = np.maximum.reduce([np.linalg.norm(v, axis=1) for v in (a, b, c)]) ** 3
+    edges = x[:, 1:] - x[:, :1]                      # rows x1-x0, x2-x0, x3-x0
+    rows = cofactor3(edges)                          # = det * inverse of the edge matrix
+    det = np.einsum("ij,ij->i", edges[:, 0], rows[:, 0])
+    scale = np.linalg.norm(edges, axis=2).max(axis=1) ** 3
     singular = np.abs(det) <= 1e-14 * scale
     safe = np.where(singular, 1.0, det)
     return rows / safe[:, None, None], singular
@@ -261,15 +266,9 @@ def _nearest_tets(points, tets, x, inverse, singular):
 
 
 def _barycentric(p, tet_index, x, inverse, singular):
+    """:func:`barycentric` in the tets ``tet_index``; the nearest corner for a flat tet."""
     xt = x[tet_index]
-    inv = inverse[tet_index]
-    r = p - xt[:, 0]
-    lam = np.einsum("nij,nj->ni", inv, r)
-    # one step of iterative refinement: recompute the residual of the reconstruction
-    e = np.stack([xt[:, 1] - xt[:, 0], xt[:, 2] - xt[:, 0], xt[:, 3] - xt[:, 0]], axis=2)
-    res = r - np.einsum("nij,nj->ni", e, lam)
-    lam = lam + np.einsum("nij,nj->ni", inv, res)
-    bary = np.column_stack([1.0 - lam.sum(1), lam])
+    bary = barycentric(p, xt, inverse[tet_index])
     bad = singular[tet_index]
     if bad.any():
         # a degenerate tet can still be the nearest one: use its nearest vertex

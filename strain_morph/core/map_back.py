@@ -18,12 +18,13 @@ import numpy as np
 
 from .embedding import apply_embedding
 from .surface_layer import SurfaceLayer
-from .target_fit import closest_rotations, vertex_rotations
+from .strain import polar_rotation
+from .target_fit import vertex_rotations
 
 
 def face_rotations(M, faces):
     """Rotation of every triangle (f, 3, 3) from per-vertex frames M (n, 3, 3)."""
-    return closest_rotations(M[faces].sum(axis=1))
+    return polar_rotation(M[faces].sum(axis=1))
 
 
 def surface_frames(source, target, faces, tet_mesh, embedding, tet_frames, times, scale):

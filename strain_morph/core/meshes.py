@@ -1,6 +1,11 @@
-"""Procedural tet meshes with closed-form deformations (tests, benchmarks, demos)."""
+"""Procedural tet meshes with closed-form deformations (tests, benchmarks, demos).
+
+Also the two tet-mesh helpers they need: :func:`orient_tets` and :func:`boundary_faces`.
+"""
 
 import numpy as np
+
+from .strain import signed_volumes
 
 #: Six tetrahedra filling the unit cube (Kuhn subdivision), all sharing the 0-7 diagonal.
 _KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7],
@@ -63,3 +68,26 @@ def bend(points, angle, axis=0, normal=1):
     out[:, axis] = lo + (radius - h) * np.sin(theta)
     out[:, normal] = c + radius - (radius - h) * np.cos(theta)
     return out
+
+
+def orient_tets(points, tets):
+    """Tets with vertices 1 and 2 swapped where their signed volume in ``points`` is negative.
+
+    points : (n, 3); tets : (m, 4) int. Returns a new (m, 4) array, every signed volume >= 0.
+    """
+    tets = np.array(tets, dtype=np.int64, copy=True)
+    neg = signed_volumes(np.asarray(points, float), tets) < 0
+    tets[neg] = tets[neg][:, [0, 2, 1, 3]]
+    return tets
+
+
+def boundary_faces(tets):
+    """Outward boundary triangles of a positively oriented tet mesh.
+
+    tets : (m, 4) int. Returns (f, 3) int64 triangles, counter-clockwise seen from outside,
+    in a deterministic order (that of their tets).
+    """
+    local = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+    F = np.asarray(tets)[:, local].reshape(-1, 3)
+    _, first, count = np.unique(np.sort(F, axis=1), axis=0, return_index=True, return_counts=True)
+    return F[np.sort(first[count == 1])].astype(np.int64)

@@ -26,33 +26,58 @@ def det3(A):
             + A[:, 0, 2] * (A[:, 1, 0] * A[:, 2, 1] - A[:, 1, 1] * A[:, 2, 0]))
 
 
+def cofactor3(A):
+    """Cofactor matrices ``det(A) A^-T`` of a stack of 3x3 matrices, (m, 3, 3) -> (m, 3, 3).
+
+    Row k is the cross product of the other two rows of A; defined for singular A too.
+    """
+    return np.stack([np.cross(A[:, 1], A[:, 2]), np.cross(A[:, 2], A[:, 0]),
+                     np.cross(A[:, 0], A[:, 1])], axis=1)
+
+
 def inv3(A):
     """Inverses of a stack of invertible 3x3 matrices by the adjugate, (m, 3, 3)."""
-    c0 = np.cross(A[:, 1], A[:, 2])
-    c1 = np.cross(A[:, 2], A[:, 0])
-    c2 = np.cross(A[:, 0], A[:, 1])
-    det = np.einsum("ei,ei->e", A[:, 0], c0)
-    return np.stack([c0, c1, c2], axis=2) / det[:, None, None]
+    C = cofactor3(A)
+    det = np.einsum("ei,ei->e", A[:, 0], C[:, 0])
+    return np.swapaxes(C, 1, 2) / det[:, None, None]
 
 
-def polar_rotation(A, iterations=8):
-    """Rotation factor R of the polar decomposition A = R U, for det A > 0; (m, 3, 3).
+def polar_rotation(A):
+    """The rotation nearest each 3x3 matrix: R (det +1) minimizing |A - R|_F; (..., 3, 3).
 
-    Newton's iteration ``R <- (R + R^-T) / 2`` with the scaling of Higham,
-    quadratically convergent; matrices with det <= 0 get the identity.
+    For det A > 0 this is the rotation factor of the polar decomposition A = R U, found
+    by Newton's iteration ``R <- (R + R^-T) / 2`` with the determinant scaling of Higham
+    (quadratically convergent). Matrices with det A <= 0 (reflections, singular ones) and
+    any the iteration leaves unconverged get it from a batched SVD, ``U diag(1, 1, s) V^T``
+    with s = det(U V^T).
     """
-    R = np.array(A, dtype=float, copy=True)
-    bad = det3(R) <= 1e-300
-    R[bad] = np.eye(3)
-    for _ in range(iterations):
-        Rinv_T = np.swapaxes(inv3(R), 1, 2)
-        g = np.abs(det3(R)) ** (-1.0 / 3.0)  # determinant scaling speeds up the first steps
-        R_next = 0.5 * (g[:, None, None] * R + Rinv_T / g[:, None, None])
-        change = np.abs(R_next - R).max() if len(R) else 0.0
-        R = R_next
-        if change < 1e-12:
+    A = np.asarray(A, dtype=float)
+    shape = A.shape
+    A = A.reshape(-1, 3, 3)
+    R = np.empty_like(A)
+    scale = np.abs(A).max(axis=(1, 2))
+    ok = det3(A) > 1e-6 * scale**3
+    X = A[ok] / scale[ok, None, None]
+    change = np.zeros(len(X))
+    for _ in range(12):
+        C = cofactor3(X)
+        det = np.einsum("ei,ei->e", X[:, 0], C[:, 0])
+        g = np.abs(det) ** (-1.0 / 3.0)
+        X_next = 0.5 * (g[:, None, None] * X + C / (g * det)[:, None, None])
+        change = np.abs(X_next - X).max(axis=(1, 2))
+        X = X_next
+        if np.all(change < 1e-12):
             break
-    return R
+    done = np.zeros(len(A), bool)
+    done[np.flatnonzero(ok)[change < 1e-10]] = True
+    R[done] = X[change < 1e-10]
+    if not np.all(done):
+        U, _, Vt = np.linalg.svd(A[~done])
+        s = np.sign(det3(U @ Vt))
+        s[s == 0] = 1.0
+        U[:, :, 2] *= s[:, None]
+        R[~done] = U @ Vt
+    return R.reshape(shape)
 
 
 def edge_matrix(P):

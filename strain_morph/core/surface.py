@@ -24,6 +24,7 @@ from .anchors import choose_anchors, nearest_anchors
 from .cache import ContentCache
 from .contacts import ContactSettings, embed_contacts, separate_contacts
 from .embedding import embed_points
+from .checks import check_cells
 from .errors import Cancelled, MorphError
 from .map_back import surface_frames
 from .pipeline import MorphResult, _pieces, check_anchors, check_points, check_times, morph_tets
@@ -244,27 +245,9 @@ class _Clock:
 
 
 def _faces(f, n, name="faces"):
-    arr = np.asarray(f)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise MorphError(f"{name} must be an (f, 3) array of triangles, got shape {arr.shape}; "
-                         "triangulate the mesh first")
-    if len(arr) == 0:
+    if len(np.asarray(f)) == 0:
         raise MorphError(f"{name} is empty: the mesh has no triangles")
-    if not np.issubdtype(arr.dtype, np.integer):
-        if not np.issubdtype(arr.dtype, np.number) or not np.all(np.isfinite(arr)) \
-                or np.any(arr != np.round(arr)):
-            raise MorphError(f"{name} must hold integer vertex indices")
-    arr = arr.astype(np.int64)
-    out = (arr < 0) | (arr >= n)
-    if np.any(out):
-        i = int(np.argmax(np.any(out, axis=1)))
-        raise MorphError(f"face {i} {arr[i].tolist()} has a vertex index out of range 0..{n - 1}")
-    s = np.sort(arr, axis=1)
-    rep = np.any(s[:, 1:] == s[:, :-1], axis=1)
-    if np.any(rep):
-        i = int(np.argmax(rep))
-        raise MorphError(f"face {i} {arr[i].tolist()} repeats a vertex; remove degenerate faces")
-    return arr
+    return check_cells(f, n, 3, name=name, cell="face", hint="; triangulate the mesh first")
 
 
 def _check_input(source, target, faces, times):

@@ -38,7 +38,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial.transform import Rotation
 
-from .target_fit import closest_rotations
+from .strain import inv3, polar_rotation
 
 
 def triangle_frames(points, faces):
@@ -102,10 +102,10 @@ class SurfaceLayer:
         """(omega (f, 3), stretch (f, 3, 3)): the residual rotation vector and stretch of every
         triangle in the shape ``target`` (n, 3) against the volume's triangle rotations there
         (f, 3, 3)."""
-        D = triangle_frames(np.asarray(target, float), self.faces) @ np.linalg.inv(
+        D = triangle_frames(np.asarray(target, float), self.faces) @ inv3(
             triangle_frames(self.source, self.faces))
         rest = np.swapaxes(rotation, 1, 2) @ D
-        dR = closest_rotations(rest)
+        dR = polar_rotation(rest)
         return Rotation.from_matrix(dR).as_rotvec(), np.swapaxes(dR, 1, 2) @ rest
 
     def residual_angles(self):

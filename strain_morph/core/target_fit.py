@@ -9,10 +9,10 @@ surface while every tetrahedron moves as rigidly as possible::
 
 ``F_e = sum_k y_k grad N_k^T`` is the deformation gradient of tet ``e``, ``R_e`` a
 rotation, ``B`` the (n, p) embedding matrix. Local/global iterations (Sorkine and
-Alexa 2007, volumetric): rotations by batched SVD, positions by one sparse LU
-factor of ``L + B^T W B`` reused across iterations. The surface weights are soft:
-where the coarse tets cannot follow the target the fit leaves a residual, which
-``surface`` carries in a local frame that turns with the tets (``vertex_rotations``).
+Alexa 2007, volumetric): rotations by the polar decomposition (``strain.polar_rotation``),
+positions by one sparse LU factor of ``L + B^T W B`` reused across iterations. The surface
+weights are soft: where the coarse tets cannot follow the target the fit leaves a residual,
+which ``surface`` carries in a local frame that turns with the tets (``vertex_rotations``).
 
 Inverted or crushed tetrahedra in the fit are counted; the surface weights around them
 are lowered round by round (the fit gets more rigid there, the residual takes over).
@@ -28,7 +28,8 @@ from scipy.sparse import coo_matrix, csr_matrix, diags
 from scipy.sparse.linalg import splu
 
 from .errors import Cancelled, MorphError
-from .strain import det3, deformation_gradient, shape_gradients, signed_volumes
+from .strain import (cofactor3, det3, deformation_gradient, polar_rotation, shape_gradients,
+                     signed_volumes)
 
 @dataclass(frozen=True)
 class FitSettings:
@@ -61,64 +62,6 @@ class FitSettings:
     untangle_rings: int = 1
 
 
-def _cofactor(M):
-    """Cofactor matrices C (C = det(M) M^-T) of (k, 3, 3) matrices, and det(M) (k,)."""
-    a, b, c = M[:, 0, 0], M[:, 0, 1], M[:, 0, 2]
-    d, e, f = M[:, 1, 0], M[:, 1, 1], M[:, 1, 2]
-    g, h, i = M[:, 2, 0], M[:, 2, 1], M[:, 2, 2]
-    C = np.empty_like(M)
-    C[:, 0, 0] = e * i - f * h
-    C[:, 0, 1] = f * g - d * i
-    C[:, 0, 2] = d * h - e * g
-    C[:, 1, 0] = c * h - b * i
-    C[:, 1, 1] = a * i - c * g
-    C[:, 1, 2] = b * g - a * h
-    C[:, 2, 0] = b * f - c * e
-    C[:, 2, 1] = c * d - a * f
-    C[:, 2, 2] = a * e - b * d
-    det = a * C[:, 0, 0] + b * C[:, 0, 1] + c * C[:, 0, 2]
-    return C, det
-
-
-def closest_rotations(M):
-    """Closest rotation to each 3x3 matrix (polar factor with det +1).
-
-    M : (..., 3, 3). Returns (..., 3, 3) rotations R minimizing |M - R|_F.
-    Scaled Newton iteration on the polar decomposition (Higham) where det M > 0,
-    batched SVD for the rest (reflections, near-singular or unconverged matrices).
-    """
-    M = np.asarray(M, dtype=float)
-    shape = M.shape
-    M = M.reshape(-1, 3, 3)
-    R = np.empty_like(M)
-    _, det = _cofactor(M)
-    scale = np.abs(M).max(axis=(1, 2))
-    ok = det > 1e-6 * scale**3
-    X = M[ok] / scale[ok, None, None]
-    delta = np.zeros(len(X))
-    for _ in range(12):
-        C, d = _cofactor(X)
-        zeta = np.abs(d) ** (-1.0 / 3.0)
-        Xn = 0.5 * (zeta[:, None, None] * X + C / (zeta * d)[:, None, None])
-        delta = np.abs(Xn - X).max(axis=(1, 2))
-        X = Xn
-        if np.all(delta < 1e-12):
-            break
-    done = delta < 1e-10
-    Rok = X
-    idx = np.flatnonzero(ok)
-    R[idx[done]] = Rok[done]
-    rest = np.ones(len(M), bool)
-    rest[idx[done]] = False
-    if np.any(rest):
-        U, _, Vt = np.linalg.svd(M[rest])
-        s = np.sign(np.linalg.det(U @ Vt))
-        s[s == 0] = 1.0
-        U[:, :, 2] *= s[:, None]
-        R[rest] = U @ Vt
-    return R.reshape(shape)
-
-
 def tet_rotations(rest, tets, positions):
     """Rotation part of each tet's deformation from ``rest`` to ``positions``.
 
@@ -128,9 +71,9 @@ def tet_rotations(rest, tets, positions):
     G = shape_gradients(rest, tets)
     pos = np.asarray(positions, dtype=float)
     if pos.ndim == 2:
-        return closest_rotations(deformation_gradient(G, pos[tets]))
+        return polar_rotation(deformation_gradient(G, pos[tets]))
     F = np.einsum("tekj,ekl->tejl", pos[:, tets], G)
-    return closest_rotations(F)
+    return polar_rotation(F)
 
 
 def vertex_rotations(rest, tets, positions):
@@ -157,7 +100,7 @@ def vertex_rotations(rest, tets, positions):
         S = np.asarray(inc @ F).reshape(p, 3, 3)
         empty = np.abs(S).sum(axis=(1, 2)) == 0
         S[empty] = np.eye(3)
-        out[i] = closest_rotations(S)
+        out[i] = polar_rotation(S)
     return out[0] if single else out
 
 
@@ -220,7 +163,7 @@ def _initial_rotations(src, dst, tet_index, bary, tets, p, vertex_adj, smoothing
     cy = T[:, 4:7] / wsum[:, None]
     H = T[:, 7:].reshape(-1, 3, 3) - wsum[:, None, None] * cs[:, :, None] * cy[:, None, :]
     # Kabsch: the rotation R maximizing tr(R^T H^T) i.e. closest rotation to H^T
-    R = closest_rotations(np.swapaxes(H, 1, 2))
+    R = polar_rotation(np.swapaxes(H, 1, 2))
     R[T[:, 0] <= 0] = np.eye(3)
     return R
 
@@ -231,7 +174,7 @@ def _unfold_rotations(R, F, sign, inc):
     The closest rotation to an inverted F keeps a fold in place (a local minimum of ARAP);
     the neighbours' rotation pulls the tet back to the right orientation.
     """
-    det = np.linalg.det(F) * sign
+    det = det3(F) * sign
     bad = det <= 0
     if not np.any(bad):
         return R
@@ -241,7 +184,7 @@ def _unfold_rotations(R, F, sign, inc):
     ok = np.abs(near).sum(axis=1) > 0
     R = R.copy()
     idx = np.flatnonzero(bad)[ok]
-    R[idx] = closest_rotations(near[ok].reshape(-1, 3, 3))
+    R[idx] = polar_rotation(near[ok].reshape(-1, 3, 3))
     return R
 
 
@@ -327,7 +270,7 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=No
             rhs = _rhs_rigid(G, tw, R, tets, p) + rhs_c + reg * X
             X = lu.solve(rhs)
             F = deformation_gradient(G, X[tets])
-            R = closest_rotations(F)
+            R = polar_rotation(F)
             R = _unfold_rotations(R, F, sign, inc)
             r = B @ X - Y
             energy = float(np.einsum("e,eij->", tw, (F - R) ** 2) + np.sum(w_now * np.sum(r * r, 1)))
@@ -424,8 +367,8 @@ def untangle(X, rest, tets, bad, *, rings=2, eps=0.05, rounds=4, max_iter=300):
             Y = X.copy()
             Y[free] = z.reshape(-1, 3)
             F = deformation_gradient(Gt, Y[T])
-            C, det = _cofactor(F)
-            J = det * st
+            C = cofactor3(F)
+            J = det3(F) * st
             root = np.sqrt(J * J + 4.0 * delta[0] ** 2)
             h = 0.5 * (J + root)
             if np.any(h <= 0):

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cache import ContentCache, default_cache_dir
+from .checks import check_cells
 from .errors import Cancelled, MorphError
 
 __all__ = ["tetrahedralize", "check_resolution", "DEFAULT_RESOLUTION", "ALGORITHM_VERSION",
@@ -270,16 +271,7 @@ def _validate(points, faces):
     if not np.isfinite(points).all():
         bad = int(np.flatnonzero(~np.isfinite(points).all(axis=1))[0])
         raise MorphError(f"vertex {bad} has a NaN or infinite coordinate")
-    if faces.dtype.kind not in "iu":
-        if faces.dtype.kind == "f" and np.all(faces == np.round(faces)):
-            faces = faces.astype(np.int64)
-        else:
-            raise MorphError("face indices must be integers")
-    faces = faces.astype(np.int64)
-    if faces.min() < 0 or faces.max() >= len(points):
-        bad = int(np.flatnonzero((faces < 0).any(1) | (faces >= len(points)).any(1))[0])
-        raise MorphError(f"face {bad} refers to vertex {faces[bad].tolist()} but the mesh has "
-                         f"{len(points)} vertices")
+    faces = check_cells(faces, len(points), 3, name="faces", cell="face", distinct=False)
     if _diagonal(points) <= 0.0:
         raise MorphError("all vertices are at the same position: the mesh has no size")
     return np.ascontiguousarray(points), np.ascontiguousarray(faces)

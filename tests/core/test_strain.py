@@ -85,3 +85,28 @@ def test_closed_form_3x3_helpers_match_numpy():
     np.testing.assert_allclose(inv3(A), np.linalg.inv(A), rtol=1e-9, atol=1e-9)
     U, _, Vt = np.linalg.svd(A)
     np.testing.assert_allclose(polar_rotation(A), U @ Vt, atol=1e-10)
+
+
+def test_polar_rotation_is_the_nearest_rotation_whatever_the_determinant():
+    from strain_morph.core.strain import det3, polar_rotation
+
+    rng = np.random.default_rng(1)
+    M = rng.normal(size=(300, 3, 3))
+    M[:50] = np.eye(3) + 1e-3 * rng.normal(size=(50, 3, 3))
+    M[50:60] *= 1e-9                   # tiny scale
+    M[60:70] *= -np.sign(det3(M[60:70]))[:, None, None]  # reflections: det < 0
+    M[70:80, 2] = M[70:80, 1]          # singular (det = 0), rank 2
+    assert np.all(det3(M[60:70]) < 0) and np.all(det3(M[70:80]) == 0)
+    R = polar_rotation(M)
+    np.testing.assert_allclose(np.einsum("kji,kjl->kil", R, R), np.broadcast_to(np.eye(3), R.shape),
+                               atol=1e-10)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-10)
+    # R maximizes trace(R^T M) over all rotations (= minimizes |M - R|): the SVD's U diag(1, 1, s) V^T
+    U, sv, Vt = np.linalg.svd(M)
+    s = np.sign(np.linalg.det(U @ Vt))
+    best = sv[:, 0] + sv[:, 1] + s * sv[:, 2]
+    assert np.all(np.abs(np.einsum("kij,kij->k", R, M) - best) <= 1e-9 * sv[:, 0])
+    U[:, :, 2] *= s[:, None]
+    unique = np.flatnonzero(np.abs(sv[:, 1] + s * sv[:, 2]) > 1e-6 * sv[:, 0])  # not singular
+    np.testing.assert_allclose(R[unique], (U @ Vt)[unique], atol=1e-9)
+    assert polar_rotation(M[0]).shape == (3, 3)  # one matrix, or any stack

@@ -12,6 +12,7 @@ from strain_morph.core import Cancelled, MorphError
 from strain_morph.core import surface as S
 from strain_morph.core.contacts import ContactSettings, find_contacts
 from strain_morph.core.strain import signed_volumes
+from strain_morph.core.surface_layer import enclosed_volume
 
 RES = 10  # coarse tets keep fTetWild fast
 
@@ -69,10 +70,6 @@ def merge(*meshes):
         fs.append(f + off)
         off += len(p)
     return np.concatenate(pts), np.concatenate(fs)
-
-
-def enclosed_volume(P, F):
-    return np.einsum("ij,ij->i", P[F[:, 0]], np.cross(P[F[:, 1]], P[F[:, 2]])).sum() / 6.0
 
 
 def edge_lengths(P, F):

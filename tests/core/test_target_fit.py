@@ -10,7 +10,7 @@ from strain_morph.core import Cancelled
 from strain_morph.core import target_fit
 from strain_morph.core.meshes import box_tets
 from strain_morph.core.strain import signed_volumes
-from strain_morph.core.target_fit import closest_rotations, fit_target, tet_rotations, vertex_rotations
+from strain_morph.core.target_fit import fit_target, tet_rotations, vertex_rotations
 
 grid = box_tets  # structured tet mesh of a box (Kuhn subdivision)
 
@@ -29,23 +29,6 @@ def embedded(ti, b, tets, X):
 
 def volume_ratios(X0, X, tets):
     return signed_volumes(X, tets) / signed_volumes(X0, tets)
-
-
-def test_closest_rotations_match_svd_polar_factor():
-    rng = np.random.default_rng(1)
-    M = rng.normal(size=(500, 3, 3))
-    M[:50] = np.eye(3) + 1e-3 * rng.normal(size=(50, 3, 3))
-    M[50:60] *= 1e-9  # tiny scale: handled by scaling
-    M[60:70, 2] = M[60:70, 1]  # singular
-    R = closest_rotations(M)
-    assert np.allclose(np.einsum("kji,kjl->kil", R, R), np.eye(3), atol=1e-10)
-    assert np.allclose(np.linalg.det(R), 1.0, atol=1e-10)
-    U, _, Vt = np.linalg.svd(M)
-    s = np.sign(np.linalg.det(U @ Vt))
-    U[:, :, 2] *= s[:, None]
-    ref = U @ Vt
-    ok = slice(0, 60)  # singular matrices have no unique polar factor
-    assert np.abs(R[ok] - ref[ok]).max() < 1e-9
 
 
 def test_tet_rotations_of_a_rigid_motion_are_that_rotation():
