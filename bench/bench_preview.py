@@ -14,13 +14,17 @@ resolution (what a Preview click costs once the work before the click is done).
 ``--knobs`` times fTetWild alone (in this process, CPU seconds) on the reduced camel surface
 at each resolution with looser envelopes and fewer optimisation passes than the engine uses,
 the floor of any preview that tetrahedralizes.
+``--responsiveness`` runs ``core.prepare_surface`` at low priority in a thread, as the work
+before the click does, while the main thread sleeps 2 ms at a time, and prints the longest
+time the main thread waited (what the Blender UI would feel), beside the same loop's longest
+wait with no work running (what the machine's own load causes).
 ``--copy-out`` times, in Blender (the bpy module), what the panel's work before the click
 does on the main thread for the camel as a Blender mesh: the panel's cheap signature, and
 the copy of the Basis and the triangles when the work starts.
 
 Usage: python bench/bench_preview.py [--resolutions 6 8 10] [--frames 5] [--ftol 1e-6]
        [--repeat 2] [--pair camel] [--in-process] [--prepared] [--copy-out]
-       [--reference 20] [--knobs]
+       [--reference 20] [--knobs] [--responsiveness]
 """
 
 import argparse
@@ -93,6 +97,42 @@ def ftetwild_knobs(src, faces, resolutions):
     return rows
 
 
+def _waits(done, seconds=None):
+    """Sleep 2 ms at a time until ``done`` is set (or for ``seconds``): (longest gap, gaps over
+    0.1 s, seconds)."""
+    t0 = last = time.perf_counter()
+    worst, slow = 0.0, 0
+    while not done.is_set() and (seconds is None or last - t0 < seconds):
+        time.sleep(0.002)
+        now = time.perf_counter()
+        worst, slow, last = max(worst, now - last), slow + (now - last > 0.1), now
+    return worst, slow, last - t0
+
+
+def responsiveness(src, faces, resolution):
+    """((longest main-thread gap s, gaps over 0.1 s, seconds) while a low-priority thread
+    prepares the volume mesh in a fresh cache, the same with no work for as long)."""
+    import threading
+
+    done = threading.Event()
+    errors = []
+
+    def work():
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                core.prepare_surface(src, faces, resolution=resolution, cache_dir=tmp,
+                                     low_priority=True)
+            except Exception as e:  # reported with the figures
+                errors.append(e)
+        done.set()
+
+    threading.Thread(target=work).start()
+    busy = _waits(done)
+    if errors:
+        raise errors[0]
+    return busy, _waits(threading.Event(), busy[2])
+
+
 def copy_out(src, faces, repeat=20):
     """Seconds (best of ``repeat``) of the main-thread steps of the work before the click."""
     import bpy
@@ -139,6 +179,8 @@ def main(argv=None):
                     help="resolution of the strict solve the previews are compared with (0: none)")
     ap.add_argument("--knobs", action="store_true",
                     help="time fTetWild alone with looser envelopes and fewer passes")
+    ap.add_argument("--responsiveness", action="store_true",
+                    help="longest main-thread wait while the volume mesh is prepared in a thread")
     ap.add_argument("--copy-out", action="store_true",
                     help="time the main-thread steps of the work before the click in Blender")
     ap.add_argument("--prepared", action="store_true",
@@ -154,6 +196,13 @@ def main(argv=None):
         for res, nf, eps, stop, passes, cpu, nv, nt in ftetwild_knobs(src, faces, a.resolutions):
             print(f"R {res:4g} ({nf} faces in) envelope {eps:g} stop energy {stop:g} passes "
                   f"{passes:2d}: {cpu:5.2f} s -> {nv} vertices, {nt} tets", flush=True)
+        return
+    if a.responsiveness:
+        for res in a.resolutions:
+            (worst, slow, total), (idle, idle_slow, _) = responsiveness(src, faces, res)
+            print(f"{a.pair} R {res:g}: work before the click {total:.2f} s; the main thread "
+                  f"waited at most {1000 * worst:.0f} ms ({slow} waits over 100 ms); with no "
+                  f"work at most {1000 * idle:.0f} ms ({idle_slow} over 100 ms)", flush=True)
         return
     if a.copy_out:
         n, steps = copy_out(src, faces)

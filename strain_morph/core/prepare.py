@@ -6,11 +6,13 @@ so a later ``morph_surface`` of that source at that resolution (into any target)
 finds both in the cache and starts with the target fit. Used to do this work while
 the user is still choosing settings.
 
-``low_priority`` lowers the scheduling priority of the calling thread where the
-operating system has per-thread priorities (Linux: ``os.setpriority`` on the
-thread's id); the fTetWild child process started from that thread inherits it.
-Elsewhere it does nothing. The thread keeps the lower priority: call it from a
-thread made for this work.
+``low_priority`` lowers the scheduling priority of the calling thread, after the
+contact search and before fTetWild starts, where the operating system has
+per-thread priorities (Linux: ``os.setpriority`` on the thread's id); the fTetWild
+child process started from that thread inherits it. Elsewhere it does nothing. The
+contact search runs first at normal priority because it holds Python's GIL for
+stretches: a lowered thread holding it would keep other threads waiting longer. The
+thread keeps the lower priority: call it from a thread made for this work.
 """
 
 import os
@@ -75,7 +77,7 @@ def prepare_surface(source, faces, *, resolution=None, cancel=None, cache_dir=No
     cancel : threading.Event (raises ``Cancelled``; kills a running fTetWild);
     cache_dir : the cache directory (the one the morph will use); in_process : run
     fTetWild in this process; progress(fraction, message) : the tetrahedralization's;
-    low_priority : lower this thread's priority first (see the module notes).
+    low_priority : lower this thread's priority before fTetWild (see the module notes).
 
     Returns (tet_points (p, 3), tets (m, 4)). Raises ``MorphError`` for bad input.
     """
@@ -90,12 +92,12 @@ def prepare_surface(source, faces, *, resolution=None, cancel=None, cache_dir=No
             raise MorphError(f"resolution must be a number, not {resolution!r}") from exc
         if not np.isfinite(res) or res <= 0:
             raise MorphError(f"resolution must be a positive number, not {resolution!r}")
-    if low_priority:
-        lower_thread_priority()
     _surface._check_cancel(cancel)
     diag = float(np.linalg.norm(source.max(0) - source.min(0)))
     tet_input, _moved, cache = _tet_input(source, faces, diag / res, cache_dir)
     _surface._check_cancel(cancel)
+    if low_priority:
+        lower_thread_priority()
     if cache is not None:
         return tetrahedralize(tet_input, faces, resolution=res, progress=progress,
                               cancel=cancel, in_process=in_process, cache=cache,
