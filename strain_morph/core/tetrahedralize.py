@@ -46,16 +46,17 @@ from .cache import ContentCache, default_cache_dir
 from .checks import check_cells
 from .errors import Cancelled, MorphError
 
-__all__ = ["tetrahedralize", "check_resolution", "DEFAULT_RESOLUTION", "ALGORITHM_VERSION",
-           "default_cache_dir", "TetSettings"]
+__all__ = ["tetrahedralize", "check_resolution", "DEFAULT_RESOLUTION", "MIN_RESOLUTION",
+           "MAX_RESOLUTION", "ALGORITHM_VERSION", "default_cache_dir", "TetSettings"]
 
 #: Tet edges along the bounding-box diagonal (target edge length = diagonal / resolution).
 DEFAULT_RESOLUTION = 20.0
 #: Bump whenever the output for the same input and settings changes (invalidates caches).
 ALGORITHM_VERSION = 2
 
-_MIN_RESOLUTION = 2.0
-_MAX_RESOLUTION = 1000.0
+#: The range :func:`check_resolution` accepts.
+MIN_RESOLUTION = 2.0
+MAX_RESOLUTION = 1000.0
 #: Vertex-clustering cell size, as a fraction of the target tet edge length.
 _CLUSTER_FRACTION = 0.4
 #: fTetWild envelope (max distance of its output surface from its input), relative to the diagonal.
@@ -285,9 +286,9 @@ def check_resolution(resolution):
         r = float(resolution)
     except (TypeError, ValueError):
         raise MorphError(f"resolution must be a number, got {resolution!r}") from None
-    if not np.isfinite(r) or r < _MIN_RESOLUTION or r > _MAX_RESOLUTION:
-        raise MorphError(f"resolution must be between {_MIN_RESOLUTION:g} and "
-                         f"{_MAX_RESOLUTION:g} (tet edges along the bounding-box diagonal), "
+    if not np.isfinite(r) or r < MIN_RESOLUTION or r > MAX_RESOLUTION:
+        raise MorphError(f"resolution must be between {MIN_RESOLUTION:g} and "
+                         f"{MAX_RESOLUTION:g} (tet edges along the bounding-box diagonal), "
                          f"got {resolution!r}")
     return r
 
