@@ -1,17 +1,21 @@
-"""The stages of a surface morph that depend on the source alone, run ahead of the morph.
+"""The stages of a surface morph that can run before the morph is asked for.
 
 :func:`prepare_surface` runs the contact search and the tetrahedralization of
-``morph_surface`` for a source surface and a resolution, with the same cache keys,
-so a later ``morph_surface`` of that source at that resolution (into any target)
-finds both in the cache and starts with the target fit. Used to do this work while
-the user is still choosing settings.
+``morph_surface`` for a source surface and a resolution (``surface.source_tet_mesh``,
+the same stages with the same cache keys), and with a ``target`` also the embedding
+and the target fit (``surface.fit_stage``). A later ``morph_surface`` of that source
+at that resolution finds them in the cache and starts with the fit, or with the
+solve when the target was given. Used to do this work while the user is still
+choosing settings.
 
 ``low_priority`` lowers the scheduling priority of the calling thread, after the
 contact search and before fTetWild starts, where the operating system has
 per-thread priorities (Linux: ``os.setpriority`` on the thread's id); the fTetWild
 child process started from that thread inherits it. Elsewhere it does nothing. The
 contact search runs first at normal priority because it holds Python's GIL for
-stretches: a lowered thread holding it would keep other threads waiting longer. The
+stretches: a lowered thread holding it would keep other threads waiting longer. For
+the same reason the fit should run in a thread whose priority was not lowered (call
+this twice: without ``target`` and ``low_priority``, then with ``target``). The
 thread keeps the lower priority: call it from a thread made for this work.
 """
 
@@ -22,8 +26,8 @@ import threading
 import numpy as np
 
 from . import surface as _surface
-from .errors import MorphError
-from .tetrahedralize import tetrahedralize
+from .cache import ContentCache
+from .tetrahedralize import check_resolution
 
 __all__ = ["prepare_surface", "lower_thread_priority", "LOW_PRIORITY"]
 
@@ -44,63 +48,42 @@ def lower_thread_priority(increment=LOW_PRIORITY):
     return True
 
 
-def _tet_input(source, faces, edge, cache_dir):
-    """(tet_input, moved) of ``separate_contacts``, through morph_surface's contacts cache."""
-    s = _surface
-    if hasattr(s, "ContentCache"):
-        cache = s.ContentCache(cache_dir)
-        settings = s._DEFAULTS.contacts
-        key = cache.key("contacts", s.VERSION, settings, source, faces, np.array([edge]))
-        hit = cache.load(key, ("tet_input", "moved"))
-        if hit is None:
-            tet_input, moved = s.separate_contacts(source, faces, edge, settings)
-            cache.save(key, tet_input=tet_input, moved=moved)
-            return tet_input, moved, cache
-        return hit["tet_input"], hit["moved"].astype(bool), cache
-    store = s._Store(cache_dir)
-    key = store.key("contacts", source, faces, edge, s._CONTACT_RADIUS, s._CONTACT_GEODESIC,
-                    s._CONTACT_DETOUR, s._CONTACT_SHIFT, s._CONTACT_FALLOFF)
-    hit = store.load(key, ("tet_input", "moved"))
-    if hit is None:
-        tet_input, moved = s.separate_contacts(source, faces, edge)
-        store.save(key, tet_input=tet_input, moved=moved)
-        return tet_input, moved, None
-    return hit["tet_input"], hit["moved"].astype(bool), None
-
-
-def prepare_surface(source, faces, *, resolution=None, cancel=None, cache_dir=None,
-                    in_process=False, progress=None, low_priority=False):
-    """Contacts and tet mesh of ``source`` at ``resolution``, cached as ``morph_surface`` does.
+def prepare_surface(source, faces, *, target=None, resolution=None, cancel=None,
+                    cache_dir=None, in_process=False, progress=None, low_priority=False):
+    """Contacts and tet mesh of ``source`` at ``resolution`` (and the fit to ``target``),
+    cached as ``morph_surface`` does.
 
     source : (n, 3) float, the surface as ``morph_surface`` gets it; faces : (f, 3) int;
-    resolution : tet edges along the bounding-box diagonal (None: the default);
-    cancel : threading.Event (raises ``Cancelled``; kills a running fTetWild);
-    cache_dir : the cache directory (the one the morph will use); in_process : run
-    fTetWild in this process; progress(fraction, message) : the tetrahedralization's;
-    low_priority : lower this thread's priority before fTetWild (see the module notes).
+    target : (n, 3) float or None, the target as ``morph_surface`` will get it: the
+    embedding and the target fit are prepared too; resolution : tet edges along the
+    bounding-box diagonal (None: the default); cancel : threading.Event (raises
+    ``Cancelled``; kills a running fTetWild); cache_dir : the cache directory (the one the
+    morph will use); in_process : run fTetWild in this process; progress(fraction,
+    message) : the tetrahedralization's; low_priority : lower this thread's priority
+    before fTetWild (see the module notes).
 
     Returns (tet_points (p, 3), tets (m, 4)). Raises ``MorphError`` for bad input.
     """
-    source, _, faces, _ = _surface._check_input(source, source, faces, np.zeros(1))
-    check = getattr(_surface, "check_resolution", None)
-    if check is not None:
-        res = check(resolution)
-    else:
-        try:
-            res = float(_surface.DEFAULT_RESOLUTION if resolution is None else resolution)
-        except (TypeError, ValueError) as exc:
-            raise MorphError(f"resolution must be a number, not {resolution!r}") from exc
-        if not np.isfinite(res) or res <= 0:
-            raise MorphError(f"resolution must be a positive number, not {resolution!r}")
+    given_target = target is not None
+    source, target, faces, _ = _surface._check_input(
+        source, target if given_target else source, faces, np.zeros(1))
+    res = check_resolution(resolution)
     _surface._check_cancel(cancel)
-    diag = float(np.linalg.norm(source.max(0) - source.min(0)))
-    tet_input, _moved, cache = _tet_input(source, faces, diag / res, cache_dir)
-    _surface._check_cancel(cancel)
-    if low_priority:
-        lower_thread_priority()
-    if cache is not None:
-        return tetrahedralize(tet_input, faces, resolution=res, progress=progress,
-                              cancel=cancel, in_process=in_process, cache=cache,
-                              warnings=cache.warnings)
-    return tetrahedralize(tet_input, faces, resolution=resolution, progress=progress,
-                          cancel=cancel, in_process=in_process, cache_dir=cache_dir)
+    cache = ContentCache(cache_dir)
+    lowered = []
+
+    def report(fraction, message):
+        # tetrahedralize reports first, before fTetWild starts: after the contact search
+        if low_priority and not lowered:
+            lowered.append(lower_thread_priority())
+        if progress is not None:
+            progress(fraction, message)
+
+    tet_input, moved, tet_points, tets = _surface.source_tet_mesh(
+        source, faces, res, cache=cache, warnings=[], progress=report, cancel=cancel,
+        in_process=in_process)
+    if given_target:
+        _surface._check_cancel(cancel)
+        _surface.fit_stage(source, target, tet_input, moved, tet_points, tets, cache=cache,
+                           clock=_surface._Clock(), cancel=cancel)
+    return tet_points, tets

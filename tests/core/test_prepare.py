@@ -153,3 +153,32 @@ def test_low_priority_ftetwild_child_runs_at_the_lower_priority(tmp_path, monkey
     t.join()
     assert errors == []
     assert nice == [min(base + P.LOW_PRIORITY, 19)]
+
+
+def test_with_the_target_the_morph_starts_with_the_solve(tmp_path, counted, monkeypatch):
+    src, tgt, f = stretched()
+    fits = []
+    real_fit = S.fit_target
+
+    def spy_fit(*args, **kwargs):
+        fits.append(1)
+        return real_fit(*args, **kwargs)
+
+    monkeypatch.setattr(S, "fit_target", spy_fit)
+    core.prepare_surface(src, f, resolution=RES, cache_dir=tmp_path)
+    assert fits == []                               # without a target: no fit
+    core.prepare_surface(src, f, target=tgt, resolution=RES, cache_dir=tmp_path)
+    assert counted == {"ftetwild": 1, "contacts": 1} and fits == [1]
+    r = core.morph_surface(src, tgt, f, np.linspace(0, 1, 3), resolution=RES, cache_dir=tmp_path)
+    assert counted == {"ftetwild": 1, "contacts": 1} and fits == [1]
+    # another target needs its own fit, on the same tet mesh
+    core.morph_surface(src, tgt * 1.1, f, np.linspace(0, 1, 2), resolution=RES,
+                       cache_dir=tmp_path)
+    assert counted["ftetwild"] == 1 and fits == [1, 1]
+    assert len(r.tet_mesh[0]) > 0
+
+
+def test_a_target_of_another_size_is_a_morph_error(tmp_path):
+    src, tgt, f = stretched()
+    with pytest.raises(MorphError):
+        core.prepare_surface(src, f, target=tgt[:-1], resolution=RES, cache_dir=tmp_path)
