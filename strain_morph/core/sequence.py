@@ -75,9 +75,10 @@ def _strain_model(spline, interpolation, times_s, to_time):
     """``strain_model`` for :func:`pipeline.morph_keys`: the key strains on ``spline``."""
 
     def undefined(s, tet, why):
+        hint = " or use length-preserving interpolation (its stretches vanish later)" \
+            if interpolation == "linear" else ""
         return MorphError(f"at t = {to_time(s):.4g} the interpolated strain of tetrahedron {tet} "
-                          f"is undefined ({why}); request times closer to the keys or use "
-                          "fewer extreme keys")
+                          f"is undefined ({why}); request times closer to the keys{hint}")
 
     def model(strains):
         if interpolation == "linear":
