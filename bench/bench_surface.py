@@ -3,7 +3,10 @@
 camel-01 -> camel-05 (21,887 vertices, 43,814 faces, open and dirty), 30 frames, default
 settings; once with an empty cache (unless --cache-dir is given) and once cached. Prints the breakdown
 (contacts, tetrahedralize, embed, fit target, solve, map back). Targets: < 40 s uncached,
-< 10 s cached, on 2 cores.
+< 10 s cached, on 2 cores. Then, on the cached tet mesh, the solve with the previous solver path
+(bench_tets.PREVIOUS) and with a strict stop rule (bench_tets.STRICT), side by side with today's:
+time, Newton iterations, factorizations and the distance of the frames to the strict ones (max
+over frames and vertices, divided by the bounding-box diagonal; 1e-4 is the bound).
 
 Usage: python bench/bench_surface.py [--frames 30] [--resolution R] [--pair cat]
 """
@@ -23,6 +26,7 @@ DATA = ROOT / ".." / "shared" / "data"
 
 from strain_morph import core  # noqa: E402
 from bench_quality import read_off  # noqa: E402
+from bench_tets import PREVIOUS, STRICT  # noqa: E402
 
 PAIRS = {"camel": ("camel/camel-01.off", "camel/camel-05.off"), "cat": ("cat/cat-5.off", "cat/cat-0.off")}
 
@@ -35,6 +39,8 @@ def main(argv=None):
     ap.add_argument("--cache-dir", default=None,
                     help="use (and fill) this cache instead of a fresh temporary one")
     ap.add_argument("--verbose", action="store_true", help="print progress messages")
+    ap.add_argument("--no-compare", action="store_true",
+                    help="skip the previous solver path and the strict solve")
     ap.add_argument("--save", default=None,
                     help="save the tet mesh, fitted target and tet anchors here (.npz) to "
                          "reproduce the solve with core.morph_tets")
@@ -54,15 +60,30 @@ def main(argv=None):
             last[0] = time.perf_counter()
             print(f"  {f:5.3f} {m}", flush=True)
 
+    runs = {}
     with tempfile.TemporaryDirectory() as tmp:
         cache = a.cache_dir or tmp
-        for label in ("first", "cached"):
+        variants = [("first", None), ("cached", None)]
+        variants += [] if a.no_compare else [("previous", PREVIOUS), ("strict", STRICT)]
+        for label, options in variants:
             t0 = time.perf_counter()
             r = core.morph_surface(src, dst, faces, times, resolution=a.resolution, cache_dir=cache,
-                                   progress=progress)
+                                   progress=progress, solver_options=options)
             total = time.perf_counter() - t0
             parts = "  ".join(f"{k} {v:.2f}" for k, v in r.timings.items())
             print(f"{label:9s} total {total:6.2f} s   {parts}", flush=True)
+            runs[label] = r
+        if "strict" in runs:
+            diag = float(np.linalg.norm(np.ptp(src, axis=0)))
+            print(f"{'solve':9s} {'time s':>8} {'Newton it':>9} {'factor':>6} {'to strict':>10}")
+            for label in ("cached", "previous", "strict"):
+                q = runs[label]
+                gap = float(np.linalg.norm(q.frames - runs["strict"].frames, axis=2).max()) / diag
+                print(f"{label:9s} {q.timings['solve']:8.2f} {sum(s['iterations'] for s in q.stats):9d} "
+                      f"{sum(s.get('factorizations', 0) for s in q.stats):6d} {gap:10.1e}")
+            print(f"previous / new solve time: "
+                  f"{runs['previous'].timings['solve'] / runs['cached'].timings['solve']:.2f}")
+        r = runs["cached"]
         its = [s["iterations"] for s in r.stats]
         if a.save:
             from strain_morph.core.strain import signed_volumes

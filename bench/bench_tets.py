@@ -1,14 +1,20 @@
-"""Benchmark of core.morph_tets against the paper's timings (section 6).
+"""Benchmark of core.morph_tets against the paper's timings (section 6), and of the
+solver's fast path against the previous one and a strict solve.
 
-    python bench/bench_tets.py [--cases small,medium,large] [--baseline]
+    python bench/bench_tets.py [--cases small,medium,large] [--no-previous] [--no-strict]
 
-Cases (twisted rods, 180 degrees, as Fig. 4):
-  small   80 vertices, 30 frames   paper: 3.4 s
-  medium 164 vertices, 30 frames   paper: 14.7 s
-  large  17,091 vertices, 80 frames paper: about 55 min (a 17,000-vertex model)
-The paper's machine was a 3.2 GHz Pentium 4; ours is 2 shared cores, so the
-ratios are indicative. ``--baseline`` also runs each case with the factor
-reuse switched off (a fresh sparse LU every Newton iteration), in the same run.
+Cases (rods twisted by 180 degrees, as Fig. 4):
+  small    80 vertices, 30 frames     paper: 3.4 s
+  medium  164 vertices, 30 frames     paper: 14.7 s
+  large   17,091 vertices, 80 frames  paper: about 55 min (a 17,000-vertex model)
+  thick   19,125 vertices, 80 frames  (a thicker rod: 84 x 14 x 14 cells)
+The paper's machine was a 3.2 GHz Pentium 4; ours is 2 shared cores, so the ratios are
+indicative. Each case runs, in the same call, with today's solver ("new"), with the previous
+continuation and linear solves (``PREVIOUS``: every frame solved from a secant prediction,
+one GMRES cycle per step, no look-ahead, no refresh of stale factors)
+and with a strict stop rule (``STRICT``, the reference). For each run: time, Newton
+iterations, factorizations and the distance to the strict frames (max over frames and
+vertices, divided by the bounding-box diagonal; 1e-4 is the bound a frame may move).
 """
 
 import argparse
@@ -16,57 +22,64 @@ import time
 
 import numpy as np
 
-from strain_morph.core import morph_tets, solver
+from strain_morph.core import morph_tets
 from strain_morph.core.meshes import box_tets, twist
 
 CASES = {
     "small": ((19, 1, 1), (9.5, 0.5, 0.5), 30, 3.4),
     "medium": ((40, 1, 1), (20.0, 0.5, 0.5), 30, 14.7),
     "large": ((210, 8, 8), (21.0, 0.8, 0.8), 80, 55 * 60.0),
+    "thick": ((84, 14, 14), (21.0, 3.5, 3.5), 80, None),
 }
+#: The solver as it was before path tangents: reproduces its frames and its work.
+PREVIOUS = dict(predictor="secant", krylov_restarts=1, step_look=False, refresh=0)
+#: The reference: the previous path with a strict stop rule.
+STRICT = dict(PREVIOUS, ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200)
 
 
-def run(name, reuse=True, verbose=False):
+def run(name, options=None, verbose=False):
     shape, size, frames, paper = CASES[name]
     P, T = box_tets(shape, size)
     target = twist(P, np.pi)
-    init = solver.StrainSolver.__init__
-
-    def patched(self, *a, **k):
-        k["reuse"] = reuse
-        init(self, *a, **k)
-
-    solver.StrainSolver.__init__ = patched
-    try:
-        t0 = time.perf_counter()
-        t_start = time.perf_counter()
-        show = (lambda f, m: print(f"  {time.perf_counter() - t_start:7.1f} s  {m}", flush=True)) if verbose else None
-        r = morph_tets(P, T, target, np.linspace(0, 1, frames), progress=show)
-        total = time.perf_counter() - t0
-    finally:
-        solver.StrainSolver.__init__ = init
-    its = sum(s["iterations"] for s in r.stats)
-    worst = min(s["min_volume_ratio"] for s in r.stats)
+    t_start = time.perf_counter()
+    show = (lambda f, m: print(f"  {time.perf_counter() - t_start:7.1f} s  {m}", flush=True)) if verbose else None
+    r = morph_tets(P, T, target, np.linspace(0, 1, frames), progress=show, solver_options=options)
+    total = time.perf_counter() - t_start
     return dict(case=name, vertices=len(P), tets=len(T), frames=frames, total=total,
-                per_frame=total / frames, paper=paper, speedup=paper / total, iterations=its,
-                min_volume_ratio=worst, converged=all(s["converged"] for s in r.stats))
+                per_frame=total / frames, paper=paper, iterations=sum(s["iterations"] for s in r.stats),
+                factorizations=sum(s["factorizations"] for s in r.stats),
+                min_volume_ratio=min(s["min_volume_ratio"] for s in r.stats),
+                converged=all(s["converged"] for s in r.stats), result=r,
+                diagonal=float(np.linalg.norm(np.ptp(P, axis=0))))
+
+
+def distance(r, ref):
+    """Max over frames and vertices of |X - X_ref|, over the diagonal."""
+    return float(np.linalg.norm(r["result"].frames - ref["result"].frames, axis=2).max()) / r["diagonal"]
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cases", default="small,medium,large")
-    ap.add_argument("--baseline", action="store_true", help="also time without factor reuse")
+    ap.add_argument("--no-previous", action="store_true", help="skip the previous solver path")
+    ap.add_argument("--no-strict", action="store_true", help="skip the strict reference solve")
     ap.add_argument("--verbose", action="store_true", help="print a line per frame")
     args = ap.parse_args()
-    print(f"{'case':8} {'verts':>7} {'tets':>7} {'frames':>6} {'total s':>9} {'s/frame':>8} "
-          f"{'paper s':>8} {'x paper':>8} {'Newton it':>9} {'min vol':>8}")
+    print(f"{'case':7} {'run':9} {'verts':>7} {'tets':>7} {'frames':>6} {'total s':>9} {'s/frame':>8} "
+          f"{'x paper':>8} {'Newton it':>9} {'factor':>6} {'to strict':>10} {'min vol':>8}", flush=True)
     for name in args.cases.split(","):
-        variants = [("reuse", True)] + ([("no reuse", False)] if args.baseline else [])
-        for label, reuse in variants:
-            r = run(name, reuse, args.verbose)
-            print(f"{name:8} {r['vertices']:7d} {r['tets']:7d} {r['frames']:6d} {r['total']:9.2f} "
-                  f"{r['per_frame']:8.3f} {r['paper']:8.1f} {r['speedup']:8.1f} {r['iterations']:9d} "
-                  f"{r['min_volume_ratio']:8.4f}  {label}{'' if r['converged'] else '  (not all converged)'}",
+        variants = [("new", None)] + ([] if args.no_previous else [("previous", PREVIOUS)])
+        variants += [] if args.no_strict else [("strict", STRICT)]
+        runs = {label: run(name, options, args.verbose) for label, options in variants}
+        for label, r in runs.items():
+            gap = f"{distance(r, runs['strict']):10.1e}" if "strict" in runs else f"{'-':>10}"
+            speed = f"{r['paper'] / r['total']:8.1f}" if r["paper"] else f"{'-':>8}"
+            print(f"{name:7} {label:9} {r['vertices']:7d} {r['tets']:7d} {r['frames']:6d} {r['total']:9.2f} "
+                  f"{r['per_frame']:8.3f} {speed} {r['iterations']:9d} {r['factorizations']:6d} {gap} "
+                  f"{r['min_volume_ratio']:8.4f}{'' if r['converged'] else '  (not all converged)'}",
+                  flush=True)
+        if "previous" in runs:
+            print(f"{name:7} previous / new time: {runs['previous']['total'] / runs['new']['total']:.2f}",
                   flush=True)
 
 

@@ -6,9 +6,11 @@
    its canonical frames in source and target (5.1);
 3. compute the target strain in the source's canonical axes (eq. 1-3);
 4. interpolate the strain (eq. 4 or 20-22) and solve for the canonical positions
-   (eq. 5-8), marching from t = 0 over a fixed grid of times with warm starts and a
-   quadratic predictor (sub-stepping where a step fails); a requested time between
-   grid points is solved from the grid point before it, so no frame depends on
+   (eq. 5-8), marching from t = 0 over a fixed grid of times with warm starts
+   (sub-stepping where a step fails); each grid point also gets the path's tangent
+   dX/dt, and the next one starts from the cubic Hermite extrapolation of the last
+   two; a requested time between grid points is their Hermite interpolation where
+   the path is smooth, and is solved from there elsewhere, so no frame depends on
    which other times were requested;
 5. add the interpolated rigid motion back (eq. 9-12, or slerp).
 
@@ -28,7 +30,7 @@ from .errors import MorphError
 from .interpolation import METHODS, interpolate_strain
 from .rigid_frame import canonical_frame, check_reference_points, interpolated_motion, to_canonical
 from .solver import StrainSolver
-from .strain import green_strain, signed_volumes
+from .strain import det3, green_strain, signed_volumes
 
 #: Spacing of the continuation grid (a long first step from the source can land in another
 #: local minimum than the path through many frames).
@@ -36,6 +38,12 @@ MAX_STEP = 1.0 / 24
 #: Smallest sub-step before a frame is accepted unconverged (with a warning): at most three
 #: halvings, which bounds the time a hard frame can take.
 MIN_STEP = MAX_STEP / 8
+#: A frame between two grid points is their Hermite interpolation when the path is smooth
+#: there: when the Hermite extrapolation that predicted the later point missed it by at most
+#: this fraction of the diagonal. The interpolation error is about 1/64 of that miss (the
+#: h^4 terms of cubic Hermite interpolation half way and extrapolation one step ahead), so
+#: 1e-5 of the diagonal at most against the 1e-4 a frame may move.
+SMOOTH_MISS = 6.4e-4
 #: C this close (in sine of the angle at A) to the line AB gets a warning.
 LINE_SINE = 0.01
 
@@ -353,7 +361,11 @@ def _march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings
     stats = [None] * k
     done = [0]
 
+    factored = [solver.factorizations]
+
     def report(i, info):
+        info["factorizations"] = solver.factorizations - factored[0]
+        factored[0] = solver.factorizations
         done[0] += 1
         if progress is not None:
             progress(done[0] / k, f"solved t = {times[i]:.3g} ({done[0]} of {k} solver times, "
@@ -367,14 +379,23 @@ def _march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings
             pts = [s if abs(g - s) < 1e-12 else g for g in pts]
         return np.array(sorted(set(pts) | set(keys), key=lambda g: sign * g))
 
+    tangents = solver.predictor == "tangent"
+
     def march(order, sign):
-        """Solve the times in ``order`` (moving away from t = 0 in direction ``sign``)."""
+        """Solve the times in ``order`` (moving away from t = 0 in direction ``sign``).
+
+        With path tangents (``solver.predictor == "tangent"``) every grid point also gets
+        its rate dX/dt: the next grid point starts from the cubic Hermite extrapolation of
+        the last two, and a time between two grid points is their Hermite interpolation
+        where that extrapolation missed the later point by at most ``SMOOTH_MISS`` of the
+        diagonal, and is solved from the interpolation otherwise.
+        """
         if not order:
             return
         G = grid(sign, max(abs(float(times[i])) for i in order))
         history = [(0.0, rest_c)]  # (time, canonical positions) of the grid solved so far
-        grid_info = dict(iterations=0, energy=0.0, converged=True, substeps=0,
-                         min_volume_ratio=float(solver.volume_ratios(rest_c).min()))
+        path = {0: (0.0, rest_c, _rate(solver, strain_at, 0.0, rest_c), np.inf)} if tangents else {}
+        grid_info = _exact_info(rest_c)
         j, pending, prev_i = 0, 0, None
         for i in order:
             t = float(times[i])
@@ -385,12 +406,17 @@ def _march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings
             near = int(np.argmin(np.abs(G - t)))
             on_grid = abs(t - G[near]) < 1e-9 * MAX_STEP
             last = near if on_grid else int(np.sum(sign * G < sign * t)) - 1
-            while j < last:  # the grid up to the last point at or before t
+            # the grid up to the last point at or before t; with tangents the next one too
+            while j < (last if on_grid or not tangents else last + 1):
                 j += 1
-                grid_info = _grid_point(float(G[j]), history)
+                grid_info = _grid_point(float(G[j]), history, path, j)
                 pending += grid_info["iterations"]
             if on_grid:
                 X, info = history[-1][1], dict(grid_info, iterations=pending)
+            elif tangents:
+                X, info = _between(solver, strain_at, [path[q] for q in range(max(0, last - 2), last + 2)],
+                                   t, place, keep_branch, cancel, warnings)
+                info["iterations"] += pending
             else:
                 X, info = _advance(solver, strain_at, list(history), t, place, keep_branch,
                                    cancel, warnings)
@@ -401,16 +427,33 @@ def _march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings
             stats[i] = info
             report(i, info)
 
-    def _grid_point(g, history):
-        """Solve grid time ``g`` from ``history`` and append it (exact at the keys)."""
+    def _exact_info(X):
+        return dict(iterations=0, energy=0.0, converged=True, substeps=0,
+                    min_volume_ratio=float(solver.volume_ratios(X).min()))
+
+    def _grid_point(g, history, path, j):
+        """Solve grid point j, time ``g``, from ``history`` and append it (exact at the keys)."""
+        if tangents:  # the cubic Hermite extrapolation of the last two grid points
+            guess = place(g, _hermite(path[j - 2], path[j - 1], g) if j >= 2 else
+                          path[j - 1][1] + (g - path[j - 1][0]) * path[j - 1][2])
         if g in exact:  # W = 0 at the canonical key: the exact minimiser
             X = exact[g]
-            info = dict(iterations=0, energy=0.0, converged=True, substeps=0,
-                        min_volume_ratio=float(solver.volume_ratios(X).min()))
+            info = _exact_info(X)
             history.append((g, X))
             del history[:-3]
-            return info
-        return _advance(solver, strain_at, history, g, place, keep_branch, cancel, warnings)[1]
+            if tangents:
+                rate = _rate(solver, strain_at, g, X)
+        elif not tangents:
+            info = _advance(solver, strain_at, history, g, place, keep_branch, cancel, warnings)[1]
+        else:
+            X, info = _advance(solver, strain_at, history, g, place, keep_branch, cancel,
+                               warnings, first=guess)
+            rate = info.pop("rate")
+        if tangents:  # a linear first guess says nothing about the h^4 terms
+            miss = np.abs(X - guess).max() / solver.L if j >= 2 else np.inf
+            path[j] = (g, X, rate, miss)
+            path.pop(j - 4, None)
+        return info
 
     march([i for i in range(k) if times[i] >= 0], 1.0)
     march([i for i in range(k - 1, -1, -1) if times[i] < 0], -1.0)
@@ -439,15 +482,73 @@ def _extrapolate(history, t):
     return out
 
 
-def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warnings):
+def _hermite(p0, p1, t):
+    """Cubic Hermite interpolation (or extrapolation) at t of two path points (t, X, dX/dt)."""
+    t0, X0, V0 = p0[:3]
+    t1, X1, V1 = p1[:3]
+    h = t1 - t0
+    s = (t - t0) / h
+    h00, h10 = (1 + 2 * s) * (1 - s) ** 2, s * (1 - s) ** 2
+    h01, h11 = s * s * (3 - 2 * s), s * s * (s - 1)
+    return h00 * X0 + h10 * h * V0 + h01 * X1 + h11 * h * V1
+
+
+def _strain_pair(strain_at, t, delta=1e-6):
+    """The strain field just before and just after t, (eps*(t0), eps*(t1), t1 - t0): a central
+    difference, one-sided where the other side is undefined."""
+    try:
+        return strain_at(t - delta), strain_at(t + delta), 2 * delta
+    except MorphError:
+        s = np.sign(t) or 1.0
+        return strain_at(t - s * delta), strain_at(t), s * delta
+
+
+def _rate(solver, strain_at, t, X=None):
+    """dX/dt (n, 3) of the path at t: at X, or at the solver's last solution when X is None."""
+    return solver.tangent(*_strain_pair(strain_at, t), X)
+
+
+def _between(solver, strain_at, points, t, place, keep_branch, cancel, warnings):
+    """The frame at t between the last two of the grid ``points`` [(t, X, dX/dt, miss), ...].
+
+    Their cubic Hermite interpolation where the path is smooth (the later point's ``miss``,
+    see ``SMOOTH_MISS``); otherwise solved from that interpolation (or from the grid before t
+    when the interpolation inverts a tetrahedron). The solver's reused factors are put back
+    afterwards, so the grid march does not depend on the times asked in between.
+    Returns (X, stats dict).
+    """
+    guess = place(t, _hermite(points[-2], points[-1], t))
+    F, _, W = solver.energy_terms(guess, strain_at(t))
+    ratio = float(det3(F).min())
+    if points[-1][3] <= SMOOTH_MISS and ratio > 0.0:
+        return guess, dict(iterations=0, energy=W, converged=True, substeps=0,
+                           min_volume_ratio=ratio, interpolated=True)
+    state = solver.save_state()
+    try:
+        if ratio > 0.0:
+            X, info = solver.solve(strain_at(t), guess, cancel=cancel)
+            if info.converged:
+                return keep_branch(place(t, X), t), dict(
+                    iterations=info.iterations, energy=info.energy, converged=True, substeps=1,
+                    min_volume_ratio=info.min_volume_ratio)
+        history = [(p[0], p[1]) for p in points[:-1]]
+        return _advance(solver, strain_at, history, t, place, keep_branch, cancel, warnings)
+    finally:
+        solver.restore_state(state)
+
+
+def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warnings, first=None):
     """Continuation from the last solution in ``history`` to t1 with sub-steps.
 
     history : list of (time, positions) already solved on this march, oldest
     first; the predictor extrapolates from its last three entries, and
-    sub-step solutions are appended to it. Returns (X, stats dict).
+    sub-step solutions are appended to it. first : a better start for a full
+    step to t1 (the path tangents' prediction); with it, the stats also carry
+    "rate", dX/dt at t1 (:meth:`StrainSolver.tangent`). Returns (X, stats dict).
     """
     total_it, substeps, ok = 0, 0, True
     info = None
+    rate = None
     t, X = history[-1]
     while t != t1:
         h = t1 - t
@@ -457,7 +558,10 @@ def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warning
             tn = t1 if abs(t1 - t - h) < 1e-12 else t + h
             target = strain_at(tn)
             guess = X
-            for trial in _extrapolate(history, tn):  # predictor along the path
+            trials = _extrapolate(history, tn)
+            if first is not None and tn == t1:
+                trials = [first] + trials
+            for trial in trials:  # predictor along the path
                 trial = place(tn, trial)
                 if solver.volume_ratios(trial).min() > 0:
                     guess = trial
@@ -472,11 +576,19 @@ def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warning
             solver.reset_preconditioner()
         if not info.converged:
             ok = False
-        t, X = tn, keep_branch(place(tn, Xn), tn)
+        if first is not None and tn == t1:
+            rate = solver.tangent(*_strain_pair(strain_at, tn))
+        Xp = place(tn, Xn)
+        t, X = tn, keep_branch(Xp.copy(), tn)
+        if rate is not None:  # a piece turned by keep_branch turns its rate with it
+            rate[np.any(X[:, 1:] != Xp[:, 1:], axis=1), 1:] *= -1.0
         history.append((t, X))
         del history[:-3]
         substeps += 1
     if not ok:
         warnings.append(f"frame at t = {t1:.4g} did not fully converge (energy {info.energy:.3g})")
-    return X, dict(iterations=total_it, energy=info.energy, converged=ok, substeps=substeps,
-                   min_volume_ratio=info.min_volume_ratio)
+    out = dict(iterations=total_it, energy=info.energy, converged=ok, substeps=substeps,
+               min_volume_ratio=info.min_volume_ratio)
+    if first is not None:
+        out["rate"] = rate
+    return X, out

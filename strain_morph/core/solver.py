@@ -31,7 +31,15 @@ Linear solves: small systems get a sparse LU (SuperLU) every iteration. For
 large ones a single-precision LU of one Newton matrix is reused, turned by
 each vertex's rotation since it was factored, as the preconditioner of GMRES
 on later iterations and frames; when GMRES needs more than ``krylov_max``
-iterations the current matrix is factored instead.
+iterations the current matrix is factored instead, and when it needed more than
+``refresh`` the current matrix is factored for the solves to come. GMRES runs
+``krylov_restarts`` cycles, each from the true residual: within one cycle the
+rounding of the single-precision factors makes GMRES's own residual estimate drift,
+and a step it accepts can be off by 0.4% along the soft modes (a slight sideways
+bend of a twisted rod), which is what decides where a frame ends up.
+
+Path tangents (:meth:`tangent`): along the path of minima X(t) the gradient stays
+zero, so K dX/dt = -d phi/dt, one more solve with the last matrix of a frame.
 
 Line search: backtracking from a full step, accepting a step only when no
 tetrahedron inverts (det F > 0 everywhere) and W decreases (Armijo).
@@ -48,7 +56,10 @@ strains are incompatible, is 0 by default: stopping on it moved frames by about
 move). Iterations stop when the decrement
 is below tol, when the largest coordinate update is below ``xtol * L``
 (L = bounding-box diagonal of the rest shape), or when an accepted step
-decreased W by less than ``ftol * E``. With ``look > 0``, after a full Newton
+decreased W by less than ``ftol * E``. With ``step_look`` (large systems), after a
+full step the next Newton step is estimated with the factors at hand, ``-P phi``;
+when it moves no coordinate by more than ``xtol * L`` the frame is done without
+assembling once more. With ``look > 0``, after a full Newton
 step the next decrement is first estimated with the factors at hand,
 ``phi . P phi`` (P = the turned factored inverse); when that is below
 ``look * tol`` the frame is done without assembling and solving once more,
@@ -107,12 +118,30 @@ class StrainSolver:
     krylov_max, krylov_rtol, gmres_rtol : GMRES restart length, the residual
     that is good enough for a step, and GMRES's own target; factor_dtype :
     precision of the reused factors (single precision halves their cost);
-    volume_weight : beta of the volume term (module docstring), 0 for the paper's W alone.
+    volume_weight : beta of the volume term (module docstring), 0 for the paper's W alone;
+    predictor : how the continuation of :func:`~.pipeline.morph_tets` uses this solver:
+    "tangent" (path tangents from :meth:`tangent`, a Hermite predictor, frames between grid
+    points interpolated where the path is smooth) or "secant" (extrapolation through the
+    last three solutions, every frame solved);
+    krylov_restarts : GMRES cycles of ``krylov_max`` iterations at most; each new cycle starts
+    from the true residual (GMRES's own estimate of it drifts with the rounding of the
+    single-precision factors: after one cycle a step is off by about 0.4% along the soft
+    modes, after two by 1e-7);
+    step_look : after a full step, estimate the next Newton step with the factors at hand and
+    stop when it moves no coordinate by more than ``xtol * L``;
+    refresh : factor the current matrix when GMRES needed more iterations than this (0: only
+    when it fails).
     """
 
     def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-10, wtol=0.0, max_iter=30,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
-                 gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=1.0):
+                 gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=1.0,
+                 predictor="tangent", krylov_restarts=2, step_look=True, refresh=20):
+        if predictor not in ("tangent", "secant"):
+            raise ValueError(f"predictor must be 'tangent' or 'secant', not {predictor!r}")
+        self.predictor, self.krylov_restarts = predictor, max(1, int(krylov_restarts))
+        self.step_look, self.refresh = bool(step_look), int(refresh)
+        self.tangent_rtol = 1e-8
         self.rest = np.asarray(rest, float)
         self.volume_weight = float(volume_weight)
         self.tets = np.asarray(tets, np.int64)
@@ -169,6 +198,8 @@ class StrainSolver:
             self.indptr = self.indptr.astype(np.int32)
             self.indices = self.indices.astype(np.int32)
         self._lu = None
+        self._lu_dtype = self._F_ref_inv = None
+        self._last = None  # (F, K) of the last matrix assembled by solve()
         self._work = None
         self.factorizations = 0
 
@@ -255,8 +286,9 @@ class StrainSolver:
         self._F_ref_inv = inv3(F)
         self.factorizations += 1
 
-    def vertex_rotations(self, F):
-        """Per-vertex rotations (n, 3, 3) from the factored state to the deformation F.
+    def vertex_rotations(self, F, F_ref_inv=None):
+        """Per-vertex rotations (n, 3, 3) from the factored state (or the deformation whose
+        inverse is ``F_ref_inv``) to the deformation F.
 
         The change of deformation since factoring, F F_ref^-1, volume-averaged
         over the elements around each vertex and projected onto rotations (polar
@@ -264,7 +296,7 @@ class StrainSolver:
         stay decoupled.
         """
         n = len(self.rest)
-        dF = (F @ self._F_ref_inv).reshape(-1, 9) * self.vol[:, None]
+        dF = (F @ (self._F_ref_inv if F_ref_inv is None else F_ref_inv)).reshape(-1, 9) * self.vol[:, None]
         acc = np.stack([np.bincount(self.tets.ravel(), np.repeat(dF[:, c], 4), n) for c in range(9)], axis=1)
         acc = acc.reshape(-1, 3, 3)
         acc[np.abs(det3(acc)) < 1e-300] = np.eye(3)
@@ -290,6 +322,9 @@ class StrainSolver:
                 x, count, ok = self._gmres(K, rhs, F)
                 total += count
                 if ok:
+                    if self.refresh and count > self.refresh:
+                        # stale factors: this matrix preconditions the solves to come better
+                        self._factor(K, F, self.factor_dtype)
                     return x, total
             self._factor(K, F, self.factor_dtype)
         return x, total
@@ -314,8 +349,10 @@ class StrainSolver:
         def cb(_):
             count[0] += 1
 
-        x, _ = spla.gmres(K, rhs, rtol=self.gmres_rtol, restart=self.krylov_max, maxiter=1,
-                          M=M, callback=cb, callback_type="pr_norm")
+        x, info = spla.gmres(K, rhs, rtol=self.gmres_rtol, restart=self.krylov_max,
+                             maxiter=self.krylov_restarts, M=M, callback=cb, callback_type="pr_norm")
+        if info == 0:  # the true residual within gmres_rtol
+            return x, count[0], True
         # an inexact Newton step is enough (the line search checks the decrease of W):
         # accept a descent direction whose residual is a fraction of the right-hand side
         rel = np.linalg.norm(K @ x - rhs) / np.linalg.norm(rhs)
@@ -324,6 +361,42 @@ class StrainSolver:
     def reset_preconditioner(self):
         """Forget reused factors (call when the matrix changes a lot)."""
         self._lu = None
+
+    def save_state(self):
+        """The reused factors and last matrix, for :meth:`restore_state` (a side solve then
+        leaves the solver as it found it)."""
+        return self._lu, self._lu_dtype, self._F_ref_inv, self._last
+
+    def restore_state(self, state):
+        self._lu, self._lu_dtype, self._F_ref_inv, self._last = state
+
+    # -- path following -----------------------------------------------------------
+    def tangent(self, target0, target1, dt, X=None):
+        """dX/dt (n, 3) along the path of minimisers X(t) of W, where the strain field goes
+        from ``target0`` to ``target1`` (m, 6) in the time ``dt``.
+
+        Differentiating phi(X(t), t) = 0: K dX/dt = -d phi/dt, with K the Hessian at X and
+        d phi/dt = (phi(X; target1) - phi(X; target0)) / dt (exact for W alone, whose
+        gradient is linear in the target; a difference quotient with the volume term).
+        X : positions; None for the result of the last :meth:`solve`, whose last matrix is
+        reused. Fixed dofs get a zero rate.
+        """
+        if X is None and self._last is not None:
+            F, K = self._last
+        else:
+            F, r, _ = self.energy_terms(np.asarray(X, float), target0)
+            K = self.linearize(F, r, self.modes[0])[1]
+        eps = strain_of(F)
+        rhs = (self.gradient(F, eps - target0) - self.gradient(F, eps - target1)) / dt
+        if not np.any(rhs):
+            return np.zeros((len(self.rest), 3))
+        saved = self.gmres_rtol, self.krylov_restarts
+        self.gmres_rtol, self.krylov_restarts = self.tangent_rtol, max(3, self.krylov_restarts)
+        try:  # the soft modes of K carry most of dX/dt: a tighter Krylov target than a step's
+            v, _ = self._linear_solve(K, rhs, F)
+        finally:
+            self.gmres_rtol, self.krylov_restarts = saved
+        return v.reshape(-1, 3)
 
     # -- Newton iterations ------------------------------------------------------
     def solve(self, target, X0, *, cancel=None):
@@ -346,6 +419,7 @@ class StrainSolver:
             step = None
             for mode in self.modes:
                 phi, K = self.linearize(F, r, mode)
+                self._last = (F, K)
                 step, ncg = self._linear_solve(K, -phi, F)
                 cg_total += ncg
                 decrement = -float(phi @ step)
@@ -374,7 +448,15 @@ class StrainSolver:
             if alpha * np.abs(step).max() <= self.xtol * self.L or decrease <= self.ftol * scale:
                 converged = True
                 break
-            if alpha == 1.0 and mode == "newton" and self._lu is not None:
+            if self.step_look and alpha == 1.0 and self._lu is not None and \
+                    self.reuse and 3 * len(self.rest) > self.reuse_min_size:
+                # the next Newton step estimated with the factors at hand: when it would
+                # move no coordinate by more than xtol * L, the frame is done
+                est = self._preconditioner(F)(self.gradient(F, r))
+                if np.abs(est).max() <= self.xtol * self.L:
+                    converged = True
+                    break
+            if self.look and alpha == 1.0 and mode == "newton" and self._lu is not None:
                 # cheap look ahead: the next Newton decrement, estimated with the
                 # factors at hand instead of a new matrix and Krylov solve
                 phi = self.gradient(F, r)

@@ -266,14 +266,32 @@ def test_a_frame_does_not_depend_on_the_other_requested_times(interpolation):
                     assert np.array_equal(X, X_ref), (times, t)
 
 
-def test_default_stop_rule_is_within_1e_4_of_the_diagonal_of_a_strict_solve():
-    # large enough for the reused single-precision factors and GMRES (the fast path)
+def fast_and_strict(times, **strict_options):
+    """A bent, twisted bar large enough for the reused single-precision factors and GMRES
+    (the fast path), morphed with the default solver and with a strict stop rule; returns
+    both results and the distance between their frames over the diagonal."""
     P, T = box_tets((30, 5, 5), (10.0, 1.5, 1.5))
+    assert 3 * len(P) > 3000
     target = twist(bend(P, np.pi / 2), np.pi)
-    times = np.linspace(0, 1, 13)
     fast = morph_tets(P, T, target, times)
     strict = morph_tets(P, T, target, times, solver_options=dict(
-        ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200))
-    diag = np.linalg.norm(np.ptp(P, axis=0))
-    assert 3 * len(P) > 3000
-    assert np.linalg.norm(fast.frames - strict.frames, axis=2).max() <= 1e-4 * diag
+        ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200, **strict_options))
+    gap = np.linalg.norm(fast.frames - strict.frames, axis=2).max() / np.linalg.norm(np.ptp(P, axis=0))
+    return fast, strict, gap, (P, T, target)
+
+
+def test_default_stop_rule_is_within_1e_4_of_the_diagonal_of_a_strict_solve():
+    fast, strict, gap, _ = fast_and_strict(np.linspace(0, 1, 13))
+    assert gap <= 1e-4
+
+
+def test_frames_between_grid_points_on_the_fast_path_match_a_strict_solve():
+    # times off the continuation grid (spacing 1/24): where the path is smooth they are the
+    # Hermite interpolation of the grid points around them, elsewhere solved from it; either
+    # way within 1e-4 of the diagonal of a strict solve, and the same when asked alone
+    times = np.linspace(0, 1, 17)
+    fast, strict, gap, (P, T, target) = fast_and_strict(times, predictor="secant")
+    assert any(s.get("interpolated") for s in fast.stats)
+    assert gap <= 1e-4
+    alone = morph_tets(P, T, target, [times[7]])
+    assert np.array_equal(alone.frames[0], fast.frames[7])

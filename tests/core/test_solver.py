@@ -101,7 +101,13 @@ def test_compatible_target_is_reached_exactly():
     assert info.min_volume_ratio > 0
 
 
-def test_reused_factor_path_matches_direct_solve():
+#: the linear solves as they were before GMRES restarts, the look-ahead step and the refresh
+#: of stale factors
+PREVIOUS_LINEAR = dict(krylov_restarts=1, step_look=False, refresh=0)
+
+
+@pytest.mark.parametrize("options", [{}, PREVIOUS_LINEAR], ids=["default", "previous"])
+def test_reused_factor_path_matches_direct_solve(options):
     """Above the size threshold the solver preconditions GMRES with older,
     turned, single-precision factors; it must reach the same minimum as a
     fresh double-precision LU every iteration. (Positions are compared through
@@ -112,7 +118,7 @@ def test_reused_factor_path_matches_direct_solve():
     goal = twist(P, 1.5)
     # wtol=0: only the strict stop rules, so that this compares the linear algebra
     direct = StrainSolver(P, T, fixed, reuse=False, wtol=0.0)
-    reused = StrainSolver(P, T, fixed, wtol=0.0)
+    reused = StrainSolver(P, T, fixed, wtol=0.0, **options)
     reused.reuse_min_size = 0
     X_d, X_r = P.copy(), P.copy()
     for t in np.linspace(0.1, 0.9, 9):
@@ -166,3 +172,36 @@ def test_relative_stop_rule_is_close_to_the_strict_minimum():
         assert info_d.converged
         assert info_d.energy <= 1.005 * info_s.energy + 1e-14
     assert its_d < its_s  # and the relative rules are what saves iterations
+
+
+def _twist_path(reuse):
+    """A bar followed with strict direct solves to half of a twist; the solver under test
+    (direct, or with the reused factors) has solved the last frame once more."""
+    P, T = bar((24, 4, 4), (6.0, 1.0, 1.0))
+    fixed = [0, 1, 2, 3 * 24 + 1, 3 * 24 + 2, 3 * 26 + 2]
+    strict = dict(ftol=1e-16, xtol=1e-13, max_iter=100)
+    direct = StrainSolver(P, T, fixed, reuse=False, **strict)
+    goal = green_strain(P, T, twist(P, 1.5))
+    X = P.copy()
+    for t in np.linspace(0.1, 0.5, 5):  # follow the path to t = 0.5
+        X, _ = direct.solve(t * goal, X)
+    s = StrainSolver(P, T, fixed, **strict)
+    s.reuse_min_size = 0 if reuse else 10**9
+    s.solve(0.5 * goal, X)
+    return P, T, fixed, direct, s, goal, X
+
+
+@pytest.mark.parametrize("reuse", [False, True], ids=["direct", "reused factors"])
+def test_tangent_is_the_rate_of_the_path_of_minima(reuse):
+    """K dX/dt = -d phi/dt: the tangent at t = 0.5 against the central difference of two
+    strict direct solves at 0.5 -+ h, with a fresh LU and with the reused factors."""
+    P, T, fixed, direct, s, goal, X = _twist_path(reuse)
+    h = 1e-3
+    V = s.tangent(0.5 * goal, (0.5 + 1e-6) * goal, 1e-6)  # the last solve's own matrix
+    Xp, _ = direct.solve((0.5 + h) * goal, X + h * V)
+    Xm, _ = direct.solve((0.5 - h) * goal, X - h * V)
+    fd = (Xp - Xm) / (2 * h)
+    assert np.abs(V - fd).max() <= 1e-3 * np.abs(fd).max()
+    V_at = s.tangent(0.5 * goal, (0.5 + 1e-6) * goal, 1e-6, X)  # assembled at X
+    assert np.abs(V_at - fd).max() <= 1e-3 * np.abs(fd).max()
+    assert np.all(V[np.array(fixed) // 3, np.array(fixed) % 3] == 0.0)
