@@ -229,7 +229,7 @@ BLENDER_SCRIPT = textwrap.dedent(r'''
             bake["result"] = ["EXCEPTION"]
             bake["traceback"] = traceback.format_exc()
         keys = src.data.shape_keys.key_blocks if src.data.shape_keys else []
-        ours = [k for k in keys if k.name.startswith("SM_")]
+        ours = [k for k in keys if k.name.startswith("Morph ")]  # the default bake name
         bake["frames"] = frames
         bake["keys"] = [k.name for k in ours]
         def key_co(k):
