@@ -9,13 +9,15 @@ time (this process and the fTetWild child), which a busy shared machine inflates
 how far each preview frame is from a strict solve at the full resolution (``--reference``,
 default 20; fraction of the bounding-box diagonal, largest over the vertices): a preview is
 only useful while it shows the path the full bake will take.
-``--prepared`` also times the morph after ``core.prepare_surface`` of the same source and
-resolution (what a Preview click costs once the work before the click is done).
+``--prepared`` times the morph after ``core.prepare_surface`` of the same pair and resolution
+(contacts, tet mesh and fit cached: what a Preview click costs once the work before the click
+is done).
 ``--knobs`` times fTetWild alone (in this process, CPU seconds) on the reduced camel surface
 at each resolution with looser envelopes and fewer optimisation passes than the engine uses,
 the floor of any preview that tetrahedralizes.
-``--responsiveness`` runs ``core.prepare_surface`` at low priority in a thread, as the work
-before the click does, while the main thread sleeps 2 ms at a time, and prints the longest
+``--responsiveness`` runs ``core.prepare_surface`` as the work before the click does (the tet
+mesh in a thread at low priority, then the target fit in a thread at normal priority) while
+the main thread sleeps 2 ms at a time, and prints the longest
 time the main thread waited (what the Blender UI would feel), beside the same loop's longest
 wait with no work running (what the machine's own load causes).
 ``--copy-out`` times, in Blender (the bpy module), what the panel's work before the click
@@ -57,7 +59,7 @@ def run(src, dst, faces, resolution, frames, ftol, in_process, prepared):
     options = {"ftol": ftol} if ftol else None
     with tempfile.TemporaryDirectory() as tmp:
         if prepared:
-            core.prepare_surface(src, faces, resolution=resolution, cache_dir=tmp,
+            core.prepare_surface(src, faces, target=dst, resolution=resolution, cache_dir=tmp,
                                  in_process=in_process)
         own0, child0 = cpu_seconds()
         t0 = time.perf_counter()
@@ -109,9 +111,9 @@ def _waits(done, seconds=None):
     return worst, slow, last - t0
 
 
-def responsiveness(src, faces, resolution):
-    """((longest main-thread gap s, gaps over 0.1 s, seconds) while a low-priority thread
-    prepares the volume mesh in a fresh cache, the same with no work for as long)."""
+def responsiveness(src, dst, faces, resolution):
+    """((longest main-thread gap s, gaps over 0.1 s, seconds) while the work before the click
+    runs in a fresh cache, the same with no work for as long)."""
     import threading
 
     done = threading.Event()
@@ -119,9 +121,16 @@ def responsiveness(src, faces, resolution):
 
     def work():
         with tempfile.TemporaryDirectory() as tmp:
-            try:
+            def tets():
                 core.prepare_surface(src, faces, resolution=resolution, cache_dir=tmp,
                                      low_priority=True)
+
+            try:
+                lowered = threading.Thread(target=tets)
+                lowered.start()
+                lowered.join()
+                core.prepare_surface(src, faces, target=dst, resolution=resolution,
+                                     cache_dir=tmp)
             except Exception as e:  # reported with the figures
                 errors.append(e)
         done.set()
@@ -184,7 +193,7 @@ def main(argv=None):
     ap.add_argument("--copy-out", action="store_true",
                     help="time the main-thread steps of the work before the click in Blender")
     ap.add_argument("--prepared", action="store_true",
-                    help="time the morph after core.prepare_surface (contacts and tets cached)")
+                    help="time the morph after core.prepare_surface (contacts, tets, fit cached)")
     a = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"no data at {DATA}: nothing to measure")
@@ -199,7 +208,7 @@ def main(argv=None):
         return
     if a.responsiveness:
         for res in a.resolutions:
-            (worst, slow, total), (idle, idle_slow, _) = responsiveness(src, faces, res)
+            (worst, slow, total), (idle, idle_slow, _) = responsiveness(src, dst, faces, res)
             print(f"{a.pair} R {res:g}: work before the click {total:.2f} s; the main thread "
                   f"waited at most {1000 * worst:.0f} ms ({slow} waits over 100 ms); with no "
                   f"work at most {1000 * idle:.0f} ms ({idle_slow} over 100 ms)", flush=True)

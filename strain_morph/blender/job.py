@@ -89,7 +89,7 @@ def wait_for_prework(inputs, progress=None):
 
     work = prework.handoff(inputs)
     if work is not None:
-        work[0].wait(work[1], progress=progress)
+        work[0].wait(work[1], fit=work[2], progress=progress)
 
 
 class Job:
@@ -105,7 +105,7 @@ class Job:
         self.error = None           # message for the user when state is ERROR
         self.details = None         # traceback of an unexpected exception
         self.started = None
-        self.prework = None         # (prework.Prework, resolution) to wait for, or None
+        self.prework = None         # prework.handoff(inputs): what to wait for, or None
         self._cancel = threading.Event()
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="strain-morph-solve", daemon=True)
@@ -122,8 +122,8 @@ class Job:
         inputs = self.inputs
         try:
             if self.prework is not None:
-                work, resolution = self.prework
-                work.wait(resolution, cancel=self._cancel, progress=self._progress)
+                work, resolution, fit = self.prework
+                work.wait(resolution, fit=fit, cancel=self._cancel, progress=self._progress)
             result = inputs.morph(progress=self._progress, cancel=self._cancel)
             result = check_result(inputs, result)
             if self.kind == ANCHORS:

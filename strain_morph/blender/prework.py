@@ -3,10 +3,12 @@
 When the panel shows a source and a target (an object or a shape key) that fit,
 :func:`notice` (called from the panel's draw, where it only compares a few
 numbers) schedules a start through ``bpy.app.timers`` after a short debounce. The
-timer callback :func:`tick` copies the source's Basis and triangles out on the
-main thread (``foreach_get``, a few milliseconds for 20,000 vertices) and starts
-``core.prepare_surface`` in a thread at low priority (the fTetWild child process
-too, see ``core.prepare``): the contact search and the tetrahedralization, into
+timer callback :func:`tick` copies the source's Basis and triangles and the target
+as the bake will read it out on the main thread (``foreach_get``, a few
+milliseconds for 20,000 vertices) and starts ``core.prepare_surface`` in threads:
+the contact search and the tetrahedralization at low priority (the fTetWild child
+process too, see ``core.prepare``), then the target fit at normal priority (it
+holds Python's GIL for stretches, which a lowered thread would hold longer), into
 the cache the bake uses, first at the preview's resolution, then at the bake's. A different selection, source, target or resolution or
 space cancels it (fTetWild's child is killed) and schedules the new pair. The
 Morph & Bake that follows finds the result in the cache, or waits for the running
@@ -49,14 +51,17 @@ def resolutions(resolution):
 class Prework:
     """``core.prepare_surface`` of one source at a few resolutions in a low-priority thread."""
 
-    def __init__(self, signature, source_uid, points, faces, resolutions, cache_dir):
+    def __init__(self, signature, source_uid, points, faces, resolutions, cache_dir,
+                 target=None):
         self.signature = signature
         self.source_uid = source_uid
         self.points = points
         self.faces = faces
+        self.target = target        # (n, 3) as the bake reads it, or None (no fit prepared)
         self.resolutions = tuple(float(r) for r in resolutions)
         self.cache_dir = cache_dir
-        self.finished = 0           # how many of the resolutions are done
+        self.meshed = 0             # how many of the resolutions have their tet mesh
+        self.finished = 0           # ... and their fit (or need none)
         self.state = RUNNING
         self.fraction = 0.0
         self.message = "waiting"
@@ -72,9 +77,12 @@ class Prework:
     def _run(self):
         try:
             for res in self.resolutions:
-                core.prepare_surface(self.points, self.faces, resolution=res,
-                                     cancel=self._cancel, cache_dir=self.cache_dir,
-                                     progress=self._progress, low_priority=True)
+                self._in_lowered_thread(res)
+                self.meshed += 1
+                if self.target is not None:
+                    core.prepare_surface(self.points, self.faces, target=self.target,
+                                         resolution=res, cancel=self._cancel,
+                                         cache_dir=self.cache_dir)
                 self.finished += 1
         except core.Cancelled:
             self.state = CANCELLED
@@ -86,6 +94,25 @@ class Prework:
             self.state = CANCELLED if self._cancel.is_set() else DONE
         finally:
             self._done.set()
+
+    def _in_lowered_thread(self, res):
+        """Contacts and tet mesh at ``res`` in a thread of its own, whose priority is lowered
+        (this thread keeps its own for the fit)."""
+        raised = []
+
+        def run():
+            try:
+                core.prepare_surface(self.points, self.faces, resolution=res,
+                                     cancel=self._cancel, cache_dir=self.cache_dir,
+                                     progress=self._progress, low_priority=True)
+            except BaseException as e:  # re-raised in the calling thread
+                raised.append(e)
+
+        helper = threading.Thread(target=run, name="strain-morph-prework-tets", daemon=True)
+        helper.start()
+        helper.join()
+        if raised:
+            raise raised[0]
 
     def start(self):
         self._thread.start()
@@ -102,12 +129,16 @@ class Prework:
         self._thread.join(timeout)
         return not self._thread.is_alive()
 
-    def wait(self, resolution, cancel=None, progress=None, interval=0.05):
-        """Block until the volume mesh at ``resolution`` is made or the work is over (from a
-        bake's worker thread); ``Cancelled`` when ``cancel`` is set first.
-        ``progress(fraction, message)`` follows the work."""
+    def wait(self, resolution, fit=True, cancel=None, progress=None, interval=0.05):
+        """Block until the volume mesh at ``resolution`` (and with ``fit`` its fit) is made
+        or the work is over (from a bake's worker thread); ``Cancelled`` when ``cancel`` is
+        set first. ``progress(fraction, message)`` follows the work."""
         need = self.resolutions.index(float(resolution)) + 1
-        while self.finished < need and not self._done.wait(interval):
+
+        def done():
+            return (self.finished if fit else self.meshed) >= need
+
+        while not done() and not self._done.wait(interval):
             if cancel is not None and cancel.is_set():
                 raise core.Cancelled()
             if progress is not None:
@@ -124,6 +155,11 @@ class Prework:
                 and np.shape(inputs.faces) == self.faces.shape
                 and np.array_equal(inputs.faces, self.faces))
         return res if same else None
+
+    def same_target(self, inputs):
+        """Whether this work fits the target of ``inputs`` (so the bake finds the fit too)."""
+        return self.target is not None and np.shape(inputs.target) == self.target.shape \
+            and np.array_equal(inputs.target, self.target)
 
 
 _current = None          # the Prework running or last run
@@ -161,7 +197,7 @@ def signature(source, target, props):
     target_id = ("key", props.target_key) if props.target_key else \
         ("object", target.session_uid if target is not None else None)
     return (source.session_uid, mesh.session_uid, len(mesh.vertices), len(mesh.polygons),
-            target_id, int(props.resolution), space, world)
+            target_id, int(props.resolution), space, world, bool(props.use_evaluated))
 
 
 def notice(source, target, props, problem):
@@ -193,6 +229,7 @@ def _begin(sig, uid):
             or len(source.data.vertices) != sig[2] or len(source.data.polygons) != sig[3]:
         return None
     points = reading.basis_positions(source)
+    target = _target_points(source, sig)
     if sig[6] == 'WORLD':
         points = reading.apply(reading.matrix(source.matrix_world), points)
     faces = reading.triangles(source.data)
@@ -200,8 +237,33 @@ def _begin(sig, uid):
         return None
     from .prefs import cache_dir
 
-    _current = Prework(sig, uid, points, faces, resolutions(sig[5]), cache_dir()).start()
+    _current = Prework(sig, uid, points, faces, resolutions(sig[5]), cache_dir(),
+                       target).start()
     return _current
+
+
+def _target_points(source, sig):
+    """The target of signature ``sig`` read as the bake reads it (``inputs.gather``), in the
+    morph space; None when it cannot be read (the fit is then left to the bake)."""
+    kind, which = sig[4]
+    src_world = reading.matrix(source.matrix_world)
+    if kind == "key":
+        key = source.data.shape_keys
+        kb = key.key_blocks.get(which) if key is not None else None
+        if kb is None or len(kb.data) != len(source.data.vertices):
+            return None
+        points, world = reading.key_positions(kb), src_world
+    else:
+        target = _find(which)
+        if target is None or target.type != 'MESH' \
+                or len(target.data.vertices) != len(source.data.vertices):
+            return None
+        points, world, problem = reading.seen_mesh(target, sig[8])
+        if problem:
+            return None
+    if sig[6] == 'WORLD':
+        points = reading.apply(world, points)
+    return points if np.isfinite(points).all() else None
 
 
 def tick():
@@ -238,15 +300,15 @@ def forget():
 
 def handoff(inputs):
     """For a bake about to solve ``inputs``: (the running :class:`Prework` making exactly the
-    volume mesh the bake needs, its resolution) to wait for, else None. Other running work
-    goes on at its low priority."""
+    volume mesh the bake needs, its resolution, whether it also fits the bake's target) to
+    wait for, else None. Other running work goes on at its low priority."""
     global _pending
     _pending = None
     work = _current
     if work is None or not work.running:
         return None
     res = work.matches(inputs)
-    return (work, res) if res is not None else None
+    return (work, res, work.same_target(inputs)) if res is not None else None
 
 
 def shutdown(timeout=2.0):

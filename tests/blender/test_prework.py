@@ -9,6 +9,7 @@ import pytest
 from strain_morph import api
 from strain_morph.blender import inputs as inputs_module
 from strain_morph.blender import job, prefs, prework, reading
+from strain_morph.core import surface as S
 from strain_morph.core import tetrahedralize as T
 from test_ui import draw_panel
 
@@ -22,17 +23,25 @@ def ui(monkeypatch, tmp_path):
     monkeypatch.setenv("STRAIN_MORPH_CACHE", str(tmp_path / "cache"))
     timers = []
     runs = []
+    fits = []
     popen = T.subprocess.Popen
+    fit_target = S.fit_target
 
     def spy(*args, **kwargs):
         runs.append(args)
         return popen(*args, **kwargs)
 
+    def spy_fit(*args, **kwargs):
+        fits.append(args[4])
+        return fit_target(*args, **kwargs)
+
+    monkeypatch.setattr(S, "fit_target", spy_fit)
+
     monkeypatch.setattr(prework, "is_background", lambda: False)
     monkeypatch.setattr(prework, "_register_timer", lambda fn, delay: timers.append((fn, delay)))
     monkeypatch.setattr(prework, "DEBOUNCE", 0.0)
     monkeypatch.setattr(T.subprocess, "Popen", spy)
-    yield types.SimpleNamespace(timers=timers, runs=runs)
+    yield types.SimpleNamespace(timers=timers, runs=runs, fits=fits)
     prework.shutdown()
 
 
@@ -77,7 +86,7 @@ def test_the_bake_waits_for_running_work_instead_of_repeating_it(pair, helpers, 
     assert prework.tick() == prework.POLL       # started, running
     inputs = job.gather(src, tgt, frames=3, resolution=RES)
     j = job.start(inputs)
-    assert j.prework == (prework.current(), RES)
+    assert j.prework == (prework.current(), RES, True)
     _, messages = helpers.drive(j)
     assert j.poll() == job.DONE
     assert any("started before the click" in m for m in messages)
@@ -200,3 +209,31 @@ def test_a_synchronous_bake_waits_for_running_work(pair, ui, how):
         api.bake(src, tgt, frames=3, resolution=RES, progress=lambda f, m: None)
     assert not work.running and work.state == prework.DONE
     assert len(ui.runs) == 1
+
+
+@pytest.mark.parametrize("target_key", [False, True])
+def test_the_fit_is_prepared_too(pair, helpers, ui, target_key):
+    src, tgt = pair
+    if target_key:
+        src.shape_key_add(name="Basis", from_mix=False)
+        key = src.shape_key_add(name="Bent", from_mix=False)
+        key.data.foreach_set("co", helpers.positions(tgt.data).astype("float32").ravel())
+        src.strain_morph.target_key = "Bent"
+    src.strain_morph.resolution = RES
+    draw_panel()
+    run_timer()
+    assert len(ui.runs) == 1 and len(ui.fits) == 1
+    assert bpy.ops.strain_morph.bake(frames=3) == {'FINISHED'}
+    assert len(ui.runs) == 1 and len(ui.fits) == 1      # the bake started with the solve
+
+
+def test_a_target_changed_since_is_fitted_by_the_bake(pair, helpers, ui):
+    src, tgt = pair
+    src.strain_morph.resolution = RES
+    draw_panel()
+    run_timer()
+    helpers.set_positions(tgt.data, helpers.bend(helpers.positions(src.data), 0.5))
+    draw_panel()                                # the same pair: nothing new starts
+    assert prework.tick() is None
+    assert bpy.ops.strain_morph.bake(frames=3) == {'FINISHED'}
+    assert len(ui.runs) == 1 and len(ui.fits) == 2
