@@ -48,6 +48,7 @@ def run(name, options=None, verbose=False):
     return dict(case=name, vertices=len(P), tets=len(T), frames=frames, total=total,
                 per_frame=total / frames, paper=paper, iterations=sum(s["iterations"] for s in r.stats),
                 factorizations=sum(s["factorizations"] for s in r.stats),
+                interpolated=sum(bool(s.get("interpolated")) for s in r.stats),
                 min_volume_ratio=min(s["min_volume_ratio"] for s in r.stats),
                 converged=all(s["converged"] for s in r.stats), result=r,
                 diagonal=float(np.linalg.norm(np.ptp(P, axis=0))))
@@ -70,7 +71,12 @@ def main():
     for name in args.cases.split(","):
         variants = [("new", None)] + ([] if args.no_previous else [("previous", PREVIOUS)])
         variants += [] if args.no_strict else [("strict", STRICT)]
-        runs = {label: run(name, options, args.verbose) for label, options in variants}
+        runs = {}
+        for label, options in variants:
+            runs[label] = r = run(name, options, args.verbose)
+            print(f"  ({name} {label}: {r['total']:.2f} s, {r['iterations']} Newton iterations, "
+                  f"{r['factorizations']} factorizations, {r['interpolated']} frames interpolated)",
+                  flush=True)
         for label, r in runs.items():
             gap = f"{distance(r, runs['strict']):10.1e}" if "strict" in runs else f"{'-':>10}"
             speed = f"{r['paper'] / r['total']:8.1f}" if r["paper"] else f"{'-':>8}"

@@ -180,7 +180,8 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
     progress : callable(fraction, message), called at least once per frame;
     cancel : threading.Event, checked every Newton iteration;
     solver_options : dict of :class:`StrainSolver` keywords (its stop rule: ``xtol``,
-    ``ftol``, ``wtol``, ``look``, ``max_iter``), for comparisons with a strict solve.
+    ``ftol``, ``wtol``, ``look``, ``max_iter``; its path: ``predictor``, ``krylov_restarts``,
+    ``step_look``, ``refresh``), for comparisons with a strict solve or the previous path.
     Returns :class:`MorphResult` with frames (k, n, 3). Raises
     :class:`MorphError` for bad input and :class:`Cancelled` when cancelled.
     """
