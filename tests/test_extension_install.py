@@ -331,7 +331,7 @@ def test_bake_through_installed_operator(blender_run):
     bake = report["bake"]
     assert bake, "the installed add-on has no strain_morph.bake operator"
     assert bake["result"] == ["FINISHED"], bake.get("traceback") or output[-4000:]
-    assert len(bake["keys"]) == bake["frames"]
+    assert len(bake["keys"]) == bake["frames"], output[-4000:]
     assert bake["finite"]
     # Frame 0 is the source and the last frame the target, up to the solver's tolerance,
     # here taken as 1% of the mesh size.
