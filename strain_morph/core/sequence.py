@@ -282,9 +282,8 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
         warnings.append(f"{int(np.sum(~keep))} tetrahedra of the fitted key tet meshes were "
                         "inverted and left out of the solve; a higher resolution may avoid this")
 
-    if anchors is None:
-        anchors = S._automatic_anchors(tet_points, tets, tet_index, source, key_tets[-1])
-    tet_anchors = S._tet_anchors(anchors, tet_index, bary, tets)
+    anchors, tet_anchors = S._anchors(anchors, tet_points, tets, tet_index, bary, source,
+                                      key_tets[-1])
     r = morph_tets_sequence(None, tets[keep], key_tets, key_times, times, anchors=tet_anchors,
                             interpolation=interpolation, rigid=rigid, tangents=tangents,
                             progress=stage("solve"),

@@ -127,9 +127,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
         warnings.append(f"{int(np.sum(~keep))} tetrahedra of the fitted target tet mesh were "
                         "inverted and left out of the solve; a higher resolution may avoid this")
 
-    if anchors is None:
-        anchors = _automatic_anchors(tet_points, tets, tet_index, source, target_tets)
-    tet_anchors = _tet_anchors(anchors, tet_index, bary, tets)
+    anchors, tet_anchors = _anchors(anchors, tet_points, tets, tet_index, bary, source, target_tets)
     r = morph_tets(tet_points, tets[keep], target_tets, times, anchors=tet_anchors,
                    interpolation=interpolation, rigid=rigid, progress=stage("solve"),
                    cancel=cancel, solver_options=solver_options)
@@ -285,14 +283,24 @@ def _check_cancel(cancel):
 
 
 def _tet_anchors(anchors, tet_index, bary, tets):
-    """Tet vertex of each surface anchor: the corner with the largest barycentric weight."""
+    """Tet vertex of each surface anchor: the corner of its tet with the largest barycentric
+    weight not taken by an earlier anchor (three anchors in one tet still get three corners)."""
     a = np.asarray(anchors, dtype=np.int64)
-    corner = np.argmax(bary[a], axis=1)
-    tv = tets[tet_index[a], corner]
-    if len(set(tv.tolist())) < 3:
-        raise MorphError(f"anchors {a.tolist()} are too close together for the tet mesh (they map "
-                         "to the same tet vertex); pick vertices farther apart or raise the resolution")
-    return tuple(int(v) for v in tv)
+    order = np.argsort(-bary[a], axis=1)             # (3, 4) corners, heaviest first
+    corners = tets[tet_index[a][:, None], order]     # (3, 4) tet vertices in that order
+    out = []
+    for row in corners:                              # three anchors
+        out.append(int(next(v for v in row if v not in out)))
+    return tuple(out)
+
+
+def _anchors(anchors, tet_points, tets, tet_index, bary, source, target_tets):
+    """(surface anchors, tet anchors): the given surface anchors, or automatic ones (the
+    surface vertices nearest to the engine's choice on the tet mesh), and their tet vertices
+    (the same for both, so passing the automatic anchors back gives the same morph)."""
+    if anchors is None:
+        anchors = _automatic_anchors(tet_points, tets, tet_index, source, target_tets)
+    return anchors, _tet_anchors(anchors, tet_index, bary, tets)
 
 
 def _automatic_anchors(tet_points, tets, tet_index, source, target_tets):

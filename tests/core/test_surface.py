@@ -392,3 +392,11 @@ def test_a_surface_frame_does_not_depend_on_the_other_requested_times(cache):
         r = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache)
         i = int(np.argmin(np.abs(np.asarray(times) - 0.4)))
         assert np.array_equal(r.frames[i], alone)
+
+
+def test_anchors_in_one_tet_get_three_of_its_corners():
+    # three surface anchors close together (a coarse preview mesh) may share a tet and its
+    # heaviest corner: each still gets its own tet vertex, the heaviest one left
+    tets = np.array([[4, 5, 6, 7]])
+    bary = np.array([[0.7, 0.1, 0.1, 0.1], [0.6, 0.3, 0.05, 0.05], [0.5, 0.2, 0.25, 0.05]])
+    assert S._tet_anchors([0, 1, 2], np.zeros(3, np.int64), bary, tets) == (4, 5, 6)
