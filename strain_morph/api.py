@@ -73,7 +73,7 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
     indices of the reference points A, B, C, or None for the automatic choice.
     interpolation : "LINEAR" | "LENGTH"; rigid : "SLERP" | "PAPER"; space :
     "LOCAL" | "WORLD" (case does not matter); resolution : solver mesh edges
-    along the bounding-box diagonal, None for automatic. progress : optional
+    along the bounding-box diagonal, None for the default (20). progress : optional
     callable(fraction, message); by default progress lines go to stdout.
     preview : bake a quick coarse morph instead (a lower resolution, a few frames,
     a looser solver tolerance) as the bake ``"<name> Preview"``, its slider keyed

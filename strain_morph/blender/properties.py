@@ -18,6 +18,8 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
                        IntProperty, PointerProperty, StringProperty)
 
+from ..core.tetrahedralize import DEFAULT_RESOLUTION, MAX_RESOLUTION, MIN_RESOLUTION
+
 INTERPOLATION_ITEMS = [
     ("LINEAR", "Linear", "Blend the strain linearly in time; simple and robust"),
     ("LENGTH", "Length-Preserving",
@@ -142,7 +144,8 @@ class StrainMorphSettings(bpy.types.PropertyGroup):
         name="Space", items=SPACE_ITEMS, default="LOCAL",
         description="Which coordinates are morphed: each mesh's own, or with object transforms")
     resolution: IntProperty(
-        name="Resolution", default=20, min=2, max=1000, soft_max=100,
+        name="Resolution", default=int(DEFAULT_RESOLUTION), min=int(MIN_RESOLUTION),
+        max=int(MAX_RESOLUTION), soft_max=100,
         description="Solver mesh edges along the object's bounding-box diagonal; higher "
                     "follows thin parts better but solves slower")
     bakes: CollectionProperty(
