@@ -41,9 +41,10 @@ MIN_STEP = MAX_STEP / 8
 #: A frame between two grid points is their Hermite interpolation when the path is smooth
 #: there: when the Hermite extrapolation that predicted the later point missed it by at most
 #: this fraction of the diagonal. The interpolation error is about 1/64 of that miss (the
-#: h^4 terms of cubic Hermite interpolation half way and extrapolation one step ahead), so
-#: 1e-5 of the diagonal at most against the 1e-4 a frame may move.
-SMOOTH_MISS = 6.4e-4
+#: h^4 terms of cubic Hermite interpolation half way and extrapolation one step ahead): 2.5e-6
+#: of the diagonal, against the 1e-4 a frame may move. (A bent and twisted bar, 80 frames: 75
+#: interpolated, all within 5e-7 of the diagonal of a strict solve.)
+SMOOTH_MISS = 1.6e-4
 #: C this close (in sine of the angle at A) to the line AB gets a warning.
 LINE_SINE = 0.01
 
@@ -181,7 +182,7 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
     cancel : threading.Event, checked every Newton iteration;
     solver_options : dict of :class:`StrainSolver` keywords (its stop rule: ``xtol``,
     ``ftol``, ``wtol``, ``look``, ``max_iter``; its path: ``predictor``, ``krylov_restarts``,
-    ``step_look``, ``refresh``), for comparisons with a strict solve or the previous path.
+    ``refresh``), for comparisons with a strict solve or the previous path.
     Returns :class:`MorphResult` with frames (k, n, 3). Raises
     :class:`MorphError` for bad input and :class:`Cancelled` when cancelled.
     """

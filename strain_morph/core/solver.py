@@ -56,10 +56,7 @@ strains are incompatible, is 0 by default: stopping on it moved frames by about
 move). Iterations stop when the decrement
 is below tol, when the largest coordinate update is below ``xtol * L``
 (L = bounding-box diagonal of the rest shape), or when an accepted step
-decreased W by less than ``ftol * E``. With ``step_look`` (large systems), after a
-full step the next Newton step is estimated with the factors at hand, ``-P phi``;
-when it moves no coordinate by more than ``xtol * L`` the frame is done without
-assembling once more. With ``look > 0``, after a full Newton
+decreased W by less than ``ftol * E``. With ``look > 0``, after a full Newton
 step the next decrement is first estimated with the factors at hand,
 ``phi . P phi`` (P = the turned factored inverse); when that is below
 ``look * tol`` the frame is done without assembling and solving once more,
@@ -127,8 +124,6 @@ class StrainSolver:
     from the true residual (GMRES's own estimate of it drifts with the rounding of the
     single-precision factors: after one cycle a step is off by about 0.4% along the soft
     modes, after two by 1e-7);
-    step_look : after a full step, estimate the next Newton step with the factors at hand and
-    stop when it moves no coordinate by more than ``xtol * L``;
     refresh : factor the current matrix when GMRES needed more iterations than this (0: only
     when it fails).
     """
@@ -136,11 +131,11 @@ class StrainSolver:
     def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-10, wtol=0.0, max_iter=30,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
                  gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=1.0,
-                 predictor="tangent", krylov_restarts=2, step_look=True, refresh=20):
+                 predictor="tangent", krylov_restarts=2, refresh=20):
         if predictor not in ("tangent", "secant"):
             raise ValueError(f"predictor must be 'tangent' or 'secant', not {predictor!r}")
         self.predictor, self.krylov_restarts = predictor, max(1, int(krylov_restarts))
-        self.step_look, self.refresh = bool(step_look), int(refresh)
+        self.refresh = int(refresh)
         self.tangent_rtol = 1e-8
         self.rest = np.asarray(rest, float)
         self.volume_weight = float(volume_weight)
@@ -448,14 +443,6 @@ class StrainSolver:
             if alpha * np.abs(step).max() <= self.xtol * self.L or decrease <= self.ftol * scale:
                 converged = True
                 break
-            if self.step_look and alpha == 1.0 and self._lu is not None and \
-                    self.reuse and 3 * len(self.rest) > self.reuse_min_size:
-                # the next Newton step estimated with the factors at hand: when it would
-                # move no coordinate by more than xtol * L, the frame is done
-                est = self._preconditioner(F)(self.gradient(F, r))
-                if np.abs(est).max() <= self.xtol * self.L:
-                    converged = True
-                    break
             if self.look and alpha == 1.0 and mode == "newton" and self._lu is not None:
                 # cheap look ahead: the next Newton decrement, estimated with the
                 # factors at hand instead of a new matrix and Krylov solve
