@@ -59,7 +59,7 @@ ANCHOR_HELP = {
 
 
 # ---------------------------------------------------------------------------
-# Bake records: one per named bake on an object (written and read by bake.py)
+# Bake records: one per named bake on an object (written and read by records.py and bake.py)
 
 class StrainMorphBakedKey(bpy.types.PropertyGroup):
     """Name of one shape key made by a bake (so a re-bake replaces exactly these)."""

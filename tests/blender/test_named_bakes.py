@@ -7,7 +7,7 @@ import pytest
 
 import strain_morph
 from strain_morph import api, core
-from strain_morph.blender import bake, job
+from strain_morph.blender import actions, bake, drivers, job
 
 
 def write(helpers, src, tgt, name="Morph", frames=5, frame_start=1, seed=0, **kw):
@@ -104,9 +104,9 @@ class Boom(RuntimeError):
     pass
 
 
-def _fail_on_call(monkeypatch, where, after):
-    """Make ``bake.<where>`` raise on its call number ``after + 1``."""
-    original = getattr(bake, where)
+def _fail_on_call(monkeypatch, module, where, after):
+    """Make ``module.<where>`` raise on its call number ``after + 1``."""
+    original = getattr(module, where)
     calls = []
 
     def failing(*args, **kwargs):
@@ -115,13 +115,14 @@ def _fail_on_call(monkeypatch, where, after):
             raise Boom(f"{where} failed on call {len(calls)}")
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(bake, where, failing)
+    monkeypatch.setattr(module, where, failing)
     return calls
 
 
-@pytest.mark.parametrize("where, after", [("_frame", 2), ("_add_driver", 3),
-                                          ("_set_linear_keys", 0)])
-def test_an_error_while_writing_leaves_the_previous_bake(pair, helpers, monkeypatch, where, after):
+@pytest.mark.parametrize("module, where, after", [(bake, "_frame", 2), (drivers, "add_driver", 3),
+                                                  (actions, "set_linear_keys", 0)])
+def test_an_error_while_writing_leaves_the_previous_bake(pair, helpers, monkeypatch, module, where,
+                                                         after):
     src, tgt = pair
     helpers.artist_setup(src)
     write(helpers, src, tgt, name="Morph", frames=4, frame_start=3)
@@ -135,7 +136,7 @@ def test_an_error_while_writing_leaves_the_previous_bake(pair, helpers, monkeypa
     before = helpers.snapshot()
     kf_before = [(tuple(k.co), k.interpolation, k.easing, tuple(k.handle_left))
                  for k in fc.keyframe_points]
-    calls = _fail_on_call(monkeypatch, where, after)
+    calls = _fail_on_call(monkeypatch, module, where, after)
     inputs = job.gather(src, tgt, name="Morph", frames=6, frame_start=1)
     with pytest.raises(Boom):
         bake.write_bake(src, inputs, helpers.known_frames(inputs, seed=5))
@@ -154,7 +155,7 @@ def test_an_error_while_writing_leaves_the_previous_bake(pair, helpers, monkeypa
 def test_an_error_in_a_first_bake_leaves_no_trace(pair, helpers, monkeypatch):
     src, tgt = pair
     before = helpers.snapshot()
-    _fail_on_call(monkeypatch, "_add_driver", 2)
+    _fail_on_call(monkeypatch, drivers, "add_driver", 2)
     inputs = job.gather(src, tgt, name="Morph", frames=5, frame_start=1)
     with pytest.raises(Boom):
         bake.write_bake(src, inputs, helpers.known_frames(inputs))
