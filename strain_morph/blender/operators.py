@@ -346,27 +346,13 @@ class STRAINMORPH_OT_remove_bake(bpy.types.Operator):
             obj = _object(self.source) if self.source else context_source(context)
             if obj is None or obj.type != 'MESH':
                 raise core.MorphError("Make the mesh with the bake the active object")
-            if obj.mode != 'OBJECT':
-                raise core.MorphError(f"'{obj.name}' is in {job_runner.mode_name(obj.mode)}; "
-                                      "switch to Object Mode to remove a bake")
-            names = bake_names(obj)
-            if self.name not in names:
-                listed = ", ".join(f"'{n}'" for n in names) or "none"
-                raise core.MorphError(f"'{obj.name}' has no bake named '{self.name}' "
-                                      f"(its bakes: {listed})")
-            bake.remove_bake(obj, self.name)
+            bake.remove_bake(obj, self.name)   # refuses another mode or an unknown name
         except core.MorphError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
         self.report({'INFO'}, f"Removed the bake '{self.name}' from '{obj.name}'")
         tag_redraw(context)
         return {'FINISHED'}
-
-
-def bake_names(obj):
-    """Names of the bakes on ``obj``."""
-    names = getattr(bake, "bake_names", None) or getattr(bake, "bakes")
-    return list(names(obj))
 
 
 class STRAINMORPH_OT_make_single_user(bpy.types.Operator):

@@ -3,8 +3,9 @@
 import bpy
 
 from . import job as job_runner, prework, reading
+from .bake import bakes
 from .inputs import preview_name
-from .operators import bake_names, status_line
+from .operators import status_line
 from .properties import effective_frame_start
 from .selection import context_problem, context_source, context_target
 
@@ -129,7 +130,7 @@ class STRAINMORPH_PT_main(bpy.types.Panel):
                 row.operator("strain_morph.bake", text="Morph & Bake", icon='SHAPEKEY_DATA')
                 row.operator("strain_morph.bake", text="Preview", icon='HIDE_OFF').preview = True
 
-        names = bake_names(source)
+        names = bakes(source)
         if names:
             box = layout.box()
             box.label(text="Bakes")

@@ -171,6 +171,15 @@ def snapshot():
     return out
 
 
+def assert_removed(before):
+    """The scene at frame 1 has the shape keys, objects and actions of ``before``: what a
+    removed bake made is gone and nothing else changed."""
+    bpy.context.scene.frame_set(1)
+    gone = snapshot()
+    assert gone["keys"] == before["keys"] and gone["object"] == before["object"]
+    assert gone["actions"] == before["actions"]
+
+
 def evaluated_positions(obj, frame, subframe=0.0):
     scene = bpy.context.scene
     scene.frame_set(frame, subframe=subframe)
@@ -282,7 +291,7 @@ def helpers():
         pass
 
     h = H()
-    for f in (bar_mesh, link, positions, set_positions, bend, select, snapshot,
+    for f in (bar_mesh, link, positions, set_positions, bend, select, snapshot, assert_removed,
               evaluated_positions, evaluated_now, known_frames, artist_setup, fake_morph,
               drive):
         setattr(h, f.__name__, staticmethod(f))

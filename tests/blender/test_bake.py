@@ -178,10 +178,7 @@ def test_user_keys_and_animation_survive_bake_and_rebake(pair, helpers):
     assert tuple(src.location) == pytest.approx((0.0, 2.0, 0.0))
 
     bake.remove_bake(src, "Morph")
-    bpy.context.scene.frame_set(1)
-    gone = helpers.snapshot()
-    assert gone["keys"] == before["keys"] and gone["object"] == before["object"]
-    assert gone["actions"] == before["actions"]
+    helpers.assert_removed(before)
 
 
 def test_remove_bake_on_a_clean_object_leaves_no_trace(pair, helpers):

@@ -74,10 +74,7 @@ def test_two_named_bakes_coexist_and_removing_one_leaves_the_other(pair, helpers
         got = helpers.evaluated_positions(src, 20 + i)
         np.testing.assert_allclose(got, res_b.frames[i] + smile_offset(src, helpers), atol=1e-5)
     api.remove_bake(src, name="Bend back")
-    bpy.context.scene.frame_set(1)
-    gone = helpers.snapshot()
-    assert gone["keys"] == before["keys"] and gone["object"] == before["object"]
-    assert gone["actions"] == before["actions"]
+    helpers.assert_removed(before)
 
 
 def test_rebaking_a_name_replaces_exactly_that_bake(pair, helpers):
