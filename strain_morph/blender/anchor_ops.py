@@ -7,8 +7,8 @@ import numpy as np
 
 from bpy.props import BoolProperty, IntProperty
 
-from .. import core
-from . import job as job_runner, modal, picking
+from .. import core, picking
+from . import job as job_runner, modal
 from .operators import _JobModal
 from .properties import get_anchors, set_anchors
 from .selection import context_source, context_target, poll_fail, tag_redraw

@@ -1,8 +1,9 @@
 """Ray to nearest vertex of the hit face: the maths behind the Pick operator.
 
-Plain numpy, no bpy, so it is tested without a viewport. The operator casts
-the mouse ray into the source object's space and hands this function the
-evaluated mesh (modifiers applied, as the user sees it) as arrays.
+Plain numpy, no bpy, so it is tested without Blender. The operator
+(``blender/anchor_ops.py``) casts the mouse ray into the source object's space
+and hands this function the evaluated mesh (modifiers applied, as the user sees
+it) as arrays.
 """
 
 import numpy as np
