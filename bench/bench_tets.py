@@ -11,7 +11,7 @@ Cases (rods twisted by 180 degrees, as Fig. 4):
 The paper's machine was a 3.2 GHz Pentium 4; ours is 2 shared cores, so the ratios are
 indicative. Each case runs, in the same call, with today's solver ("new"), with the previous
 continuation and linear solves (``PREVIOUS``: every frame solved from a secant prediction,
-one GMRES cycle per step, no refresh of stale factors)
+one GMRES cycle per step, no refresh of stale factors, the decrement alone ends a solve)
 and with a strict stop rule (``STRICT``, the reference). For each run: time, Newton
 iterations, factorizations and the distance to the strict frames (max over frames and
 vertices, divided by the bounding-box diagonal; 1e-4 is the bound a frame may move).
@@ -32,7 +32,7 @@ CASES = {
     "thick": ((84, 14, 14), (21.0, 3.5, 3.5), 80, None),
 }
 #: The solver as it was before path tangents: reproduces its frames and its work.
-PREVIOUS = dict(predictor="secant", krylov_restarts=1, refresh=0)
+PREVIOUS = dict(predictor="secant", krylov_restarts=1, refresh=0, step_stop=0.0)
 #: The reference: the previous path with a strict stop rule.
 STRICT = dict(PREVIOUS, ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200)
 

@@ -125,17 +125,23 @@ class StrainSolver:
     single-precision factors: after one cycle a step is off by about 0.4% along the soft
     modes, after two by 1e-7);
     refresh : factor the current matrix when GMRES needed more iterations than this (0: only
-    when it fails).
+    when it fails);
+    step_stop : the decrement rule ends a solve only when the Newton step also moves no
+    coordinate by more than ``step_stop * xtol * L``, and the ``xtol`` rule only when the
+    decrement is within 100 times ``tol`` (0: each rule alone). From a good prediction the
+    first step is small in every coordinate while the decrement says 1e-4 of the diagonal
+    is still to go along a soft mode.
     """
 
     def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-10, wtol=0.0, max_iter=30,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
                  gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=1.0,
-                 predictor="tangent", krylov_restarts=2, refresh=20):
+                 predictor="tangent", krylov_restarts=2, refresh=20,
+                 step_stop=10.0):
         if predictor not in ("tangent", "secant"):
             raise ValueError(f"predictor must be 'tangent' or 'secant', not {predictor!r}")
         self.predictor, self.krylov_restarts = predictor, max(1, int(krylov_restarts))
-        self.refresh = int(refresh)
+        self.refresh, self.step_stop = int(refresh), float(step_stop)
         self.tangent_rtol = 1e-8
         self.rest = np.asarray(rest, float)
         self.volume_weight = float(volume_weight)
@@ -351,6 +357,8 @@ class StrainSolver:
         # an inexact Newton step is enough (the line search checks the decrease of W):
         # accept a descent direction whose residual is a fraction of the right-hand side
         rel = np.linalg.norm(K @ x - rhs) / np.linalg.norm(rhs)
+        if self.krylov_restarts > 1:  # a step this far off decides the stop rule wrongly
+            return x, count[0], rel <= self.krylov_rtol
         return x, count[0], rel <= self.krylov_rtol or (rel <= 0.1 and x @ rhs > 0)
 
     def reset_preconditioner(self):
@@ -423,7 +431,8 @@ class StrainSolver:
             if not (np.isfinite(decrement) and decrement > 0):
                 converged = not np.any(phi)
                 break
-            if decrement <= self.ftol * scale + self.wtol * W:
+            if decrement <= self.ftol * scale + self.wtol * W and (
+                    not self.step_stop or np.abs(step).max() <= self.step_stop * self.xtol * self.L):
                 converged = True
                 break
             dX = step.reshape(-1, 3)
@@ -440,7 +449,10 @@ class StrainSolver:
                 break
             decrease = W - Wn
             X, F, r, W = Xn, Fn, rn, Wn
-            if alpha * np.abs(step).max() <= self.xtol * self.L or decrease <= self.ftol * scale:
+            small = alpha * np.abs(step).max() <= self.xtol * self.L
+            if small and self.step_stop and decrement > 100 * (self.ftol * scale + self.wtol * W):
+                small = False  # a small step the energy says is not the last (a soft mode)
+            if small or decrease <= self.ftol * scale:
                 converged = True
                 break
             if self.look and alpha == 1.0 and mode == "newton" and self._lu is not None:

@@ -101,8 +101,9 @@ def test_compatible_target_is_reached_exactly():
     assert info.min_volume_ratio > 0
 
 
-#: the linear solves as they were before GMRES restarts and the refresh of stale factors
-PREVIOUS_LINEAR = dict(krylov_restarts=1, refresh=0)
+#: the linear solves as they were before GMRES restarts, the refresh of stale factors and the
+#: step size in the stop rule
+PREVIOUS_LINEAR = dict(krylov_restarts=1, refresh=0, step_stop=0.0)
 
 
 @pytest.mark.parametrize("options", [{}, PREVIOUS_LINEAR], ids=["default", "previous"])
