@@ -31,8 +31,20 @@ def cofactor3(A):
 
     Row k is the cross product of the other two rows of A; defined for singular A too.
     """
-    return np.stack([np.cross(A[:, 1], A[:, 2]), np.cross(A[:, 2], A[:, 0]),
-                     np.cross(A[:, 0], A[:, 1])], axis=1)
+    a, b, c = A[:, 0, 0], A[:, 0, 1], A[:, 0, 2]
+    d, e, f = A[:, 1, 0], A[:, 1, 1], A[:, 1, 2]
+    g, h, i = A[:, 2, 0], A[:, 2, 1], A[:, 2, 2]
+    C = np.empty(A.shape)
+    C[:, 0, 0] = e * i - f * h  # written out: np.cross on (m, 3) rows is several times slower
+    C[:, 0, 1] = f * g - d * i
+    C[:, 0, 2] = d * h - e * g
+    C[:, 1, 0] = c * h - b * i
+    C[:, 1, 1] = a * i - c * g
+    C[:, 1, 2] = b * g - a * h
+    C[:, 2, 0] = b * f - c * e
+    C[:, 2, 1] = c * d - a * f
+    C[:, 2, 2] = a * e - b * d
+    return C
 
 
 def inv3(A):
