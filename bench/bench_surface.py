@@ -1,4 +1,5 @@
-"""Speed of core.morph_surface on the camel pair (issue 3 performance target).
+"""Speed of core.morph_surface on the camel pair: time per stage, and the solve against the
+previous solver path and a strict one.
 
 camel-01 -> camel-05 (21,887 vertices, 43,814 faces, open and dirty), 30 frames, default
 settings; once with an empty cache (unless --cache-dir is given) and once cached. Prints the breakdown

@@ -93,7 +93,7 @@ class SolveInfo:
     converged: bool
     min_volume_ratio: float
     factorizations: int
-    cg_iterations: int
+    krylov_iterations: int
 
 
 def _psd_part(S):
@@ -413,7 +413,7 @@ class StrainSolver:
         F, r, W = self.energy_terms(X, target)
         scale = 0.5 * float(self.vol @ np.einsum("ec,ec->e", target, target)) + 1e-30
         f0 = self.factorizations
-        cg_total = 0
+        krylov_total = 0
         converged = False
         it = 0
         for it in range(1, self.max_iter + 1):
@@ -424,7 +424,7 @@ class StrainSolver:
                 phi, K = self.linearize(F, r, mode)
                 self._last = (F, K)
                 step, ncg = self._linear_solve(K, -phi, F)
-                cg_total += ncg
+                krylov_total += ncg
                 decrement = -float(phi @ step)
                 if np.isfinite(decrement) and decrement > 0:
                     break
@@ -466,4 +466,4 @@ class StrainSolver:
         ratio = float(det3(F).min())
         return X, SolveInfo(iterations=it, energy=W, converged=converged,
                             min_volume_ratio=ratio, factorizations=self.factorizations - f0,
-                            cg_iterations=cg_total)
+                            krylov_iterations=krylov_total)
