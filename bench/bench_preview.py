@@ -41,10 +41,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
-DATA = ROOT / ".." / "shared" / "data"
 
 from strain_morph import core  # noqa: E402
-from bench_quality import read_off  # noqa: E402
+from bench_quality import read_pair  # noqa: E402
 from bench_surface import PAIRS  # noqa: E402
 
 
@@ -195,11 +194,10 @@ def main(argv=None):
     ap.add_argument("--prepared", action="store_true",
                     help="time the morph after core.prepare_surface (contacts, tets, fit cached)")
     a = ap.parse_args(argv)
-    if not DATA.is_dir():
-        print(f"no data at {DATA}: nothing to measure")
+    pair = read_pair(*PAIRS[a.pair])
+    if pair is None:
         return
-    src, faces = read_off(DATA / PAIRS[a.pair][0])
-    dst, _ = read_off(DATA / PAIRS[a.pair][1])
+    src, dst, faces = pair
     if a.knobs:
         print(f"{a.pair}: fTetWild alone, in process, CPU seconds")
         for res, nf, eps, stop, passes, cpu, nv, nt in ftetwild_knobs(src, faces, a.resolutions):

@@ -63,6 +63,17 @@ REFERENCES = {
 }
 
 
+def read_pair(source, target):
+    """(source points, target points, faces) of two OFF files under ``DATA``; None when the
+    data is absent (a message says so)."""
+    if not DATA.is_dir():
+        print(f"no data at {DATA}: nothing to measure")
+        return None
+    src, faces = read_off(DATA / source)
+    dst, _ = read_off(DATA / target)
+    return src, dst, faces
+
+
 def read_off(path):
     with open(path) as f:
         tokens = f.read().split()

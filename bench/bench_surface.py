@@ -23,10 +23,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
-DATA = ROOT / ".." / "shared" / "data"
 
 from strain_morph import core  # noqa: E402
-from bench_quality import read_off  # noqa: E402
+from bench_quality import read_pair  # noqa: E402
 from bench_tets import PREVIOUS, STRICT  # noqa: E402
 
 PAIRS = {"camel": ("camel/camel-01.off", "camel/camel-05.off"), "cat": ("cat/cat-5.off", "cat/cat-0.off")}
@@ -46,11 +45,10 @@ def main(argv=None):
                     help="save the tet mesh, fitted target and tet anchors here (.npz) to "
                          "reproduce the solve with core.morph_tets")
     a = ap.parse_args(argv)
-    if not DATA.is_dir():
-        print(f"no data at {DATA}: nothing to measure")
+    pair = read_pair(*PAIRS[a.pair])
+    if pair is None:
         return
-    src, faces = read_off(DATA / PAIRS[a.pair][0])
-    dst, _ = read_off(DATA / PAIRS[a.pair][1])
+    src, dst, faces = pair
     times = np.linspace(0.0, 1.0, a.frames)
     print(f"{a.pair}: {len(src)} vertices, {len(faces)} faces, {a.frames} frames, "
           f"resolution {a.resolution or 'default'}")
