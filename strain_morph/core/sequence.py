@@ -26,11 +26,11 @@ is ``morph_tets``'s (``morph_surface``'s) for ``key_times = (0, 1)``.
 
 import numpy as np
 
+from .checks import check_anchors, check_points
 from .errors import MorphError
 from .interpolation import METHODS
 from .map_back import key_surface_frames
-from .pipeline import (_check_input as _check_tets_input, _orient, check_anchors, check_points,
-                       morph_keys)
+from .pipeline import _check_input as _check_tets_input, _orient, morph_keys
 from .rigid_frame import axis_angle_matrix, x_rotation
 from .splines import KeySpline, RotationSpline
 from .strain import signed_volumes, strain_to_tensor

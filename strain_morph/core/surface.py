@@ -24,10 +24,10 @@ from .anchors import choose_anchors, nearest_anchors
 from .cache import ContentCache
 from .contacts import ContactSettings, embed_contacts, separate_contacts
 from .embedding import embed_points
-from .checks import check_cells
+from .checks import check_anchors, check_cells, check_points, check_times
 from .errors import Cancelled, MorphError
 from .map_back import surface_frames
-from .pipeline import MorphResult, _pieces, check_anchors, check_points, check_times, morph_tets
+from .pipeline import MorphResult, _pieces, morph_tets
 from .strain import signed_volumes
 from .target_fit import FitSettings, fit_target
 from .tetrahedralize import check_resolution, tetrahedralize
