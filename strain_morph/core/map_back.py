@@ -18,8 +18,7 @@ import numpy as np
 
 from .embedding import apply_embedding
 from .surface_layer import SurfaceLayer
-from .strain import polar_rotation
-from .target_fit import vertex_rotations
+from .strain import polar_rotation, vertex_rotations
 
 
 def face_rotations(M, faces):

@@ -24,8 +24,8 @@ where the first term is Gauss-Newton and the second the geometric term
 step is not a descent direction (far from a minimum the Hessian can be
 indefinite), the geometric term is projected onto its positive part, which
 makes the matrix positive semi-definite. The six gauge constraints of 5.1
-are identity rows. Assembly is one vectorised pass over all elements; the
-COO-to-CSR map of the 3x3 vertex blocks is built once.
+are identity rows. Assembly is one vectorised pass over all elements into the
+CSR layout of the 3x3 vertex blocks, built once (``block_pattern``).
 
 Linear solves: small systems get a sparse LU (SuperLU) every iteration. For
 large ones a single-precision LU of one Newton matrix is reused, turned by
@@ -69,12 +69,14 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .block_pattern import BlockPattern
 from .errors import Cancelled
 from .strain import (
     deformation_gradient,
     det3,
     inv3,
-    polar_rotation,
+    neighbourhood_rotations,
+    psd_part,
     shape_gradients,
     signed_volumes,
     strain_jacobian,
@@ -96,12 +98,6 @@ class SolveInfo:
     krylov_iterations: int
 
 
-def _psd_part(S):
-    """Project symmetric (m, 3, 3) matrices onto their non-negative eigenvalues."""
-    w, V = np.linalg.eigh(S)
-    return np.einsum("eij,ej,ekj->eik", V, np.clip(w, 0.0, None), V)
-
-
 class StrainSolver:
     """Newton-type solver for eq. (6) on one tet mesh with fixed gauge dofs.
 
@@ -120,9 +116,8 @@ class StrainSolver:
     "tangent" (path tangents from :meth:`tangent`, a Hermite predictor, frames between grid
     points interpolated where the path is smooth) or "secant" (extrapolation through the
     last three solutions, every frame solved);
-    krylov_restarts : GMRES cycles of ``krylov_max`` iterations at most; each new cycle starts
-    from the true residual (GMRES's own estimate of it drifts with the rounding of the
-    single-precision factors: after one cycle a step is off by about 0.4% along the soft
+    krylov_restarts : GMRES cycles of ``krylov_max`` iterations at most, each from the true
+    residual (module docstring; after one cycle a step is off by about 0.4% along the soft
     modes, after two by 1e-7);
     refresh : factor the current matrix when GMRES needed more iterations than this (0: only
     when it fails);
@@ -160,44 +155,7 @@ class StrainSolver:
 
         self.dof = (3 * self.tets[:, :, None] + np.arange(3)).reshape(m, 12)
         self.fixed = np.unique(np.asarray(fixed, np.int64))
-        is_free = np.ones(3 * n, bool)
-        is_free[self.fixed] = False
-        self.free = np.flatnonzero(is_free)
-        # sparsity: one 3x3 block per pair of vertices sharing a tetrahedron
-        vi = np.broadcast_to(self.tets[:, :, None], (m, 4, 4)).ravel()
-        vj = np.broadcast_to(self.tets[:, None, :], (m, 4, 4)).ravel()
-        diag = np.arange(n) * (n + 1)  # every vertex has its diagonal block, even if in no tet
-        keys, slot = np.unique(np.concatenate([vi * n + vj, diag]), return_inverse=True)
-        self.block_slot = slot[: m * 16]
-        bi, bj = keys // n, keys % n
-        self.n_blocks = len(keys)
-        # CSR of the full (3n x 3n) matrix; blocks are sorted by (bi, bj) so rows stay sorted
-        block_start = np.searchsorted(bi, np.arange(n + 1))
-        row_len = 3 * np.diff(block_start)  # entries per scalar row of vertex v
-        self.indptr = np.concatenate([[0], np.cumsum(np.repeat(row_len, 3))]).astype(np.int64)
-        # position of block entry (b, i, j) in the CSR data
-        b = np.arange(self.n_blocks)
-        within = b - block_start[bi]  # block's rank within its vertex row
-        ii = np.arange(3)[None, :, None]
-        jj = np.arange(3)[None, None, :]
-        pos = (self.indptr[3 * bi[:, None, None] + ii] + 3 * within[:, None, None] + jj)
-        self.csr_pos = pos.ravel()
-        self.block_diag = pos[:, np.arange(3), np.arange(3)]  # (blocks, 3): diagonal of each block
-        # CSR position of every entry of every element matrix, in its (m, 12, 12) layout
-        blk = self.block_slot.reshape(m, 4, 4)
-        self.entry_pos = pos[blk[:, :, None, :, None], ii[:, :, :, None, None].reshape(1, 1, 3, 1, 1),
-                             jj.reshape(1, 1, 1, 1, 3)].reshape(m, 12, 12)
-        cols = (3 * bj[:, None, None] + jj + 0 * ii).ravel()
-        self.indices = np.empty(len(self.csr_pos), np.int64)
-        self.indices[self.csr_pos] = cols
-        rows = np.repeat(np.arange(3 * n), np.diff(self.indptr))
-        self.nnz = len(self.indices)
-        # Dirichlet rows/columns for the fixed dofs: zero them, one on the diagonal
-        self.clear = np.flatnonzero(~is_free[rows] | ~is_free[self.indices])
-        self.unit = np.flatnonzero(~is_free[rows] & (rows == self.indices))
-        if self.nnz < 2**31:
-            self.indptr = self.indptr.astype(np.int32)
-            self.indices = self.indices.astype(np.int32)
+        self.pattern = BlockPattern(self.tets, n, self.fixed)
         self._lu = None
         self._lu_dtype = self._F_ref_inv = None
         self._last = None  # (F, K) of the last matrix assembled by solve()
@@ -266,16 +224,9 @@ class StrainSolver:
                 Ke -= (self.volume_weight * self.vol * rb)[:, None, None] * swap
         if mode != "gauss-newton":
             if mode == "projected":
-                GS = self.G @ _psd_part(S)
+                GS = self.G @ psd_part(S)
             geo = (GS @ np.swapaxes(self.G, 1, 2)) * self.vol[:, None, None]  # (m, 4, 4)
-        data = np.bincount(self.entry_pos.ravel(), Ke.ravel(), self.nnz)
-        if mode != "gauss-newton":  # geo (x) I3: summed per vertex block, added to its diagonal
-            data[self.block_diag] += np.bincount(self.block_slot, geo.ravel(), self.n_blocks)[:, None]
-        data[self.clear] = 0.0
-        data[self.unit] = 1.0
-        N = 3 * len(self.rest)
-        K = sp.csr_matrix((data, self.indices, self.indptr), shape=(N, N))
-        return phi, K
+        return phi, self.pattern.assemble(Ke, None if mode == "gauss-newton" else geo)
 
     # -- linear algebra ---------------------------------------------------------
     def _factor(self, K, F, dtype=np.float64):
@@ -287,21 +238,11 @@ class StrainSolver:
         self._F_ref_inv = inv3(F)
         self.factorizations += 1
 
-    def vertex_rotations(self, F, F_ref_inv=None):
-        """Per-vertex rotations (n, 3, 3) from the factored state (or the deformation whose
-        inverse is ``F_ref_inv``) to the deformation F.
-
-        The change of deformation since factoring, F F_ref^-1, volume-averaged
-        over the elements around each vertex and projected onto rotations (polar
-        decomposition). Fixed vertices keep the identity so their Dirichlet rows
-        stay decoupled.
-        """
-        n = len(self.rest)
-        dF = (F @ (self._F_ref_inv if F_ref_inv is None else F_ref_inv)).reshape(-1, 9) * self.vol[:, None]
-        acc = np.stack([np.bincount(self.tets.ravel(), np.repeat(dF[:, c], 4), n) for c in range(9)], axis=1)
-        acc = acc.reshape(-1, 3, 3)
-        acc[np.abs(det3(acc)) < 1e-300] = np.eye(3)
-        Rv = polar_rotation(acc)
+    def _turns(self, F):
+        """Per-vertex rotations (n, 3, 3) from the factored state to the deformation F: the
+        neighbourhood rotations (``strain.neighbourhood_rotations``) of the change F F_ref^-1.
+        Fixed vertices keep the identity so their Dirichlet rows stay decoupled."""
+        Rv = neighbourhood_rotations(self.tets, F @ self._F_ref_inv, self.vol, len(self.rest))
         Rv[self.fixed // 3] = np.eye(3)
         return Rv
 
@@ -310,7 +251,7 @@ class StrainSolver:
 
         Small systems: a sparse LU of K. Large ones: single-precision factors
         of an earlier matrix, turned by the rotation each vertex has undergone
-        since (``vertex_rotations``), precondition GMRES (the strain Hessian of
+        since (``_turns``), precondition GMRES (the strain Hessian of
         a piece that turned rigidly is the old one turned). When GMRES needs
         more than ``krylov_max`` iterations, K is factored and GMRES repeated.
         """
@@ -332,7 +273,7 @@ class StrainSolver:
 
     def _preconditioner(self, F):
         """v -> the factored matrix's inverse applied to v, turned to the state F."""
-        Rv = self.vertex_rotations(F)
+        Rv = self._turns(F)
         lu, dtype = self._lu, self._lu_dtype
 
         def prec(v):

@@ -211,3 +211,47 @@ def green_strain(rest, tets, points):
     tets = np.asarray(tets, dtype=np.int64)
     G = shape_gradients(rest, tets)
     return strain_of(deformation_gradient(G, points[tets]))
+
+
+def psd_part(S):
+    """Project symmetric (m, 3, 3) matrices onto their non-negative eigenvalues."""
+    w, V = np.linalg.eigh(S)
+    return np.einsum("eij,ej,ekj->eik", V, np.clip(w, 0.0, None), V)
+
+
+def neighbourhood_rotations(tets, A, weights, n):
+    """The rotation of each vertex's neighbourhood: the polar rotation of the weighted sum of
+    the matrices of the tets around it.
+
+    tets : (m, 4) int; A : (m, 3, 3) one matrix per tet (a deformation gradient, or the
+    change of one); weights : (m,) (the tets' volumes); n : the vertex count.
+    Returns (n, 3, 3); the identity where the sum is singular (a vertex in no tet), whose
+    polar rotation is not unique.
+    """
+    wA = A.reshape(-1, 9) * weights[:, None]
+    S = np.stack([np.bincount(tets.ravel(), np.repeat(wA[:, c], 4), n) for c in range(9)], axis=1)
+    S = S.reshape(-1, 3, 3)
+    S[np.abs(det3(S)) < 1e-300] = np.eye(3)
+    return polar_rotation(S)
+
+
+def vertex_rotations(rest, tets, positions):
+    """Rotation of the neighbourhood of every tet vertex, from ``rest`` to ``positions``.
+
+    rest : (p, 3); tets : (m, 4); positions : (p, 3) or (k, p, 3). Returns (p, 3, 3) or
+    (k, p, 3, 3): :func:`neighbourhood_rotations` of the deformation gradients, weighted by
+    the rest volumes. Interpolated with barycentric weights it gives a frame field that is
+    continuous across tet faces.
+    """
+    rest = np.asarray(rest, float)
+    tets = np.asarray(tets, np.int64)
+    pos = np.asarray(positions, dtype=float)
+    single = pos.ndim == 2
+    if single:
+        pos = pos[None]
+    G = shape_gradients(rest, tets)
+    vol = np.abs(signed_volumes(rest, tets))
+    out = np.empty((len(pos), len(rest), 3, 3))
+    for i, X in enumerate(pos):  # one pass per frame, vectorized over tets and vertices
+        out[i] = neighbourhood_rotations(tets, deformation_gradient(G, X[tets]), vol, len(rest))
+    return out[0] if single else out

@@ -12,7 +12,8 @@ rotation, ``B`` the (n, p) embedding matrix. Local/global iterations (Sorkine an
 Alexa 2007, volumetric): rotations by the polar decomposition (``strain.polar_rotation``),
 positions by one sparse LU factor of ``L + B^T W B`` reused across iterations. The surface
 weights are soft: where the coarse tets cannot follow the target the fit leaves a residual,
-which ``surface`` carries in a local frame that turns with the tets (``vertex_rotations``).
+which ``map_back`` carries in a local frame that turns with the tets
+(``strain.vertex_rotations``).
 
 Inverted or crushed tetrahedra in the fit are counted; the surface weights around them
 are lowered round by round (the fit gets more rigid there, the residual takes over).
@@ -74,34 +75,6 @@ def tet_rotations(rest, tets, positions):
         return polar_rotation(deformation_gradient(G, pos[tets]))
     F = np.einsum("tekj,ekl->tejl", pos[:, tets], G)
     return polar_rotation(F)
-
-
-def vertex_rotations(rest, tets, positions):
-    """Rotation of the neighbourhood of every tet vertex, from ``rest`` to ``positions``.
-
-    rest : (p, 3); tets : (m, 4); positions : (p, 3) or (k, p, 3). Returns (p, 3, 3) or
-    (k, p, 3, 3): the polar rotation of the volume-weighted sum of the deformation gradients
-    of the tets around each vertex (identity for a vertex in no tet). Interpolated with
-    barycentric weights it gives a frame field that is continuous across tet faces.
-    """
-    rest = np.asarray(rest, float)
-    tets = np.asarray(tets, np.int64)
-    pos = np.asarray(positions, dtype=float)
-    single = pos.ndim == 2
-    if single:
-        pos = pos[None]
-    G = shape_gradients(rest, tets)
-    vol = np.abs(signed_volumes(rest, tets))
-    p, m = len(rest), len(tets)
-    inc = csr_matrix((np.repeat(vol, 4), (tets.ravel(), np.repeat(np.arange(m), 4))), shape=(p, m))
-    out = np.empty((len(pos), p, 3, 3))
-    for i, X in enumerate(pos):  # one pass per frame, vectorized over tets and vertices
-        F = deformation_gradient(G, X[tets]).reshape(m, 9)
-        S = np.asarray(inc @ F).reshape(p, 3, 3)
-        empty = np.abs(S).sum(axis=(1, 2)) == 0
-        S[empty] = np.eye(3)
-        out[i] = polar_rotation(S)
-    return out[0] if single else out
 
 
 def embedding_matrix(tet_index, bary, tets, n_points):
