@@ -1,0 +1,113 @@
+"""The continuation in t: a fixed grid from the source, the Hermite predictor from the path
+tangents, and frames between grid points."""
+
+import numpy as np
+import pytest
+
+from strain_morph.core import morph_tets
+from strain_morph.core import continuation
+from strain_morph.core.meshes import bend, box_tets, twist
+
+ROD = box_tets((20, 2, 2), (10.0, 1.0, 1.0))
+
+
+def cubic_path(n=5, seed=0):
+    """X(t) = a + b t + c t^2 + d t^3 for random (n, 3) coefficients, and its rate."""
+    a, b, c, d = np.random.default_rng(seed).normal(size=(4, n, 3))
+    return (lambda t: a + b * t + c * t**2 + d * t**3), (lambda t: b + 2 * c * t + 3 * d * t**2)
+
+
+@pytest.mark.parametrize("t", [0.3, 0.5, 0.9, 1.4, 2.0])
+def test_hermite_is_exact_on_a_cubic_path_between_and_beyond_its_points(t):
+    X, V = cubic_path()
+    p0, p1 = (0.25, X(0.25), V(0.25)), (1.0, X(1.0), V(1.0))
+    np.testing.assert_allclose(continuation._hermite(p0, p1, t), X(t), rtol=0, atol=1e-12)
+
+
+def test_hermite_uses_the_rates():
+    X, V = cubic_path()
+    p0, p1 = (0.0, X(0.0), V(0.0)), (1.0, X(1.0), V(1.0))
+    wrong = (1.0, X(1.0), V(1.0) + 1.0)
+    assert np.abs(continuation._hermite(p0, wrong, 0.5) - X(0.5)).max() > 0.1
+
+
+def test_extrapolation_is_quadratic_then_secant():
+    a, b, c = np.random.default_rng(1).normal(size=(3, 4, 3))
+    X = lambda t: a + b * t + c * t**2  # noqa: E731
+    history = [(t, X(t)) for t in (0.0, 0.1, 0.3)]
+    quadratic, secant = continuation._extrapolate(history, 0.45)
+    np.testing.assert_allclose(quadratic, X(0.45), rtol=0, atol=1e-12)
+    line = X(0.3) + (0.45 - 0.3) / (0.3 - 0.1) * (X(0.3) - X(0.1))
+    np.testing.assert_allclose(secant, line, rtol=0, atol=1e-12)
+    assert len(continuation._extrapolate(history[:1], 0.45)) == 0
+
+
+def test_a_repeated_time_gives_the_same_frame_and_stats():
+    P, T = ROD
+    target = twist(P, np.pi)
+    r = morph_tets(P, T, target, [0.3, 0.3, 0.5])
+    assert np.array_equal(r.frames[0], r.frames[1])
+    assert r.stats[0]["energy"] == r.stats[1]["energy"]
+    assert np.array_equal(morph_tets(P, T, target, [0.3]).frames[0], r.frames[0])
+
+
+def test_grid_points_are_solved_and_times_between_them_interpolated():
+    P, T = ROD
+    step = continuation.MAX_STEP
+    r = morph_tets(P, T, twist(P, np.pi / 2), [4 * step, 4.5 * step, 5 * step])
+    on, between, on_next = r.stats
+    assert not on.get("interpolated") and not on_next.get("interpolated")
+    assert between.get("interpolated")
+    # the frame between costs no Newton iteration of its own: it carries the solve of the
+    # next grid point, which it needs, and that grid point is then free
+    grid_only = morph_tets(P, T, twist(P, np.pi / 2), [4 * step, 5 * step])
+    assert between["iterations"] == grid_only.stats[1]["iterations"] > 0
+    assert on_next["iterations"] == 0
+    assert np.array_equal(r.frames[[0, 2]], grid_only.frames)
+
+
+@pytest.mark.parametrize("interpolation", ["linear", "length"])
+def test_a_frame_does_not_depend_on_the_other_requested_times(interpolation):
+    # the continuation runs on a fixed grid: the frame at t is the same whether 6, 11 or 41
+    # frames are asked for, or t alone, or t among extrapolated times
+    P, T = ROD
+    target = twist(bend(P, np.pi / 3), np.pi)
+    ref = morph_tets(P, T, target, [0.3, 0.5, 0.75], interpolation=interpolation).frames
+    for times in (np.linspace(0, 1, 6), np.linspace(0, 1, 11), np.linspace(0, 1, 41), [0.3],
+                  [-0.2, 0.3, 0.5, 0.75, 1.2]):
+        r = morph_tets(P, T, target, times, interpolation=interpolation)
+        for t, X in zip(r.times, r.frames):
+            for t_ref, X_ref in zip((0.3, 0.5, 0.75), ref):
+                if t == t_ref:
+                    assert np.array_equal(X, X_ref), (times, t)
+
+
+def fast_and_strict(times, **strict_options):
+    """A bent, twisted bar large enough for the reused single-precision factors and GMRES
+    (the fast path), morphed with the default solver and with a strict stop rule; returns
+    both results and the distance between their frames over the diagonal."""
+    P, T = box_tets((30, 5, 5), (10.0, 1.5, 1.5))
+    assert 3 * len(P) > 3000
+    target = twist(bend(P, np.pi / 2), np.pi)
+    fast = morph_tets(P, T, target, times)
+    strict = morph_tets(P, T, target, times, solver_options=dict(
+        ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200, **strict_options))
+    gap = np.linalg.norm(fast.frames - strict.frames, axis=2).max() / np.linalg.norm(np.ptp(P, axis=0))
+    return fast, strict, gap, (P, T, target)
+
+
+def test_default_stop_rule_is_within_1e_4_of_the_diagonal_of_a_strict_solve():
+    fast, strict, gap, _ = fast_and_strict(np.linspace(0, 1, 13))
+    assert gap <= 1e-4
+
+
+def test_frames_between_grid_points_on_the_fast_path_match_a_strict_solve():
+    # times off the continuation grid (spacing 1/24): where the path is smooth they are the
+    # Hermite interpolation of the grid points around them, elsewhere solved from it; either
+    # way within 1e-4 of the diagonal of a strict solve, and the same when asked alone
+    times = np.linspace(0, 1, 17)
+    fast, strict, gap, (P, T, target) = fast_and_strict(times, predictor="secant")
+    assert any(s.get("interpolated") for s in fast.stats)
+    assert gap <= 1e-4
+    alone = morph_tets(P, T, target, [times[7]])
+    assert np.array_equal(alone.frames[0], fast.frames[7])
