@@ -17,6 +17,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from .embedding import barycentric, embed_points
+from .meshes import vertex_normals
 
 
 @dataclass(frozen=True)
@@ -34,17 +35,6 @@ class ContactSettings:
     detour: float = 5.0
     shift: float = 0.25
     falloff: float = 3.0
-
-
-def _vertex_normals(points, faces):
-    fn = np.cross(points[faces[:, 1]] - points[faces[:, 0]], points[faces[:, 2]] - points[faces[:, 0]])
-    vn = np.zeros_like(points)
-    for k in range(3):
-        np.add.at(vn, faces[:, k], fn)
-    ln = np.linalg.norm(vn, axis=1)
-    ok = ln > 0
-    vn[ok] /= ln[ok, None]
-    return vn, ok
 
 
 def _surface_graph(points, faces):
@@ -68,7 +58,7 @@ def find_contacts(points, faces, edge, settings=None):
     radius = settings.radius * edge
     if radius <= 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    normals, ok = _vertex_normals(points, faces)
+    normals, ok = vertex_normals(points, faces)
     # candidates in front of each vertex: a ball of radius ~r/2 centred r/2 along its normal
     # holds the other sheet's vertices (also touching ones) but only a small part of its own
     # flat neighbourhood (cheap on dense meshes)
@@ -145,7 +135,7 @@ def separate_contacts(points, faces, edge, settings=None):
     w = np.clip(1.0 - dist / reach, 0.0, 1.0)
     w = w * w * (3.0 - 2.0 * w)  # smoothstep falloff
     moved = w > 0
-    normals, _ = _vertex_normals(points, faces)
+    normals, _ = vertex_normals(points, faces)
     # every moved vertex goes the way its nearest contact vertex goes (against that one's normal)
     out = points.copy()
     out[moved] -= (shift * w[moved])[:, None] * normals[nearest[moved]]

@@ -1,6 +1,7 @@
 """Procedural tet meshes with closed-form deformations (tests, benchmarks, demos).
 
-Also the two tet-mesh helpers they need: :func:`orient_tets` and :func:`boundary_faces`.
+Also the mesh helpers they and the core need: :func:`orient_tets`, :func:`boundary_faces` and
+:func:`vertex_normals`.
 """
 
 import numpy as np
@@ -91,3 +92,25 @@ def boundary_faces(tets):
     F = np.asarray(tets)[:, local].reshape(-1, 3)
     _, first, count = np.unique(np.sort(F, axis=1), axis=0, return_index=True, return_counts=True)
     return F[np.sort(first[count == 1])].astype(np.int64)
+
+
+def vertex_normals(points, faces):
+    """Area-weighted unit vertex normals of a triangle surface.
+
+    points : (n, 3) float; faces : (f, 3) int. Each vertex gets the sum of its triangles'
+    cross products (twice their areas times their unit normals), normalized. Returns
+    normals (n, 3) float64 and ok (n,) bool: False where that sum is zero (a vertex in no
+    triangle, or only in degenerate ones), whose normal is left (0, 0, 0).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    faces = np.asarray(faces)
+    fn = np.cross(points[faces[:, 1]] - points[faces[:, 0]],
+                  points[faces[:, 2]] - points[faces[:, 0]])
+    corners = faces.T.ravel()                       # every face's first corner, then second, third
+    weights = np.tile(fn, (3, 1))
+    vn = np.column_stack([np.bincount(corners, weights=weights[:, d], minlength=len(points))
+                          for d in range(3)])
+    ln = np.linalg.norm(vn, axis=1)
+    ok = ln > 0
+    vn[ok] /= ln[ok, None]
+    return vn, ok
