@@ -26,6 +26,7 @@ is ``morph_tets``'s (``morph_surface``'s) for ``key_times = (0, 1)``.
 
 import numpy as np
 
+from . import surface as S
 from .checks import check_anchors, check_points
 from .errors import MorphError
 from .interpolation import METHODS
@@ -225,89 +226,36 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
 
     keys : (K, n, 3) or K (n, 3) arrays, K >= 2, the first the source; faces : (f, 3) int;
     key_times : (K,) strictly increasing; times : (k,) sorted, also outside the key times.
-    One tet mesh of the source (``surface.source_tet_mesh``), fitted to every key with the fit
-    of ``morph_surface`` (each fit cached under ``morph_surface``'s own key for that pair), is
-    morphed by :func:`morph_tets_sequence`; the surface rides on it with the gradient-domain
-    layer, each key's residual interpolated on the same spline (``tangents`` as
-    :func:`morph_tets_sequence`)
-    (``map_back.key_surface_frames``). Tets inverted in the fit of any key are left out of
-    the solve. The other arguments are ``morph_surface``'s (automatic anchors towards the last
-    key). Returns :class:`surface.SurfaceMorphResult` whose ``tet_mesh`` is (tet_points, tets,
-    fitted last key) and whose ``fit`` is the list of the keys' fit figures; frames at the key
-    times are the keys exactly; with two keys at (0, 1) it is ``morph_surface``'s result.
+    The stages of ``surface.run_stages`` (``morph_surface`` is their two-key case): one tet
+    mesh of the source, fitted to every key with the fit of ``morph_surface`` (each fit cached
+    under ``morph_surface``'s own key for that pair), is morphed by
+    :func:`morph_tets_sequence`; the surface rides on it with the gradient-domain layer, each
+    key's residual interpolated on the same spline (``map_back.key_surface_frames``;
+    ``tangents`` as :func:`morph_tets_sequence`). Tets inverted in the fit of any key are left
+    out of the solve. The other arguments are ``morph_surface``'s (automatic anchors towards
+    the last key). Returns :class:`surface.SurfaceMorphResult` whose ``tet_mesh`` is
+    (tet_points, tets, fitted last key) and whose ``fit`` is the list of the keys' fit
+    figures; frames at the key times are the keys exactly; with two keys at (0, 1) it is
+    ``morph_surface``'s result.
     """
-    from . import surface as S
-
     keys, key_times = check_keys(keys, key_times)
     source = keys[0]
     for k, X in enumerate(keys[1:], 1):  # faces, areas and times, as for a pair
         _, _, faces_k, times_k = S._check_input(source, X, faces, times)
     faces, times = faces_k, times_k
     _check_options(interpolation, rigid, tangents)
-    res = S.check_resolution(resolution)
-    n = len(source)
-    if anchors is not None:
-        anchors = check_anchors(anchors, n, "surface vertex")
-    diag = float(np.linalg.norm(source.max(0) - source.min(0)))
-    settings = S._DEFAULTS
-    K = len(keys)
 
-    def stage(name, lo_frac=0.0, hi_frac=1.0):
-        lo, hi = S._STAGES[name]
-        lo, hi = lo + (hi - lo) * lo_frac, lo + (hi - lo) * hi_frac
-        if progress is None:
-            return None
-        return lambda f, msg: progress(lo + (hi - lo) * min(max(float(f), 0.0), 1.0), msg)
+    def solve(tets, key_tets, tet_anchors, progress):
+        return morph_tets_sequence(None, tets, key_tets, key_times, times, anchors=tet_anchors,
+                                   interpolation=interpolation, rigid=rigid, tangents=tangents,
+                                   progress=progress, cancel=cancel,
+                                   solver_options=solver_options)
 
-    clock = S._Clock()
-    warnings = []
-    cache = S.ContentCache(cache_dir)
-    S._check_cancel(cancel)
-    tet_input, moved, tet_points, tets = S.source_tet_mesh(
-        source, faces, res, cache=cache, warnings=warnings, settings=settings, clock=clock,
-        progress=stage("tet"), cancel=cancel, in_process=in_process)
-    S._check_cancel(cancel)
+    def map_back(tet_mesh, embedding, tet_frames, scale):
+        key_s, times_s, _ = _normalized(key_times, times)
+        return key_surface_frames(keys, faces, tet_mesh, embedding, tet_frames, times_s, scale,
+                                  KeySpline(key_s, monotone=tangents == "monotone"))
 
-    key_tets, fits = [tet_points], []
-    keep = np.ones(len(tets), bool)
-    for k, X in enumerate(keys[1:]):
-        tet_index, bary, X_tets, fit = S.fit_stage(
-            source, X, tet_input, moved, tet_points, tets, cache=cache, settings=settings,
-            clock=clock, progress=stage("fit", k / (K - 1), (k + 1) / (K - 1)), cancel=cancel)
-        key_tets.append(X_tets)
-        fits.append(fit)
-        keep &= signed_volumes(X_tets, tets) * np.sign(signed_volumes(tet_points, tets)) > 0
-        S._check_cancel(cancel)
-    if not np.all(keep):
-        warnings.append(f"{int(np.sum(~keep))} tetrahedra of the fitted key tet meshes were "
-                        "inverted and left out of the solve; a higher resolution may avoid this")
-
-    anchors, tet_anchors = S._anchors(anchors, tet_points, tets, tet_index, bary, source,
-                                      key_tets[-1])
-    r = morph_tets_sequence(None, tets[keep], key_tets, key_times, times, anchors=tet_anchors,
-                            interpolation=interpolation, rigid=rigid, tangents=tangents,
-                            progress=stage("solve"),
-                            cancel=cancel, solver_options=solver_options)
-    crushed = np.ones(int(keep.sum()), bool)
-    for X_tets in key_tets[1:]:
-        crushed &= S._crushed(r.frames, tet_points, tets[keep], X_tets)
-    if np.any(crushed):
-        warnings.append(f"{int(crushed.sum())} tetrahedra are crushed to under a tenth of their "
-                        "volume on the way; a different resolution may avoid this")
-    clock.lap("solve")
-    S._check_cancel(cancel)
-    if progress is not None:
-        progress(0.98, "mapping the surface back")
-    key_s, times_s, _ = _normalized(key_times, times)
-    frames = key_surface_frames(keys, faces, (tet_points, tets, key_tets), (tet_index, bary),
-                                r.frames, times_s, diag,
-                                KeySpline(key_s, monotone=tangents == "monotone"))
-    clock.lap("map_back")
-    if progress is not None:
-        progress(1.0, "done")
-    return S.SurfaceMorphResult(
-        times=r.times, frames=frames, stats=r.stats,
-        warnings=list(dict.fromkeys(cache.warnings + warnings + list(r.warnings))),
-        anchors=tuple(int(a) for a in anchors), tet_mesh=(tet_points, tets, key_tets[-1]),
-        tet_anchors=tuple(int(a) for a in tet_anchors), fit=fits, timings=clock.laps)
-
+    return S.run_stages(keys, faces, solve, map_back, anchors=anchors, resolution=resolution,
+                        progress=progress, cancel=cancel, in_process=in_process,
+                        cache_dir=cache_dir)

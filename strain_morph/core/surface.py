@@ -11,7 +11,9 @@ A chain of stages, each in a module of its own, the costly ones cached by conten
     map back          the surface rides on the tets; what they do not
                       carry, the gradient-domain layer interpolates     (map_back, surface_layer)
 
-Warnings of every stage travel in the result.
+:func:`run_stages` runs the chain for K >= 2 keys: :func:`morph_surface` is its K = 2
+case, ``sequence.morph_sequence`` the general one. Warnings of every stage travel in the
+result.
 """
 
 import json
@@ -89,19 +91,55 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     solver_options : the strain solver's stop rule (see ``morph_tets``), e.g. a looser
     ``ftol`` for a quick preview.
 
-    Returns :class:`SurfaceMorphResult` with frames (k, n, 3) float64; frames at t = 0 and
-    t = 1 are the inputs.
+    The stages are :func:`run_stages`'s, with the solve of ``morph_tets`` and the map back of
+    ``map_back.surface_frames``. Returns :class:`SurfaceMorphResult` with frames (k, n, 3)
+    float64; frames at t = 0 and t = 1 are the inputs.
     """
     source, target, faces, times = _check_input(source, target, faces, times)
+
+    def solve(tets, key_tets, tet_anchors, progress):
+        return morph_tets(key_tets[0], tets, key_tets[1], times, anchors=tet_anchors,
+                          interpolation=interpolation, rigid=rigid, progress=progress,
+                          cancel=cancel, solver_options=solver_options)
+
+    def map_back(tet_mesh, embedding, tet_frames, scale):
+        tet_points, tets, key_tets = tet_mesh
+        return surface_frames(source, target, faces, (tet_points, tets, key_tets[1]), embedding,
+                              tet_frames, times, scale)
+
+    result = run_stages([source, target], faces, solve, map_back, anchors=anchors,
+                        resolution=resolution, progress=progress, cancel=cancel,
+                        in_process=in_process, cache_dir=cache_dir)
+    result.fit = result.fit[0]
+    return result
+
+
+def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, progress=None,
+               cancel=None, in_process=False, cache_dir=None):
+    """The chain of stages of a surface morph through K >= 2 keys (the module docstring).
+
+    keys : K checked (n, 3) surfaces, the first the source; faces : (f, 3) checked;
+    solve(tets, key_tets, tet_anchors, progress) -> :class:`MorphResult`: the morph of the tet
+    mesh (p points) through ``key_tets`` (K (p, 3), the first the source tet mesh) with the
+    tets (m', 4) kept in the solve; map_back(tet_mesh, embedding, tet_frames, scale) -> (k, n, 3):
+    the surface frames from tet_mesh (tet_points (p, 3), tets (m, 4), key_tets),
+    embedding (tet_index (n,), bary (n, 4)) and the solved tet_frames (k, p, 3);
+    the other arguments are :func:`morph_surface`'s. Tets inverted in the fit of any key are
+    left out of the solve; automatic anchors are chosen towards the last key.
+    Returns :class:`SurfaceMorphResult` whose ``tet_mesh`` holds the last key's fitted tet
+    mesh and whose ``fit`` is the list of the K - 1 fits' figures.
+    """
+    source, K = keys[0], len(keys)
     res = check_resolution(resolution)
-    n = len(source)
     if anchors is not None:
-        anchors = check_anchors(anchors, n, "surface vertex")
+        anchors = check_anchors(anchors, len(source), "surface vertex")
     diag = float(np.linalg.norm(source.max(0) - source.min(0)))
     settings = _DEFAULTS
 
-    def stage(name):
+    def stage(name, part=0, parts=1):
         lo, hi = _STAGES[name]
+        if parts > 1:
+            lo, hi = lo + (hi - lo) * (part / parts), lo + (hi - lo) * ((part + 1) / parts)
         if progress is None:
             return None
         return lambda f, msg: progress(lo + (hi - lo) * min(max(float(f), 0.0), 1.0), msg)
@@ -110,46 +148,50 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     warnings = []
     cache = ContentCache(cache_dir)
     _check_cancel(cancel)
-
     tet_input, moved, tet_points, tets = source_tet_mesh(
         source, faces, res, cache=cache, warnings=warnings, settings=settings, clock=clock,
         progress=stage("tet"), cancel=cancel, in_process=in_process)
     _check_cancel(cancel)
 
-    tet_index, bary, target_tets, fit = fit_stage(
-        source, target, tet_input, moved, tet_points, tets, cache=cache, settings=settings,
-        clock=clock, progress=stage("fit"), cancel=cancel)
-
-    keep = signed_volumes(target_tets, tets) * np.sign(signed_volumes(tet_points, tets)) > 0
+    key_tets, fits = [tet_points], []
+    keep = np.ones(len(tets), bool)
+    for k, X in enumerate(keys[1:]):
+        tet_index, bary, X_tets, fit = fit_stage(
+            source, X, tet_input, moved, tet_points, tets, cache=cache, settings=settings,
+            clock=clock, progress=stage("fit", k, K - 1), cancel=cancel)
+        key_tets.append(X_tets)
+        fits.append(fit)
+        keep &= signed_volumes(X_tets, tets) * np.sign(signed_volumes(tet_points, tets)) > 0
+        _check_cancel(cancel)
     if not np.all(keep):
         # last resort: the few tets even untangling could not unfold are left out of the
         # solve (their vertices still move with the rest of the mesh)
-        warnings.append(f"{int(np.sum(~keep))} tetrahedra of the fitted target tet mesh were "
-                        "inverted and left out of the solve; a higher resolution may avoid this")
+        fitted = "the fitted target tet mesh" if K == 2 else "the fitted key tet meshes"
+        warnings.append(f"{int(np.sum(~keep))} tetrahedra of {fitted} were inverted and left "
+                        "out of the solve; a higher resolution may avoid this")
 
-    anchors, tet_anchors = _anchors(anchors, tet_points, tets, tet_index, bary, source, target_tets)
-    r = morph_tets(tet_points, tets[keep], target_tets, times, anchors=tet_anchors,
-                   interpolation=interpolation, rigid=rigid, progress=stage("solve"),
-                   cancel=cancel, solver_options=solver_options)
-    crushed = int(_crushed(r.frames, tet_points, tets[keep], target_tets).sum())
-    if crushed:
-        warnings.append(f"{crushed} tetrahedra are crushed to under a tenth of their volume on "
-                        "the way; a different resolution may avoid this")
+    anchors, tet_anchors = _anchors(anchors, tet_points, tets, tet_index, bary, source,
+                                    key_tets[-1])
+    r = solve(tets[keep], key_tets, tet_anchors, stage("solve"))
+    crushed = np.ones(int(keep.sum()), bool)
+    for X_tets in key_tets[1:]:
+        crushed &= _crushed(r.frames, tet_points, tets[keep], X_tets)
+    if np.any(crushed):
+        warnings.append(f"{int(crushed.sum())} tetrahedra are crushed to under a tenth of their "
+                        "volume on the way; a different resolution may avoid this")
     clock.lap("solve")
     _check_cancel(cancel)
     if progress is not None:
         progress(0.98, "mapping the surface back")
-
-    frames = surface_frames(source, target, faces, (tet_points, tets, target_tets),
-                            (tet_index, bary), r.frames, times, diag)
+    frames = map_back((tet_points, tets, key_tets), (tet_index, bary), r.frames, diag)
     clock.lap("map_back")
     if progress is not None:
         progress(1.0, "done")
     return SurfaceMorphResult(times=r.times, frames=frames, stats=r.stats,
                               warnings=list(dict.fromkeys(cache.warnings + warnings + list(r.warnings))),
                               anchors=tuple(int(a) for a in anchors),
-                              tet_mesh=(tet_points, tets, target_tets),
-                              tet_anchors=tuple(int(a) for a in tet_anchors), fit=fit,
+                              tet_mesh=(tet_points, tets, key_tets[-1]),
+                              tet_anchors=tuple(int(a) for a in tet_anchors), fit=fits,
                               timings=clock.laps)
 
 
