@@ -76,6 +76,7 @@ def ftetwild_knobs(src, faces, resolutions):
 
     import pytetwild
     from strain_morph.core import tetrahedralize as T
+    from strain_morph.core.clustering import cluster_vertices
 
     diag = float(np.linalg.norm(src.max(0) - src.min(0)))
     rows = []
@@ -84,7 +85,7 @@ def ftetwild_knobs(src, faces, resolutions):
         os.chdir(tmp)               # fTetWild writes a debug file into its working directory
         try:
             for res in resolutions:
-                p, f = T._cluster_vertices(src, faces, T._CLUSTER_FRACTION * diag / res)
+                p, f = cluster_vertices(src, faces, T._CLUSTER_FRACTION * diag / res)
                 for eps in (T._ENVELOPE, 5e-3, 1e-2):
                     for stop, passes in ((T._STOP_ENERGY, T._NUM_OPT_ITER), (50.0, 5)):
                         c0 = time.process_time()

@@ -19,6 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from strain_morph.core import tetrahedralize as T  # noqa: E402
+from strain_morph.core.clustering import cluster_vertices  # noqa: E402
 from strain_morph.core.embedding import apply_embedding, embed_points  # noqa: E402
 from strain_morph.io import read_mesh  # noqa: E402
 
@@ -44,7 +45,7 @@ def main():
             continue
         v, f = read_mesh(path)
         diag = float(np.linalg.norm(v.max(0) - v.min(0)))
-        reduced = T._cluster_vertices(v, f, T._CLUSTER_FRACTION * diag / args.resolution)[1]
+        reduced = cluster_vertices(v, f, T._CLUSTER_FRACTION * diag / args.resolution)[1]
         with tempfile.TemporaryDirectory() as cache:
             r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             s0 = resource.getrusage(resource.RUSAGE_SELF)

@@ -7,9 +7,9 @@ welded), then tetrahedralized by fTetWild, which accepts open, non-manifold and 
 input. fTetWild's output surface lies within an envelope of its input, not on the input vertices:
 embed the input surface in the tets (``embedding.embed_points``), never assume it is their boundary.
 
-pytetwild holds Python's GIL for its whole call, so by default it runs in a child process (the same
-interpreter, the same ``sys.path``) that is polled: the caller stays responsive, ``progress`` is
-reported while waiting and ``cancel`` kills the child at once. fTetWild's output differs from run
+The stage here checks the input, reduces the surface (``clustering``), runs fTetWild
+(``ftetwild``: in a child process, with progress and cancel) and cleans its output: tets oriented
+positively, degenerate ones dropped, unused vertices removed. fTetWild's output differs from run
 to run, so results are cached by content (input arrays + settings) in a directory shared by all
 processes.
 
@@ -30,13 +30,6 @@ clear it.
 
 from __future__ import annotations
 
-import importlib.util
-import json
-import os
-import subprocess
-import sys
-import tempfile
-import time
 import warnings as _warnings
 from dataclasses import dataclass
 
@@ -44,7 +37,9 @@ import numpy as np
 
 from .cache import ContentCache, default_cache_dir
 from .checks import check_cells
+from .clustering import cluster_vertices
 from .errors import Cancelled, MorphError
+from .ftetwild import expected_seconds, run_ftetwild
 
 __all__ = ["tetrahedralize", "check_resolution", "DEFAULT_RESOLUTION", "MIN_RESOLUTION",
            "MAX_RESOLUTION", "ALGORITHM_VERSION", "default_cache_dir", "TetSettings"]
@@ -66,89 +61,6 @@ _STOP_ENERGY = 20.0
 _NUM_OPT_ITER = 20
 #: Tets with |volume| below this times (longest edge)^3 are dropped as degenerate.
 _DEGENERATE_VOLUME = 1e-9
-
-_POLL_SECONDS = 0.05
-_PROGRESS_SECONDS = 0.25
-
-# Run by the child process: only numpy and pytetwild, no import of this package (which Blender
-# imports under a name like ``bl_ext.<repo>.strain_morph`` that a plain interpreter cannot import).
-_CHILD_CODE = r"""
-import json, sys
-import numpy as np
-src, dst, params = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
-try:
-    import pytetwild
-except ImportError as exc:
-    sys.stderr.write("IMPORT-ERROR: %s\n" % exc)
-    sys.exit(3)
-try:
-    import ctypes
-    libc = ctypes.CDLL(None)
-    # line-buffer C stdio so that fTetWild's stage lines reach the parent's progress display
-    # promptly (glibc; elsewhere progress is only coarser)
-    libc.setvbuf(ctypes.c_void_p.in_dll(libc, "stdout"), None, 1, 0)
-    # Linux: die with the parent (PR_SET_PDEATHSIG = 1, SIGKILL = 9) if it is killed outright
-    if sys.platform.startswith("linux"):
-        libc.prctl(1, 9, 0, 0, 0)
-except (OSError, AttributeError, ValueError, TypeError):
-    pass
-data = np.load(src)
-v, t = pytetwild.tetrahedralize(data["points"], data["faces"].astype(np.int32), **params)
-tmp = dst + ".part.npz"
-np.savez(tmp, points=np.asarray(v, dtype=np.float64), tets=np.asarray(t, dtype=np.int64))
-import os
-os.replace(tmp, dst)
-"""
-
-
-class _LogProgress:
-    """Follows fTetWild's console output (written to a file by the child) to tell its stage.
-
-    Stages: surface insertion, optimization passes (at most ``_NUM_OPT_ITER``, usually fewer:
-    it stops once the element quality is good enough), postprocessing."""
-
-    def __init__(self, path):
-        self.path = path
-        self.offset = 0
-        self.partial = ""
-        self.stage = "starting"
-        self.passes = 0
-
-    def update(self):
-        try:
-            with open(self.path, "rb") as fh:
-                fh.seek(self.offset)
-                chunk = fh.read()
-        except OSError:
-            return
-        self.offset += len(chunk)
-        lines = (self.partial + chunk.decode("utf-8", "replace")).split("\n")
-        self.partial = lines.pop()
-        for line in lines:
-            if "Starting tetrahedralization" in line:
-                self.stage = "inserting the surface"
-            elif line.startswith("initializing"):
-                self.stage = "improving the tets"
-            elif "//////////////// pass" in line:
-                self.passes += 1
-            elif "postprocessing" in line:
-                self.stage = "finishing"
-
-    def fraction(self, elapsed, expected):
-        """Progress in [0.05, 0.95]: by stage, moving with time inside a stage."""
-        creep = 1.0 - np.exp(-elapsed / expected)
-        if self.stage == "finishing":
-            return 0.92
-        if self.stage == "improving the tets":
-            k = self.passes
-            return 0.25 + 0.65 * (k + creep) / (k + creep + 3.0)
-        return 0.05 + 0.2 * creep
-
-    def message(self, elapsed):
-        text = self.stage
-        if self.stage == "improving the tets" and self.passes:
-            text += f", pass {self.passes}"
-        return f"tetrahedralization: {text} ({elapsed:.0f} s)"
 
 
 @dataclass(frozen=True)
@@ -228,7 +140,7 @@ def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None
     report(0.0, "tetrahedralization: reducing the surface")
     diag = _diagonal(points)
     edge = diag / resolution
-    red_points, red_faces = _cluster_vertices(points, faces, settings.cluster_fraction * edge)
+    red_points, red_faces = cluster_vertices(points, faces, settings.cluster_fraction * edge)
     if len(red_faces) == 0:
         raise MorphError("the surface has no triangles of non-zero size at this resolution; "
                          "increase the resolution")
@@ -236,11 +148,9 @@ def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None
 
     params = dict(edge_length_fac=1.0 / resolution, epsilon=settings.envelope, simplify=False,
                   stop_energy=settings.stop_energy, num_opt_iter=settings.num_opt_iter, quiet=True)
-    expected = _expected_seconds(len(red_faces), resolution)
-    if in_process:
-        raw_points, raw_tets = _run_in_process(red_points, red_faces, params, report, cancel)
-    else:
-        raw_points, raw_tets = _run_child(red_points, red_faces, params, report, cancel, expected, say)
+    raw_points, raw_tets = run_ftetwild(red_points, red_faces, params, report, cancel, say,
+                                        in_process=in_process,
+                                        expected=expected_seconds(len(red_faces), resolution))
 
     tet_points, tets = _clean(np.asarray(raw_points, dtype=np.float64),
                               np.asarray(raw_tets, dtype=np.int64))
@@ -312,227 +222,15 @@ class _Reporter:
 
 
 # --------------------------------------------------------------------------------------------
-# reduction
-
-
-def _cluster_vertices(points, faces, cell):
-    """Normal-aware vertex clustering.
-
-    Vertices are grouped by the grid cell of size ``cell`` they fall in and by the dominant
-    signed axis of their area-weighted normal (6 bins), so that the two sides of a thin part,
-    or two parts that touch, keep separate vertices. Each cluster is replaced by one point
-    (``_cluster_positions``: quadric-error optimal, which keeps the surface where it was instead
-    of shrinking it like the mean would); collapsed and duplicate triangles are removed. Returns (q, 3) float64, (g, 3) int64.
-    """
-    fn = np.cross(points[faces[:, 1]] - points[faces[:, 0]],
-                  points[faces[:, 2]] - points[faces[:, 0]])
-    vn = np.zeros_like(points)
-    for k in range(3):
-        for d in range(3):
-            vn[:, d] += np.bincount(faces[:, k], weights=fn[:, d], minlength=len(points))
-    axis = np.argmax(np.abs(vn), axis=1)
-    sign = vn[np.arange(len(points)), axis] >= 0
-    cells = np.floor((points - points.min(axis=0)) / cell).astype(np.int64)
-    key = np.column_stack([cells, axis * 2 + sign])
-    _, inverse = np.unique(key, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
-    q = _cluster_positions(points, faces, fn, inverse, cell)
-    g = inverse[faces]
-    keep = (g[:, 0] != g[:, 1]) & (g[:, 1] != g[:, 2]) & (g[:, 0] != g[:, 2])
-    g = _merge_duplicate_faces(g[keep])
-    used = np.unique(g)
-    remap = np.full(len(q), -1, dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    return q[used], remap[g]
-
-
-def _merge_duplicate_faces(g):
-    """Triangles on the same three vertices count by orientation: opposite pairs cancel (they
-    add nothing to the winding number that decides inside from outside), copies merge. Keeps the
-    first of each surviving group, in order. (g, 3) int -> (h, 3) int."""
-    if len(g) == 0:
-        return g
-    a, b, c = g[:, 0], g[:, 1], g[:, 2]
-    inversions = (a > b).astype(int) + (a > c) + (b > c)
-    sign = np.where(inversions % 2 == 0, 1, -1)
-    _, first, group = np.unique(np.sort(g, axis=1), axis=0, return_index=True,
-                                return_inverse=True)
-    group = group.ravel()
-    net = np.bincount(group, weights=sign, minlength=len(first))
-    # a representative with the net orientation: the first face of that sign in the group
-    order = np.lexsort((np.arange(len(g)), -sign * np.sign(net[group])))
-    groups, at = np.unique(group[order], return_index=True)   # first in order per group
-    rep = np.empty(len(first), dtype=np.int64)
-    rep[groups] = order[at]
-    keep = rep[net != 0]
-    return g[np.sort(keep)]
-
-
-def _cluster_positions(points, faces, fn, inverse, cell):
-    """Position of each cluster minimizing the summed squared distance to the planes of its
-    vertices' triangles (quadric error, Lindstrom 2000), in the subspace the quadric constrains
-    (other directions: the mean of the cluster's vertices), kept within one cell of that mean.
-    """
-    c = int(inverse.max()) + 1
-    count = np.bincount(inverse, minlength=c)
-    mean = np.column_stack([np.bincount(inverse, weights=points[:, d], minlength=c)
-                            for d in range(3)]) / count[:, None]
-    area2 = np.linalg.norm(fn, axis=1)
-    ok = area2 > 0
-    n = np.zeros_like(fn)
-    n[ok] = fn[ok] / area2[ok, None]
-    off = -np.einsum("ij,ij->i", n, points[faces[:, 0]])
-    w = 0.5 * area2
-    # per-face quadric terms A = w n n^T (6 unique entries), b = w d n
-    pairs = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
-    fa = np.column_stack([w * n[:, i] * n[:, j] for i, j in pairs])
-    fb = (w * off)[:, None] * n
-    terms = np.hstack([fa, fb])                            # (f, 9)
-    acc = np.zeros((c, 9))
-    for k in range(3):
-        cl = inverse[faces[:, k]]
-        for j in range(9):
-            acc[:, j] += np.bincount(cl, weights=terms[:, j], minlength=c)
-    a = np.empty((c, 3, 3))
-    for col, (i, j) in enumerate(pairs):
-        a[:, i, j] = a[:, j, i] = acc[:, col]
-    b = acc[:, 6:]
-    evals, evecs = np.linalg.eigh(a)
-    keep = evals > 1e-3 * evals[:, -1:].clip(min=1e-300)
-    rhs = -b - np.einsum("cij,cj->ci", a, mean)
-    coef = np.einsum("cji,cj->ci", evecs, rhs)
-    coef = np.where(keep, coef / np.where(keep, evals, 1.0), 0.0)
-    step = np.einsum("cij,cj->ci", evecs, coef)
-    length = np.linalg.norm(step, axis=1)
-    too_far = length > cell
-    step[too_far] *= (cell / length[too_far])[:, None]
-    return mean + step
-
-
-# --------------------------------------------------------------------------------------------
-# running fTetWild
-
-
-def _require_pytetwild():
-    if importlib.util.find_spec("pytetwild") is None:
-        raise MorphError("pytetwild (fTetWild) is not installed; install it with "
-                         "'pip install \"pytetwild>=0.2.3,<0.3\"'")
-
-
-def _run_in_process(points, faces, params, report, cancel):
-    _require_pytetwild()
-    try:
-        import pytetwild
-    except ImportError as exc:  # present but its compiled part does not load (e.g. macOS < 15)
-        raise MorphError(f"pytetwild (fTetWild) is installed but cannot be loaded on this system "
-                         f"({exc}); it needs Linux x86-64, Windows x86-64 or macOS 15+ on Apple "
-                         "silicon") from None
-
-    report(0.05, "tetrahedralization: running fTetWild (in process)")
-    # fTetWild writes a debug file (__tracked_surface.stl) into the working directory: run it
-    # from a temporary one (the call holds the GIL, so no Python thread sees the change)
-    with tempfile.TemporaryDirectory(prefix="strain_morph_tet_") as tmp:
-        old = os.getcwd()
-        os.chdir(tmp)
-        try:
-            v, t = pytetwild.tetrahedralize(points, faces.astype(np.int32), **params)
-        except (RuntimeError, ValueError) as exc:
-            raise MorphError(f"fTetWild failed on this mesh: {exc}") from None
-        finally:
-            os.chdir(old)
-    _check_cancel(cancel)
-    return v, t
-
-
-def _expected_seconds(n_faces, resolution):
-    """Rough duration estimate, only used to shape the progress bar."""
-    return 2.0 + 0.6e-3 * n_faces + 0.03 * resolution ** 2
-
-
-def _python_executable():
-    """The interpreter to start the child with: ``sys.executable`` when it is a Python binary
-    (in Blender 2.91+ it is Blender's bundled Python, not Blender itself), else None."""
-    exe = sys.executable
-    if exe and os.path.basename(exe).lower().startswith("python") and os.path.isfile(exe):
-        return exe
-    return None
-
-
-def _run_child(points, faces, params, report, cancel, expected, say):
-    _require_pytetwild()
-    with tempfile.TemporaryDirectory(prefix="strain_morph_tet_") as tmp:
-        src = os.path.join(tmp, "input.npz")
-        dst = os.path.join(tmp, "output.npz")
-        log = os.path.join(tmp, "log.txt")
-        err = os.path.join(tmp, "stderr.txt")
-        np.savez(src, points=points, faces=faces)
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
-        child_params = dict(params, quiet=False, loglevel=6)   # stage lines for the progress
-        python = _python_executable()
-        if python is None:
-            say(f"sys.executable ({sys.executable}) is not a Python interpreter; "
-                "running fTetWild in this process (it cannot be cancelled mid-way)")
-            return _run_in_process(points, faces, params, report, cancel)
-        follow = _LogProgress(log)
-        with open(log, "wb") as logf, open(err, "wb") as errf:
-            try:
-                proc = subprocess.Popen(
-                    [python, "-c", _CHILD_CODE, src, dst, json.dumps(child_params)],
-                    stdin=subprocess.DEVNULL, stdout=logf, stderr=errf, env=env,
-                    cwd=tmp)   # fTetWild drops debug files (__tracked_surface.stl) in its cwd
-            except OSError as exc:
-                say(f"could not start a child process for fTetWild ({exc}); "
-                    "running it in this process (it cannot be cancelled mid-way)")
-                return _run_in_process(points, faces, params, report, cancel)
-            try:
-                start = time.monotonic()
-                last = -1.0
-                shown = 0.0
-                while proc.poll() is None:
-                    if cancel is not None and cancel.is_set():
-                        proc.kill()
-                        proc.wait()
-                        raise Cancelled()
-                    now = time.monotonic()
-                    if now - last >= _PROGRESS_SECONDS:
-                        elapsed = now - start
-                        follow.update()
-                        frac = max(follow.fraction(elapsed, expected), shown)
-                        shown = frac
-                        report(frac, follow.message(elapsed))
-                        last = now
-                    time.sleep(_POLL_SECONDS)
-            finally:
-                if proc.poll() is None:
-                    proc.kill()
-                    proc.wait()
-        with open(err, "rb") as errf:
-            text = errf.read().decode("utf-8", "replace")
-        if proc.returncode == 3 and "IMPORT-ERROR" in text:
-            say("the child process could not import pytetwild; running fTetWild in "
-                "this process (it cannot be cancelled mid-way)")
-            return _run_in_process(points, faces, params, report, cancel)
-        if proc.returncode != 0 or not os.path.exists(dst):
-            lines = [ln for ln in text.strip().splitlines() if ln.strip()]
-            if lines:
-                detail = lines[-1]
-            elif proc.returncode < 0:
-                detail = f"it crashed with signal {-proc.returncode}"
-            else:
-                detail = f"exit code {proc.returncode}"
-            raise MorphError(f"fTetWild failed on this mesh ({detail}); try another resolution "
-                             "or clean up the mesh")
-        with np.load(dst) as data:
-            return data["points"], data["tets"]
-
-
-# --------------------------------------------------------------------------------------------
 # cleaning
 
 
 def _clean(tet_points, tets):
-    """Orient tets positively, drop degenerate ones, remove unreferenced vertices."""
+    """Orient tets positively, drop degenerate ones, remove unreferenced vertices.
+
+    tet_points : (p, 3) float64; tets : (m, 4) int64. Returns (q, 3) float64 and (k, 4) int64,
+    both C-contiguous, k <= m, q <= p.
+    """
     if len(tets) == 0:
         return tet_points[:0], tets
     x = tet_points[tets]

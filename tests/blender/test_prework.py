@@ -10,7 +10,7 @@ from strain_morph import api
 from strain_morph.blender import inputs as inputs_module
 from strain_morph.blender import job, prefs, prework, reading
 from strain_morph.core import surface as S
-from strain_morph.core import tetrahedralize as T
+from strain_morph.core import ftetwild as T
 from test_ui import draw_panel
 
 RES = inputs_module.PREVIEW_RESOLUTION

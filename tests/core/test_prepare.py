@@ -10,7 +10,7 @@ from strain_morph import core
 from strain_morph.core import Cancelled, MorphError
 from strain_morph.core import prepare as P
 from strain_morph.core import surface as S
-from strain_morph.core import tetrahedralize as T
+from strain_morph.core import ftetwild as T
 from test_surface import icosphere
 
 RES = 10

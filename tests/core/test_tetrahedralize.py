@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from strain_morph.core import Cancelled, MorphError
+from strain_morph.core import ftetwild as F
 from strain_morph.core import tetrahedralize as T
+from strain_morph.core.clustering import cluster_vertices, merge_duplicate_faces
 from strain_morph.core.embedding import apply_embedding, embed_points
 from strain_morph.core.tetrahedralize import tetrahedralize
 
@@ -231,13 +233,13 @@ def test_cancel_kills_the_child_process_and_caches_nothing(cache, monkeypatch):
     """fTetWild runs in a child process; cancelling kills it. How long the caller's thread
     waits meanwhile and how soon the cancel lands: bench/bench_cancel.py."""
     popen = []
-    real_popen = T.subprocess.Popen
+    real_popen = F.subprocess.Popen
 
     def spy(*args, **kwargs):
         popen.append(real_popen(*args, **kwargs))
         return popen[-1]
 
-    monkeypatch.setattr(T.subprocess, "Popen", spy)
+    monkeypatch.setattr(F.subprocess, "Popen", spy)
     v, f = icosphere(4)
     cancel = threading.Event()
     outcome = {}
@@ -265,10 +267,10 @@ def test_subprocess_that_cannot_start_falls_back_in_process(cache, monkeypatch):
     def broken(*args, **kwargs):
         raise OSError("no processes here")
 
-    monkeypatch.setattr(T.subprocess, "Popen", broken)
+    monkeypatch.setattr(F.subprocess, "Popen", broken)
     ran = []
-    real = T._run_in_process
-    monkeypatch.setattr(T, "_run_in_process",
+    real = F.run_in_process
+    monkeypatch.setattr(F, "run_in_process",
                         lambda *a, **k: ran.append(1) or real(*a, **k))
     v, f = icosphere(1)
     with pytest.warns(RuntimeWarning, match="child process"):
@@ -278,10 +280,10 @@ def test_subprocess_that_cannot_start_falls_back_in_process(cache, monkeypatch):
 
 
 def test_child_without_pytetwild_falls_back_in_process(cache, monkeypatch):
-    monkeypatch.setattr(T, "_CHILD_CODE", "import sys\nsys.stderr.write('IMPORT-ERROR: x\\n')\n"
+    monkeypatch.setattr(F, "_CHILD_CODE", "import sys\nsys.stderr.write('IMPORT-ERROR: x\\n')\n"
                                           "sys.exit(3)\n")
     fake = (np.eye(4, 3), np.array([[0, 1, 2, 3]]))
-    monkeypatch.setattr(T, "_run_in_process", lambda *a, **k: fake)
+    monkeypatch.setattr(F, "run_in_process", lambda *a, **k: fake)
     v, f = icosphere(0)
     with pytest.warns(RuntimeWarning, match="could not import pytetwild"):
         pts, tets = tetrahedralize(v, f, cache_dir=cache)
@@ -289,7 +291,7 @@ def test_child_without_pytetwild_falls_back_in_process(cache, monkeypatch):
 
 
 def test_child_failure_is_a_morph_error_with_its_message(cache, monkeypatch):
-    monkeypatch.setattr(T, "_CHILD_CODE", "import sys\nsys.exit('fTetWild exploded')\n")
+    monkeypatch.setattr(F, "_CHILD_CODE", "import sys\nsys.exit('fTetWild exploded')\n")
     v, f = icosphere(0)
     with pytest.raises(MorphError, match="fTetWild exploded"):
         tetrahedralize(v, f, cache_dir=cache)
@@ -311,8 +313,8 @@ def fake_compute(monkeypatch):
         p += rng.normal(scale=1e-3, size=p.shape)
         return p, np.array([[0, 1, 2, 3], [1, 2, 3, 4]])
 
-    monkeypatch.setattr(T, "_run_child", fake)
-    monkeypatch.setattr(T, "_run_in_process", fake)
+    monkeypatch.setattr(F, "run_child", fake)
+    monkeypatch.setattr(F, "run_in_process", fake)
     return calls
 
 
@@ -370,8 +372,8 @@ def test_corrupt_cache_file_is_recomputed(cache, fake_compute):
 def test_cache_shared_across_processes(sphere_run):
     v, f, pts, tets, cache_dir, _ = sphere_run
     code = ("import sys, hashlib, numpy as np\n"
-            "from strain_morph.core import tetrahedralize as T\n"
-            "T._run_child = T._run_in_process = None\n"      # must not compute
+            "from strain_morph.core import ftetwild as F, tetrahedralize as T\n"
+            "F.run_child = F.run_in_process = None\n"      # must not compute
             "v, f = np.load(sys.argv[1]), np.load(sys.argv[2])\n"
             "p, t = T.tetrahedralize(v, f, resolution=float(sys.argv[3]), cache_dir=sys.argv[4])\n"
             "print(hashlib.sha256(p.tobytes() + t.tobytes()).hexdigest())\n")
@@ -410,7 +412,7 @@ def test_clustering_keeps_facing_sheets_apart():
     gap = 0.01
     v = np.vstack([sheet, sheet + [0, 0, gap]])
     f = np.vstack([tri_up, tri_up[:, [0, 2, 1]] + len(sheet)])                     # facing -z
-    q, g2 = T._cluster_vertices(v, f, cell=0.1)
+    q, g2 = cluster_vertices(v, f, cell=0.1)
     assert len(g2) > 0 and len(q) < len(v)
     z = q[g2][:, :, 2]
     lower = z < gap / 2
@@ -423,7 +425,7 @@ def test_clustering_keeps_facing_sheets_apart():
 def test_clustered_surface_stays_close():
     v, f = icosphere(4)
     cell = 0.25
-    q, g = T._cluster_vertices(v, f, cell)
+    q, g = cluster_vertices(v, f, cell)
     assert len(q) < len(v) and len(g) < len(f)
     # clustered vertices within one cell of the sphere (quadric positions, not shrunk means)
     assert np.abs(np.linalg.norm(q, axis=1) - 1.0).max() <= cell
@@ -479,8 +481,8 @@ def test_bad_input_raises_morph_error(case, match, cache):
 
 
 def test_missing_pytetwild_says_how_to_install(cache, monkeypatch):
-    real = T.importlib.util.find_spec
-    monkeypatch.setattr(T.importlib.util, "find_spec",
+    real = F.importlib.util.find_spec
+    monkeypatch.setattr(F.importlib.util, "find_spec",
                         lambda name, *a: None if name == "pytetwild" else real(name, *a))
     v, f = icosphere(0)
     with pytest.raises(MorphError, match="pip install"):
@@ -500,7 +502,7 @@ def test_flat_sheet_has_no_volume(cache):
 
 
 def test_empty_result_is_a_morph_error(cache, monkeypatch):
-    monkeypatch.setattr(T, "_run_child",
+    monkeypatch.setattr(F, "run_child",
                         lambda *a, **k: (np.zeros((0, 3)), np.zeros((0, 4), dtype=np.int64)))
     v, f = icosphere(0)
     with pytest.raises(MorphError, match="no tetrahedra"):
@@ -520,11 +522,11 @@ def test_duplicate_faces_merge_by_orientation():
                   [3, 4, 5], [4, 5, 3],               # the same face twice: one kept
                   [6, 7, 8], [8, 7, 6], [7, 6, 8],    # net one negative: a negative one kept
                   [0, 2, 9]])
-    np.testing.assert_array_equal(T._merge_duplicate_faces(g), [[3, 4, 5], [8, 7, 6], [0, 2, 9]])
+    np.testing.assert_array_equal(merge_duplicate_faces(g), [[3, 4, 5], [8, 7, 6], [0, 2, 9]])
 
 
 def test_crashing_child_is_a_morph_error(cache, monkeypatch):
-    monkeypatch.setattr(T, "_CHILD_CODE", "import os, signal\nos.kill(os.getpid(), signal.SIGKILL)\n")
+    monkeypatch.setattr(F, "_CHILD_CODE", "import os, signal\nos.kill(os.getpid(), signal.SIGKILL)\n")
     v, f = icosphere(0)
     with pytest.raises(MorphError, match="crashed with signal 9"):
         tetrahedralize(v, f, cache_dir=cache)
@@ -532,11 +534,11 @@ def test_crashing_child_is_a_morph_error(cache, monkeypatch):
 
 def test_executable_that_is_not_python_falls_back_in_process(cache, monkeypatch):
     """E.g. an application embedding Python whose sys.executable is the application itself."""
-    monkeypatch.setattr(T.sys, "executable", "/opt/someapp/someapp")
+    monkeypatch.setattr(F.sys, "executable", "/opt/someapp/someapp")
     started = []
-    monkeypatch.setattr(T.subprocess, "Popen", lambda *a, **k: started.append(a))
+    monkeypatch.setattr(F.subprocess, "Popen", lambda *a, **k: started.append(a))
     fake = (np.eye(4, 3), np.array([[0, 1, 2, 3]]))
-    monkeypatch.setattr(T, "_run_in_process", lambda *a, **k: fake)
+    monkeypatch.setattr(F, "run_in_process", lambda *a, **k: fake)
     v, f = icosphere(0)
     with pytest.warns(RuntimeWarning, match="not a Python interpreter"):
         tetrahedralize(v, f, cache_dir=cache)
@@ -547,7 +549,7 @@ def test_pytetwild_that_cannot_load_is_a_clear_morph_error(monkeypatch):
     import builtins
 
     from strain_morph.core import MorphError
-    from strain_morph.core import tetrahedralize as tz
+    from strain_morph.core import ftetwild
 
     real_import = builtins.__import__
 
@@ -559,4 +561,4 @@ def test_pytetwild_that_cannot_load_is_a_clear_morph_error(monkeypatch):
     monkeypatch.delitem(__import__("sys").modules, "pytetwild", raising=False)
     monkeypatch.setattr(builtins, "__import__", fake_import)
     with pytest.raises(MorphError, match="cannot be loaded on this system"):
-        tz._run_in_process(np.zeros((4, 3)), np.zeros((1, 3), int), {}, lambda f, m: None, None)
+        ftetwild.run_in_process(np.zeros((4, 3)), np.zeros((1, 3), int), {}, lambda f, m: None, None)
