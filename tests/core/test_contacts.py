@@ -11,28 +11,24 @@ EDGE = 0.1   # tet edge length: contacts closer than 0.3 * EDGE, moved by 0.25 *
 
 def sheet(z, facing_up=True, n=21):
     """A flat unit square at height z, (n x n) vertices, its normal +z or -z."""
+    return sheets([(z, facing_up)], n)
+
+
+def sheets(layers, n=21):
+    """Flat unit squares, one per (height, facing up) in ``layers``, vertices in that order."""
     g = np.linspace(0.0, 1.0, n)
     u, w = np.meshgrid(g, g, indexing="ij")
-    points = np.c_[u.ravel(), w.ravel(), np.full(u.size, z)]
     i = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
-    faces = np.vstack([np.c_[i, i + n, i + 1], np.c_[i + 1, i + n, i + n + 1]])   # normal +z
-    return points, (faces if facing_up else faces[:, [0, 2, 1]])
-
-
-def join(*meshes):
-    points, faces, offset = [], [], 0
-    for p, f in meshes:
-        points.append(p)
-        faces.append(f + offset)
-        offset += len(p)
-    return np.vstack(points), np.vstack(faces)
+    up = np.vstack([np.c_[i, i + n, i + 1], np.c_[i + 1, i + n, i + n + 1]])   # normal +z
+    points = np.vstack([np.c_[u.ravel(), w.ravel(), np.full(u.size, z)] for z, _ in layers])
+    faces = np.vstack([(up if facing_up else up[:, [0, 2, 1]]) + k * n * n
+                       for k, (_, facing_up) in enumerate(layers)])
+    return points, faces
 
 
 def facing_sheets(gap, far=None):
-    meshes = [sheet(0.0, True), sheet(gap, False)]
-    if far is not None:
-        meshes.append(sheet(far, True))
-    return join(*meshes)
+    """A sheet facing up at 0, one facing down at ``gap`` (and one facing up at ``far``)."""
+    return sheets([(0.0, True), (gap, False)] + ([(far, True)] if far is not None else []))
 
 
 def test_sheets_facing_across_a_small_gap_are_in_contact_vertex_by_vertex():
