@@ -41,27 +41,42 @@ def test_register_unregister_twice_leaves_nothing_behind():
     assert bpy.ops.strain_morph.bake.get_rna_type().name == "Strain Morph: Morph & Bake"
 
 
-def test_every_property_has_a_one_sentence_description():
-    from strain_morph.blender import anchor_ops, operators, prefs, properties
+def _ours(cls):
+    return cls.__module__.split(".")[0] == strain_morph.__name__
 
-    checked = 0
-    for cls in properties.classes + operators.classes + anchor_ops.classes + prefs.classes:
-        if hasattr(cls, "bl_idname") and "." in getattr(cls, "bl_idname", ""):
-            module, name = cls.bl_idname.split(".")
-            rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
-        else:
-            rna = cls.bl_rna
-        for identifier in cls.__annotations__:
-            prop = rna.properties[identifier]
-            assert prop.description, f"{cls.__name__}.{identifier} has no description"
+
+def _declared(cls):
+    """The properties the add-on's code declares on cls, its mixins' included."""
+    return {name for c in cls.__mro__ if _ours(c) for name in vars(c).get("__annotations__", {})}
+
+
+def _registered(cls):
+    """The properties Blender registered for cls, without those its bpy base type brings (a
+    group that declares its own "name" lists both)."""
+    if issubclass(cls, bpy.types.Operator):
+        module, name = cls.bl_idname.split(".")
+        rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
+        base = bpy.types.OperatorProperties.bl_rna
+    else:
+        rna, base = cls.bl_rna, next(c for c in cls.__mro__ if not _ours(c)).bl_rna
+    builtin = {p.as_pointer() for p in base.properties}
+    return [p for p in rna.properties if p.as_pointer() not in builtin]
+
+
+def test_every_property_has_a_one_sentence_description():
+    checked, declared = [], []
+    for cls in _classes():
+        for prop in _registered(cls):
+            assert prop.description, f"{cls.__name__}.{prop.identifier} has no description"
             assert not prop.description.endswith("."), prop.description
             assert ". " not in prop.description, prop.description
-            checked += 1
+            checked.append(f"{cls.__name__}.{prop.identifier}")
+        declared += [f"{cls.__name__}.{name}" for name in _declared(cls)]
     for owner, name in ((bpy.types.Object, "strain_morph_target"),
                         (bpy.types.Scene, "strain_morph_source")):
         description = owner.bl_rna.properties[name].description
         assert description and not description.endswith(".") and ". " not in description
-    assert checked >= 40
+    assert sorted(checked) == sorted(declared)
 
 
 def test_import_strain_morph_needs_no_bpy_but_the_api_does():
