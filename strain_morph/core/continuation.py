@@ -8,9 +8,9 @@ every grid point also gets dX/dt, the derivative of the minimiser of W with resp
 (:meth:`StrainSolver.tangent`); the next grid point starts from the cubic Hermite
 extrapolation of the last two, and a requested time between two grid points is their cubic
 Hermite interpolation where the path is smooth there, and is solved from that interpolation
-elsewhere. With the secant predictor every point, on the grid or between, starts from the
-quadratic (or linear) extrapolation of the solutions before it. Either way a frame depends on its own time only, never
-on which other times were requested.
+elsewhere. With ``predictor == "secant"`` every point, on the grid or between, starts from
+the quadratic (or linear) extrapolation of the solutions before it. Either way a frame
+depends on its own time only, never on which other times were requested.
 
 :func:`march` is the entry point; the strain at t, the placement of vertices in no tetrahedron
 and the branch of the canonical frame are plugged in by :func:`.pipeline.morph_keys`.

@@ -11,7 +11,7 @@
    dX/dt, and the next one starts from the cubic Hermite extrapolation of the last
    two; a requested time between grid points is their Hermite interpolation where
    the path is smooth, and is solved from there elsewhere, so no frame depends on
-   which other times were requested;
+   which other times were requested (:func:`.continuation.march`);
 5. add the interpolated rigid motion back (eq. 9-12, or slerp).
 
 Steps 2-5 are :func:`morph_keys`, shared with the morph through several keys
@@ -45,7 +45,9 @@ class MorphResult:
 
     times : (k,) float64, as given; frames : (k, n, 3) float64 world positions;
     stats : k dicts with "time", "iterations", "energy", "min_volume_ratio",
-    "converged", "substeps"; warnings : things worth telling the user;
+    "converged", "substeps", "factorizations" (of the Newton matrix, since the frame
+    before), and "interpolated": True on a frame that is the Hermite interpolation of the
+    grid points around it; warnings : things worth telling the user;
     anchors : (a, b, c) reference vertices used for the main piece.
     """
 
