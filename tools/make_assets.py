@@ -15,12 +15,8 @@ grid, so :func:`build_pair` also returns the tetrahedral mesh (used by the
 demo's strain-time plot, the paper's Fig. 3). Suzanne is Blender's own
 primitive, posed with a lattice deformation that is applied; building it needs
 the ``bpy`` module. Output is deterministic: the same command writes the same
-bytes.
-
-OBJ axes: files use the OBJ convention (Y up), i.e. file ``(x, y, z)`` =
-Blender ``(x, z, -y)``, so Blender's OBJ importer with its default settings
-(forward -Z, up Y) shows the models upright. :func:`read_obj` converts back to
-Blender axes.
+bytes. The OBJ text and its axes (Y up in the files, Z up in the pairs):
+``tools/obj_files.py``.
 """
 
 import argparse
@@ -36,7 +32,8 @@ ASSETS = REPO / "assets"
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from strain_morph.core.meshes import boundary_faces, box_tets, orient_tets  # noqa: E402
+from obj_files import obj_text, read_obj  # noqa: E402, F401  (read_obj: how the assets are read)
+from strain_morph.core.meshes import boundary_faces, box_tets, orient_tets, twist  # noqa: E402
 
 #: The bundled pairs; the first is the demo's default.
 PAIRS = ("trunk", "twist", "bend", "grow", "suzanne")
@@ -206,17 +203,6 @@ TWIST_WIDTH = 0.6
 TWIST_ANGLE = math.pi
 
 
-def twist_about_x(points, x0, length, angle):
-    """Rotate each point about the x axis by ``angle * (x - x0) / length``.
-
-    points : (n, 3). Returns (n, 3). This is the closed form of the twist pair.
-    """
-    phi = angle * (points[:, 0] - x0) / length
-    c, s = np.cos(phi), np.sin(phi)
-    y, z = points[:, 1], points[:, 2]
-    return np.stack([points[:, 0], c * y - s * z, s * y + c * z], axis=1)
-
-
 def build_twist(n_along=32, n_cross=4):
     """A square rod twisted by 180 degrees (the paper's Fig. 4)."""
     h = TWIST_WIDTH / 2
@@ -225,7 +211,7 @@ def build_twist(n_along=32, n_cross=4):
         return np.stack([(P[:, 0] - 0.5) * TWIST_LENGTH, P[:, 1] * h, P[:, 2] * h], 1)
 
     def goal(P):
-        return twist_about_x(rest(P), -TWIST_LENGTH / 2, TWIST_LENGTH, TWIST_ANGLE)
+        return twist(rest(P), TWIST_ANGLE, axis=0)   # about the rod's axis, 0 at x = -L/2
 
     return _tube_pair("twist", n_along, n_cross, rest, goal)
 
@@ -361,40 +347,8 @@ def build_pair(name, **kwargs):
 
 
 # --------------------------------------------------------------------------
-# OBJ in/out
+# Files
 # --------------------------------------------------------------------------
-
-def _to_obj_axes(p):
-    return np.stack([p[:, 0], p[:, 2], -p[:, 1]], axis=1)
-
-
-def _from_obj_axes(p):
-    return np.stack([p[:, 0], -p[:, 2], p[:, 1]], axis=1)
-
-
-def obj_text(points, faces, name):
-    """OBJ text of a mesh in Blender axes. points : (n, 3); faces : polygons."""
-    p = np.round(_to_obj_axes(np.asarray(points, float)), 6) + 0.0  # no "-0.000000"
-    lines = [f"# Strain Morph demo asset (see assets/README.md)", f"o {name}"]
-    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in p]
-    lines += ["f " + " ".join(str(int(i) + 1) for i in f) for f in faces]
-    return "\n".join(lines) + "\n"
-
-
-def read_obj(path):
-    """Read an OBJ written by :func:`obj_text` (or any plain v/f OBJ).
-
-    Returns points : (n, 3) float64 in Blender axes and faces : list of tuples
-    of 0-based vertex indices (texture/normal indices are dropped).
-    """
-    pts, faces = [], []
-    for line in Path(path).read_text().splitlines():
-        if line.startswith("v "):
-            pts.append([float(t) for t in line.split()[1:4]])
-        elif line.startswith("f "):
-            faces.append(tuple(int(t.split("/")[0]) - 1 for t in line.split()[1:]))
-    return _from_obj_axes(np.array(pts, dtype=float).reshape(-1, 3)), faces
-
 
 def write_pair(pair, out_dir):
     """Write ``out_dir/<name>/source.obj`` and ``target.obj``; return the paths."""
