@@ -14,11 +14,33 @@ stretches are measured at that key and interpolated on the sequence's C1 spline 
 (``splines.KeySpline``); the straight line ``t`` above is that spline for two keys.
 """
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from .embedding import apply_embedding
 from .surface_layer import SurfaceLayer
 from .strain import polar_rotation, vertex_rotations
+
+
+def workers():
+    """Threads for work that is independent per frame: the cores this process may use."""
+    cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
+    return max(1, len(cores))
+
+
+def each_frame(work, count):
+    """Run ``work(i)`` for i in range(count) on :func:`workers` threads (frames of the surface
+    are independent; numpy and SuperLU release the GIL in their loops), in order of i."""
+    threads = min(workers(), count)
+    if threads <= 1:
+        for i in range(count):
+            work(i)
+        return
+    with ThreadPoolExecutor(threads) as pool:
+        for _ in pool.map(work, range(count)):
+            pass
 
 
 def face_rotations(M, faces):
@@ -55,11 +77,15 @@ def surface_frames(source, target, faces, tet_mesh, embedding, tet_frames, times
     M1 = frame_field(V1)
     local = np.linalg.solve(M1, residual[:, :, None])[:, :, 0]
     layer = SurfaceLayer(source, target, faces, face_rotations(M1, faces), scale)
-    for i, t in enumerate(times):  # per frame: (n, 3, 3) frames, no (k, n, 3, 3) array
+
+    def frame(i):  # per frame: (n, 3, 3) frames, no (k, n, 3, 3) array
+        t = times[i]
         if t != 0.0:
             Mt = frame_field(vertex_rotations(tet_points, tets, tet_frames[i]))
             frames[i] += t * np.einsum("nij,nj->ni", Mt, local)
             frames[i] = layer.frame(t, face_rotations(Mt, faces), frames[i])
+
+    each_frame(frame, len(times))
     frames[times == 0.0] = source
     frames[times == 1.0] = target
     return frames
@@ -115,11 +141,15 @@ def key_surface_frames(keys, faces, tet_mesh, embedding, tet_frames, times, scal
             omega.append(w)
             stretch.append(s)
     local, omega, stretch = (spline.curve(v) for v in (local, omega, stretch))
-    for i, t in enumerate(times):  # per frame: (n, 3, 3) frames, no (k, n, 3, 3) array
+
+    def frame(i):  # per frame: (n, 3, 3) frames, no (k, n, 3, 3) array
+        t = times[i]
         if t != 0.0:
             Mt = frame_field(vertex_rotations(tet_points, tets, tet_frames[i]))
             frames[i] += np.einsum("nij,nj->ni", Mt, local(t))
             frames[i] = layer.solve(face_rotations(Mt, faces), frames[i], omega(t), stretch(t))
+
+    each_frame(frame, len(times))
     for k, X in enumerate(keys):
         frames[times == spline.times[k]] = X
     return frames

@@ -27,8 +27,12 @@ makes the matrix positive semi-definite. The six gauge constraints of 5.1
 are identity rows. Assembly is one vectorised pass over all elements into the
 CSR layout of the 3x3 vertex blocks, built once (``block_pattern``).
 
-Linear solves: small systems get a sparse LU (SuperLU) every iteration. For
-large ones a single-precision LU of one Newton matrix is reused, turned by
+Linear solves: small systems get a sparse LU (SuperLU) every iteration, and so do
+larger ones whose LU is cheap: the first factorization measures its cost in
+flops against one solve with its factors, and when it costs at most
+``direct_ratio`` solves (thin, elongated tet meshes fill in little) a fresh LU every
+iteration is cheaper than the GMRES iterations a reused one needs. Otherwise a
+single-precision LU of one Newton matrix is reused, turned by
 each vertex's rotation since it was factored, as the preconditioner of GMRES
 on later iterations and frames; when GMRES needs more than ``krylov_max``
 iterations the current matrix is factored instead, and when it needed more than
@@ -126,13 +130,17 @@ class StrainSolver:
     decrement is within 100 times ``tol`` (0: each rule alone). From a good prediction the
     first step is small in every coordinate while the decrement says 1e-4 of the diagonal
     is still to go along a soft mode.
+    direct_ratio : above ``reuse_min_size`` unknowns, systems whose LU costs at most this many
+    solves with its factors (in flops) get a fresh LU every iteration; a reused one needs
+    20-30 GMRES iterations per step and the factorization's dense kernels do several times
+    more flops per second than a triangular solve (0: always reuse).
     """
 
     def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-10, wtol=0.0, max_iter=30,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
                  gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=1.0,
                  predictor="tangent", krylov_restarts=2, refresh=20,
-                 step_stop=10.0):
+                 step_stop=10.0, direct_ratio=100.0):
         if predictor not in ("tangent", "secant"):
             raise ValueError(f"predictor must be 'tangent' or 'secant', not {predictor!r}")
         self.predictor, self.krylov_restarts = predictor, max(1, int(krylov_restarts))
@@ -152,12 +160,14 @@ class StrainSolver:
         self.modes, self.reuse = tuple(modes), reuse
         self.reuse_min_size = 3000  # below this a fresh LU is cheaper than Krylov iterations
         self.krylov_max, self.krylov_rtol = krylov_max, krylov_rtol
+        self.direct_ratio = float(direct_ratio)
+        self._direct = None  # decided at the first factorization of a large system
 
         self.dof = (3 * self.tets[:, :, None] + np.arange(3)).reshape(m, 12)
         self.fixed = np.unique(np.asarray(fixed, np.int64))
         self.pattern = BlockPattern(self.tets, n, self.fixed)
         self._lu = None
-        self._lu_dtype = self._F_ref_inv = None
+        self._lu_dtype = self._F_ref_inv = self._lu_of = None
         self._last = None  # (F, K) of the last matrix assembled by solve()
         self._work = None
         self.factorizations = 0
@@ -234,9 +244,17 @@ class StrainSolver:
         Kc = sp.csc_matrix((K.data.astype(dtype), K.indices, K.indptr), shape=K.shape)
         self._lu = spla.splu(Kc, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                              options={"SymmetricMode": True})
-        self._lu_dtype = dtype
+        self._lu_dtype, self._lu_of = dtype, K
         self._F_ref_inv = inv3(F)
         self.factorizations += 1
+
+    def _factor_cost(self):
+        """Flops of the last factorization over those of one solve with its factors."""
+        L, U = self._lu.L, self._lu.U
+        below = np.diff(L.indptr) - 1                                    # column counts of L
+        right = np.bincount(U.indices, minlength=U.shape[0]) - 1         # row counts of U
+        factor = 2.0 * float(below @ right.astype(float)) + float(below.sum())
+        return factor / (2.0 * (L.nnz + U.nnz))
 
     def _turns(self, F):
         """Per-vertex rotations (n, 3, 3) from the factored state to the deformation F: the
@@ -249,15 +267,24 @@ class StrainSolver:
     def _linear_solve(self, K, rhs, F):
         """Solve K x = rhs; returns (x, Krylov iterations).
 
-        Small systems: a sparse LU of K. Large ones: single-precision factors
+        Small systems and those whose LU is cheap (``direct_ratio``): a double-precision LU
+        of K (not repeated for the matrix factored last). Others: single-precision factors
         of an earlier matrix, turned by the rotation each vertex has undergone
         since (``_turns``), precondition GMRES (the strain Hessian of
         a piece that turned rigidly is the old one turned). When GMRES needs
         more than ``krylov_max`` iterations, K is factored and GMRES repeated.
         """
-        if not (self.reuse and K.shape[0] > self.reuse_min_size):
-            self._factor(K, F)
+        if self._direct is None and not (self.reuse and K.shape[0] > self.reuse_min_size):
+            self._direct = True
+        if self._direct:
+            if self._lu_of is not K or self._lu_dtype != np.float64:
+                self._factor(K, F)
             return self._lu.solve(rhs), 0
+        if self._direct is None:
+            self._factor(K, F, self.factor_dtype)
+            self._direct = self._factor_cost() <= self.direct_ratio
+            if self._direct:
+                return self._linear_solve(K, rhs, F)
         total = 0
         for attempt in range(2):
             if self._lu is not None:
@@ -304,15 +331,15 @@ class StrainSolver:
 
     def reset_preconditioner(self):
         """Forget reused factors (call when the matrix changes a lot)."""
-        self._lu = None
+        self._lu = self._lu_of = None
 
     def save_state(self):
         """The reused factors and last matrix, for :meth:`restore_state` (a side solve then
         leaves the solver as it found it)."""
-        return self._lu, self._lu_dtype, self._F_ref_inv, self._last
+        return self._lu, self._lu_dtype, self._F_ref_inv, self._lu_of, self._last
 
     def restore_state(self, state):
-        self._lu, self._lu_dtype, self._F_ref_inv, self._last = state
+        self._lu, self._lu_dtype, self._F_ref_inv, self._lu_of, self._last = state
 
     # -- path following -----------------------------------------------------------
     def tangent(self, target0, target1, dt, X=None):

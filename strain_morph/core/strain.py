@@ -26,24 +26,33 @@ def det3(A):
             + A[:, 0, 2] * (A[:, 1, 0] * A[:, 2, 1] - A[:, 1, 1] * A[:, 2, 0]))
 
 
+def _cofactor_entries(a, b, c, d, e, f, g, h, i):
+    """The nine entries of the cofactor matrix of [[a, b, c], [d, e, f], [g, h, i]], row by
+    row, for arrays of entries of any (equal) shape."""
+    return (e * i - f * h, f * g - d * i, d * h - e * g,
+            c * h - b * i, a * i - c * g, b * g - a * h,
+            b * f - c * e, c * d - a * f, a * e - b * d)
+
+
+def cross3(u, v):
+    """Cross products of two stacks of 3-vectors, (m, 3) x (m, 3) -> (m, 3), written out
+    (np.cross on (m, 3) arrays is several times slower)."""
+    out = np.empty(np.broadcast_shapes(u.shape, v.shape))
+    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    return out
+
+
 def cofactor3(A):
     """Cofactor matrices ``det(A) A^-T`` of a stack of 3x3 matrices, (m, 3, 3) -> (m, 3, 3).
 
     Row k is the cross product of the other two rows of A; defined for singular A too.
+    Written out entry by entry: np.cross on (m, 3) rows is several times slower.
     """
-    a, b, c = A[:, 0, 0], A[:, 0, 1], A[:, 0, 2]
-    d, e, f = A[:, 1, 0], A[:, 1, 1], A[:, 1, 2]
-    g, h, i = A[:, 2, 0], A[:, 2, 1], A[:, 2, 2]
     C = np.empty(A.shape)
-    C[:, 0, 0] = e * i - f * h  # written out: np.cross on (m, 3) rows is several times slower
-    C[:, 0, 1] = f * g - d * i
-    C[:, 0, 2] = d * h - e * g
-    C[:, 1, 0] = c * h - b * i
-    C[:, 1, 1] = a * i - c * g
-    C[:, 1, 2] = b * g - a * h
-    C[:, 2, 0] = b * f - c * e
-    C[:, 2, 1] = c * d - a * f
-    C[:, 2, 2] = a * e - b * d
+    for k, entry in enumerate(_cofactor_entries(*(A[:, k // 3, k % 3] for k in range(9)))):
+        C[:, k // 3, k % 3] = entry
     return C
 
 
@@ -69,17 +78,21 @@ def polar_rotation(A):
     R = np.empty_like(A)
     scale = np.abs(A).max(axis=(1, 2))
     ok = det3(A) > 1e-6 * scale**3
-    X = A[ok] / scale[ok, None, None]
-    change = np.zeros(len(X))
+    # entries as 9 contiguous rows (9, k): each step of the iteration is then a few
+    # elementwise passes, several times faster than on the strided (k, 3, 3) layout
+    X = (A[ok] / scale[ok, None, None]).reshape(-1, 9).T.copy()
+    change = np.zeros(X.shape[1])
+    C = np.empty_like(X)
     for _ in range(12):
-        C = cofactor3(X)
-        det = np.einsum("ei,ei->e", X[:, 0], C[:, 0])
-        g = np.abs(det) ** (-1.0 / 3.0)
-        X_next = 0.5 * (g[:, None, None] * X + C / (g * det)[:, None, None])
-        change = np.abs(X_next - X).max(axis=(1, 2))
+        C[:] = _cofactor_entries(*X)
+        det = X[0] * C[0] + X[1] * C[1] + X[2] * C[2]
+        g = 1.0 / np.cbrt(np.abs(det))
+        X_next = (0.5 * g) * X + (0.5 / (g * det)) * C
+        change = np.abs(X_next - X).max(axis=0)
         X = X_next
         if np.all(change < 1e-12):
             break
+    X = X.T.reshape(-1, 3, 3)
     done = np.zeros(len(A), bool)
     done[np.flatnonzero(ok)[change < 1e-10]] = True
     R[done] = X[change < 1e-10]

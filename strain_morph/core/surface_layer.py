@@ -38,7 +38,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial.transform import Rotation
 
-from .strain import inv3, polar_rotation
+from .strain import cross3, inv3, polar_rotation
 
 
 def triangle_frames(points, faces):
@@ -128,8 +128,8 @@ class SurfaceLayer:
         x = self._lu.solve(rhs)
         # min energy subject to V(x) = V(prior): one Newton step x += lam K^-1 grad V leaves
         # a relative volume error of about the square of the gap (a gap of 1% -> 1e-4 of it)
-        gap = enclosed_volume(prior, self.faces) - enclosed_volume(x, self.faces)
         g = volume_gradient(x, self.faces)
+        gap = enclosed_volume(prior, self.faces) - float(np.vdot(x, g)) / 3.0  # x . grad V = 3 V
         step = self._lu.solve(g)
         curv = float(np.einsum("ij,ij->", g, step))
         if curv > 0:
@@ -140,7 +140,7 @@ class SurfaceLayer:
 def enclosed_volume(points, faces):
     """Signed volume enclosed by a triangle surface (n, 3), (f, 3): a float."""
     P = points[faces]
-    return float(np.einsum("fi,fi->", P[:, 0], np.cross(P[:, 1], P[:, 2]))) / 6.0
+    return float(np.vdot(P[:, 0], cross3(P[:, 1], P[:, 2]))) / 6.0
 
 
 def volume_gradient(points, faces):
@@ -149,7 +149,7 @@ def volume_gradient(points, faces):
     n = len(points)
     out = np.zeros((n, 3))
     for k in range(3):  # d/dx_a of x_a . (x_b x x_c) is x_b x x_c, cyclically
-        c = np.cross(P[:, (k + 1) % 3], P[:, (k + 2) % 3]) / 6.0
+        c = cross3(P[:, (k + 1) % 3], P[:, (k + 2) % 3]) / 6.0
         for d in range(3):
             out[:, d] += np.bincount(faces[:, k], c[:, d], n)
     return out

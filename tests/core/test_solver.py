@@ -4,6 +4,8 @@ the convergence tests."""
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from strain_morph.core import Cancelled
 from strain_morph.core.meshes import box_tets, twist
@@ -118,7 +120,7 @@ def test_reused_factor_path_matches_direct_solve(options):
     goal = twist(P, 1.5)
     # wtol=0: only the strict stop rules, so that this compares the linear algebra
     direct = StrainSolver(P, T, fixed, reuse=False, wtol=0.0)
-    reused = StrainSolver(P, T, fixed, wtol=0.0, **options)
+    reused = StrainSolver(P, T, fixed, wtol=0.0, direct_ratio=0.0, **options)
     reused.reuse_min_size = 0
     X_d, X_r = P.copy(), P.copy()
     for t in np.linspace(0.1, 0.9, 9):
@@ -130,6 +132,37 @@ def test_reused_factor_path_matches_direct_solve(options):
         e_d, e_r = green_strain(P, T, X_d), green_strain(P, T, X_r)
         assert np.linalg.norm(e_r - e_d) <= 0.02 * np.linalg.norm(target)
     assert reused.factorizations < direct.factorizations / 3  # the reuse is real
+
+
+def test_cheap_factorization_is_solved_directly():
+    """Above the size threshold a system whose LU costs few solves (a thin bar fills in
+    little) gets a fresh double-precision LU every iteration: the same steps, bit for bit,
+    as the direct solver; with direct_ratio = 0 the reused factors and GMRES run instead."""
+    P, T = bar((24, 4, 4), (6.0, 1.0, 1.0))
+    fixed = [0, 1, 2, 3 * 24 + 1, 3 * 24 + 2, 3 * 26 + 2]
+    target = 0.5 * green_strain(P, T, twist(P, 1.5))
+    direct = StrainSolver(P, T, fixed, reuse=False)
+    chosen = StrainSolver(P, T, fixed)
+    reused = StrainSolver(P, T, fixed, direct_ratio=0.0)
+    chosen.reuse_min_size = reused.reuse_min_size = 0
+    X_d, info_d = direct.solve(target, P)
+    X_c, info_c = chosen.solve(target, P)
+    X_r, info_r = reused.solve(target, P)
+    assert chosen._factor_cost() <= chosen.direct_ratio
+    assert np.array_equal(X_c, X_d) and info_c.krylov_iterations == 0
+    assert info_r.krylov_iterations > 0
+
+
+def test_factor_cost_of_a_dense_matrix():
+    """A dense n x n LU takes sum_j 2 (n-1-j)^2 + (n-1-j) flops, a solve with it 2 n (n+1)."""
+    n = 30
+    P, T = bar()
+    s = StrainSolver(P, T, GAUGE)
+    A = np.eye(n) * n + np.ones((n, n))
+    s._lu = spla.splu(sp.csc_matrix(A), permc_spec="NATURAL", diag_pivot_thresh=0.0)
+    j = np.arange(n)
+    expected = float(np.sum(2 * (n - 1 - j) ** 2 + (n - 1 - j))) / (2 * n * (n + 1))
+    assert s._factor_cost() == pytest.approx(expected, rel=1e-12)
 
 
 def test_line_search_never_inverts_and_reports_volume_ratio():

@@ -400,3 +400,17 @@ def test_anchors_in_one_tet_get_three_of_its_corners():
     tets = np.array([[4, 5, 6, 7]])
     bary = np.array([[0.7, 0.1, 0.1, 0.1], [0.6, 0.3, 0.05, 0.05], [0.5, 0.2, 0.25, 0.05]])
     assert S._tet_anchors([0, 1, 2], np.zeros(3, np.int64), bary, tets) == (4, 5, 6)
+
+
+def test_frames_mapped_back_on_several_threads_equal_one_thread(cache, monkeypatch):
+    """The map back runs frames on parallel threads; each frame is computed alone, so the
+    result is bit-identical to one thread."""
+    from strain_morph.core import map_back
+    P, F = ellipsoid()
+    Q = bent(P)
+    times = np.linspace(0.0, 1.0, 7)
+    monkeypatch.setattr(map_back, "workers", lambda: 3)
+    threaded = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache).frames
+    monkeypatch.setattr(map_back, "workers", lambda: 1)
+    alone = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache).frames
+    assert np.array_equal(threaded, alone)
