@@ -18,6 +18,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 import build_extension  # noqa: E402
 import fetch_wheels  # noqa: E402
+import wheel_checks  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
@@ -175,7 +176,7 @@ def test_numpy_is_never_bundled(lock):
 
 
 def test_pytetwild_stays_below_0_3(lock):
-    Version = fetch_wheels.Version
+    Version = wheel_checks.Version
 
     for w in lock["wheel"]:
         if w["name"] == "pytetwild":
@@ -184,20 +185,20 @@ def test_pytetwild_stays_below_0_3(lock):
 
 def test_each_wheel_accepts_the_numpy_its_blender_ships(lock):
     """Blender 4.2 ships numpy 1.24.3, 4.5/5.0 ship 1.26.4 (Python 3.11), 5.1 ships 2.3.4 (3.13)."""
-    Version = fetch_wheels.Version
+    Version = wheel_checks.Version
 
     targets = {t["name"]: t for t in lock["target"]}
     # The lock must carry Blender's numpy for each Python, not an empty list.
     assert any(Version(v) < Version("1.25") for v in targets["blender4.2-5.0"]["numpy"])
     assert any(Version(v).major == 2 for v in targets["blender5.1-up"]["numpy"])
     for w in lock["wheel"]:
-        fetch_wheels.check_numpy_accepts(w["requires_numpy"], targets[w["target"]]["numpy"], w["filename"])
+        wheel_checks.check_numpy_accepts(w["requires_numpy"], targets[w["target"]]["numpy"], w["filename"])
 
 
 def test_numpy_check_rejects_a_scipy_that_needs_newer_numpy():
     # scipy 1.17's own requirement against Blender 4.2's numpy.
-    with pytest.raises(fetch_wheels.WheelError, match="1.24.3"):
-        fetch_wheels.check_numpy_accepts("<2.7,>=1.26.4", ["1.24.3", "1.26.4"], "scipy-1.17.1-cp311")
+    with pytest.raises(wheel_checks.WheelError, match="1.24.3"):
+        wheel_checks.check_numpy_accepts("<2.7,>=1.26.4", ["1.24.3", "1.26.4"], "scipy-1.17.1-cp311")
 
 
 def test_lock_matches_the_pins_in_fetch_wheels(lock):
