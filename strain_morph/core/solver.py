@@ -27,20 +27,8 @@ makes the matrix positive semi-definite. The six gauge constraints of 5.1
 are identity rows. Assembly is one vectorised pass over all elements into the
 CSR layout of the 3x3 vertex blocks, built once (``block_pattern``).
 
-Linear solves: small systems get a sparse LU (SuperLU) every iteration, and so do
-larger ones whose LU is cheap: the first factorization measures its cost in
-flops against one solve with its factors, and when it costs at most
-``direct_ratio`` solves (thin, elongated tet meshes fill in little) a fresh LU every
-iteration is cheaper than the GMRES iterations a reused one needs. Otherwise a
-single-precision LU of one Newton matrix is reused, turned by
-each vertex's rotation since it was factored, as the preconditioner of GMRES
-on later iterations and frames; when GMRES needs more than ``krylov_max``
-iterations the current matrix is factored instead, and when it needed more than
-``refresh`` the current matrix is factored for the solves to come. GMRES runs
-``krylov_restarts`` cycles, each from the true residual: within one cycle the
-rounding of the single-precision factors makes GMRES's own residual estimate drift,
-and a step it accepts can be off by 0.4% along the soft modes (a slight sideways
-bend of a twisted rod), which is what decides where a frame ends up.
+Linear solves (``linear_solve``): a fresh sparse LU where that is cheap, else GMRES
+preconditioned by reused single-precision factors turned by each vertex's rotation.
 
 Path tangents (:meth:`tangent`): along the path of minima X(t) the gradient stays
 zero, so K dX/dt = -d phi/dt, one more solve with the last matrix of a frame.
@@ -70,16 +58,14 @@ which is the usual case with the warm start of the continuation.
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .block_pattern import BlockPattern
 from .errors import Cancelled
+from .linear_solve import LinearSolver
 from .strain import (
     deformation_gradient,
     det3,
     inv3,
-    neighbourhood_rotations,
     psd_part,
     shape_gradients,
     signed_volumes,
@@ -121,7 +107,7 @@ class StrainSolver:
     points interpolated where the path is smooth) or "secant" (extrapolation through the
     last three solutions, every frame solved);
     krylov_restarts : GMRES cycles of ``krylov_max`` iterations at most, each from the true
-    residual (module docstring; after one cycle a step is off by about 0.4% along the soft
+    residual (``linear_solve``; after one cycle a step is off by about 0.4% along the soft
     modes, after two by 1e-7);
     refresh : factor the current matrix when GMRES needed more iterations than this (0: only
     when it fails);
@@ -130,7 +116,7 @@ class StrainSolver:
     decrement is within 100 times ``tol`` (0: each rule alone). From a good prediction the
     first step is small in every coordinate while the decrement says 1e-4 of the diagonal
     is still to go along a soft mode.
-    direct_ratio : above ``reuse_min_size`` unknowns, systems whose LU costs at most this many
+    direct_ratio : above ``linear.reuse_min_size`` unknowns, systems whose LU costs at most this many
     solves with its factors (in flops) get a fresh LU every iteration; a reused one needs
     20-30 GMRES iterations per step and the factorization's dense kernels do several times
     more flops per second than a triangular solve (0: always reuse).
@@ -143,8 +129,7 @@ class StrainSolver:
                  step_stop=10.0, direct_ratio=100.0):
         if predictor not in ("tangent", "secant"):
             raise ValueError(f"predictor must be 'tangent' or 'secant', not {predictor!r}")
-        self.predictor, self.krylov_restarts = predictor, max(1, int(krylov_restarts))
-        self.refresh, self.step_stop = int(refresh), float(step_stop)
+        self.predictor, self.step_stop = predictor, float(step_stop)
         self.tangent_rtol = 1e-8
         self.rest = np.asarray(rest, float)
         self.volume_weight = float(volume_weight)
@@ -156,21 +141,22 @@ class StrainSolver:
         self.total_volume = float(self.vol.sum())
         self.L = float(np.linalg.norm(np.ptp(self.rest, axis=0)))
         self.xtol, self.ftol, self.wtol, self.max_iter = xtol, ftol, wtol, max_iter
-        self.gmres_rtol, self.factor_dtype, self.look = gmres_rtol, factor_dtype, look
-        self.modes, self.reuse = tuple(modes), reuse
-        self.reuse_min_size = 3000  # below this a fresh LU is cheaper than Krylov iterations
-        self.krylov_max, self.krylov_rtol = krylov_max, krylov_rtol
-        self.direct_ratio = float(direct_ratio)
-        self._direct = None  # decided at the first factorization of a large system
+        self.look, self.modes = look, tuple(modes)
 
         self.dof = (3 * self.tets[:, :, None] + np.arange(3)).reshape(m, 12)
         self.fixed = np.unique(np.asarray(fixed, np.int64))
         self.pattern = BlockPattern(self.tets, n, self.fixed)
-        self._lu = None
-        self._lu_dtype = self._F_ref_inv = self._lu_of = None
+        self.linear = LinearSolver(
+            self.tets, self.vol, n, self.fixed, reuse=reuse, krylov_max=krylov_max,
+            krylov_rtol=krylov_rtol, gmres_rtol=gmres_rtol, factor_dtype=factor_dtype,
+            krylov_restarts=krylov_restarts, refresh=refresh, direct_ratio=direct_ratio)
         self._last = None  # (F, K) of the last matrix assembled by solve()
         self._work = None
-        self.factorizations = 0
+
+    @property
+    def factorizations(self):
+        """LU factorizations so far."""
+        return self.linear.factorizations
 
     # -- one vectorised pass over all elements ---------------------------------
     def _volume_residual(self, F, r):
@@ -239,107 +225,18 @@ class StrainSolver:
         return phi, self.pattern.assemble(Ke, None if mode == "gauss-newton" else geo)
 
     # -- linear algebra ---------------------------------------------------------
-    def _factor(self, K, F, dtype=np.float64):
-        # K is symmetric, so its CSR arrays are also its CSC arrays
-        Kc = sp.csc_matrix((K.data.astype(dtype), K.indices, K.indptr), shape=K.shape)
-        self._lu = spla.splu(Kc, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                             options={"SymmetricMode": True})
-        self._lu_dtype, self._lu_of = dtype, K
-        self._F_ref_inv = inv3(F)
-        self.factorizations += 1
-
-    def _factor_cost(self):
-        """Flops of the last factorization over those of one solve with its factors."""
-        L, U = self._lu.L, self._lu.U
-        below = np.diff(L.indptr) - 1                                    # column counts of L
-        right = np.bincount(U.indices, minlength=U.shape[0]) - 1         # row counts of U
-        factor = 2.0 * float(below @ right.astype(float)) + float(below.sum())
-        return factor / (2.0 * (L.nnz + U.nnz))
-
-    def _turns(self, F):
-        """Per-vertex rotations (n, 3, 3) from the factored state to the deformation F: the
-        neighbourhood rotations (``strain.neighbourhood_rotations``) of the change F F_ref^-1.
-        Fixed vertices keep the identity so their Dirichlet rows stay decoupled."""
-        Rv = neighbourhood_rotations(self.tets, F @ self._F_ref_inv, self.vol, len(self.rest))
-        Rv[self.fixed // 3] = np.eye(3)
-        return Rv
-
-    def _linear_solve(self, K, rhs, F):
-        """Solve K x = rhs; returns (x, Krylov iterations).
-
-        Small systems and those whose LU is cheap (``direct_ratio``): a double-precision LU
-        of K (not repeated for the matrix factored last). Others: single-precision factors
-        of an earlier matrix, turned by the rotation each vertex has undergone
-        since (``_turns``), precondition GMRES (the strain Hessian of
-        a piece that turned rigidly is the old one turned). When GMRES needs
-        more than ``krylov_max`` iterations, K is factored and GMRES repeated.
-        """
-        if self._direct is None and not (self.reuse and K.shape[0] > self.reuse_min_size):
-            self._direct = True
-        if self._direct:
-            if self._lu_of is not K or self._lu_dtype != np.float64:
-                self._factor(K, F)
-            return self._lu.solve(rhs), 0
-        if self._direct is None:
-            self._factor(K, F, self.factor_dtype)
-            self._direct = self._factor_cost() <= self.direct_ratio
-            if self._direct:
-                return self._linear_solve(K, rhs, F)
-        total = 0
-        for attempt in range(2):
-            if self._lu is not None:
-                x, count, ok = self._gmres(K, rhs, F)
-                total += count
-                if ok:
-                    if self.refresh and count > self.refresh:
-                        # stale factors: this matrix preconditions the solves to come better
-                        self._factor(K, F, self.factor_dtype)
-                    return x, total
-            self._factor(K, F, self.factor_dtype)
-        return x, total
-
-    def _preconditioner(self, F):
-        """v -> the factored matrix's inverse applied to v, turned to the state F."""
-        Rv = self._turns(F)
-        lu, dtype = self._lu, self._lu_dtype
-
-        def prec(v):
-            w = np.einsum("nji,nj->ni", Rv, v.reshape(-1, 3))
-            y = lu.solve(w.ravel().astype(dtype)).reshape(-1, 3)
-            return np.einsum("nij,nj->ni", Rv, y).ravel()
-
-        return prec
-
-    def _gmres(self, K, rhs, F):
-        """GMRES preconditioned by the turned factors; returns (x, iterations, acceptable)."""
-        M = spla.LinearOperator(K.shape, matvec=self._preconditioner(F), dtype=float)
-        count = [0]
-
-        def cb(_):
-            count[0] += 1
-
-        x, info = spla.gmres(K, rhs, rtol=self.gmres_rtol, restart=self.krylov_max,
-                             maxiter=self.krylov_restarts, M=M, callback=cb, callback_type="pr_norm")
-        if info == 0:  # the true residual within gmres_rtol
-            return x, count[0], True
-        # an inexact Newton step is enough (the line search checks the decrease of W):
-        # accept a descent direction whose residual is a fraction of the right-hand side
-        rel = np.linalg.norm(K @ x - rhs) / np.linalg.norm(rhs)
-        if self.krylov_restarts > 1:  # a step this far off decides the stop rule wrongly
-            return x, count[0], rel <= self.krylov_rtol
-        return x, count[0], rel <= self.krylov_rtol or (rel <= 0.1 and x @ rhs > 0)
-
     def reset_preconditioner(self):
         """Forget reused factors (call when the matrix changes a lot)."""
-        self._lu = self._lu_of = None
+        self.linear.reset()
 
     def save_state(self):
         """The reused factors and last matrix, for :meth:`restore_state` (a side solve then
         leaves the solver as it found it)."""
-        return self._lu, self._lu_dtype, self._F_ref_inv, self._lu_of, self._last
+        return self.linear.state(), self._last
 
     def restore_state(self, state):
-        self._lu, self._lu_dtype, self._F_ref_inv, self._lu_of, self._last = state
+        linear, self._last = state
+        self.linear.restore(linear)
 
     # -- path following -----------------------------------------------------------
     def tangent(self, target0, target1, dt, X=None):
@@ -361,12 +258,13 @@ class StrainSolver:
         rhs = (self.gradient(F, eps - target0) - self.gradient(F, eps - target1)) / dt
         if not np.any(rhs):
             return np.zeros((len(self.rest), 3))
-        saved = self.gmres_rtol, self.krylov_restarts
-        self.gmres_rtol, self.krylov_restarts = self.tangent_rtol, max(3, self.krylov_restarts)
+        lin = self.linear
+        saved = lin.gmres_rtol, lin.krylov_restarts
+        lin.gmres_rtol, lin.krylov_restarts = self.tangent_rtol, max(3, lin.krylov_restarts)
         try:  # the soft modes of K carry most of dX/dt: a tighter Krylov target than a step's
-            v, _ = self._linear_solve(K, rhs, F)
+            v, _ = lin.solve(K, rhs, F)
         finally:
-            self.gmres_rtol, self.krylov_restarts = saved
+            lin.gmres_rtol, lin.krylov_restarts = saved
         return v.reshape(-1, 3)
 
     # -- Newton iterations ------------------------------------------------------
@@ -391,7 +289,7 @@ class StrainSolver:
             for mode in self.modes:
                 phi, K = self.linearize(F, r, mode)
                 self._last = (F, K)
-                step, ncg = self._linear_solve(K, -phi, F)
+                step, ncg = self.linear.solve(K, -phi, F)
                 krylov_total += ncg
                 decrement = -float(phi @ step)
                 if np.isfinite(decrement) and decrement > 0:
@@ -423,11 +321,11 @@ class StrainSolver:
             if small or decrease <= self.ftol * scale:
                 converged = True
                 break
-            if self.look and alpha == 1.0 and mode == "newton" and self._lu is not None:
+            if self.look and alpha == 1.0 and mode == "newton" and self.linear.lu is not None:
                 # cheap look ahead: the next Newton decrement, estimated with the
                 # factors at hand instead of a new matrix and Krylov solve
                 phi = self.gradient(F, r)
-                estimate = float(phi @ self._preconditioner(F)(phi))
+                estimate = float(phi @ self.linear.preconditioner(F)(phi))
                 if 0.0 < estimate <= self.look * (self.ftol * scale + self.wtol * W):
                     converged = True
                     break

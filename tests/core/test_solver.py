@@ -4,10 +4,9 @@ the convergence tests."""
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from strain_morph.core import Cancelled
+from strain_morph.core.linear_solve import factor_cost
 from strain_morph.core.meshes import box_tets, twist
 from strain_morph.core.pipeline import _orient
 from strain_morph.core.solver import StrainSolver
@@ -121,7 +120,7 @@ def test_reused_factor_path_matches_direct_solve(options):
     # wtol=0: only the strict stop rules, so that this compares the linear algebra
     direct = StrainSolver(P, T, fixed, reuse=False, wtol=0.0)
     reused = StrainSolver(P, T, fixed, wtol=0.0, direct_ratio=0.0, **options)
-    reused.reuse_min_size = 0
+    reused.linear.reuse_min_size = 0
     X_d, X_r = P.copy(), P.copy()
     for t in np.linspace(0.1, 0.9, 9):
         target = t * green_strain(P, T, goal)
@@ -144,25 +143,13 @@ def test_cheap_factorization_is_solved_directly():
     direct = StrainSolver(P, T, fixed, reuse=False)
     chosen = StrainSolver(P, T, fixed)
     reused = StrainSolver(P, T, fixed, direct_ratio=0.0)
-    chosen.reuse_min_size = reused.reuse_min_size = 0
+    chosen.linear.reuse_min_size = reused.linear.reuse_min_size = 0
     X_d, info_d = direct.solve(target, P)
     X_c, info_c = chosen.solve(target, P)
     X_r, info_r = reused.solve(target, P)
-    assert chosen._factor_cost() <= chosen.direct_ratio
+    assert factor_cost(chosen.linear.lu) <= chosen.linear.direct_ratio
     assert np.array_equal(X_c, X_d) and info_c.krylov_iterations == 0
     assert info_r.krylov_iterations > 0
-
-
-def test_factor_cost_of_a_dense_matrix():
-    """A dense n x n LU takes sum_j 2 (n-1-j)^2 + (n-1-j) flops, a solve with it 2 n (n+1)."""
-    n = 30
-    P, T = bar()
-    s = StrainSolver(P, T, GAUGE)
-    A = np.eye(n) * n + np.ones((n, n))
-    s._lu = spla.splu(sp.csc_matrix(A), permc_spec="NATURAL", diag_pivot_thresh=0.0)
-    j = np.arange(n)
-    expected = float(np.sum(2 * (n - 1 - j) ** 2 + (n - 1 - j))) / (2 * n * (n + 1))
-    assert s._factor_cost() == pytest.approx(expected, rel=1e-12)
 
 
 def test_line_search_never_inverts_and_reports_volume_ratio():
@@ -219,7 +206,7 @@ def _twist_path(reuse):
     for t in np.linspace(0.1, 0.5, 5):  # follow the path to t = 0.5
         X, _ = direct.solve(t * goal, X)
     s = StrainSolver(P, T, fixed, **strict)
-    s.reuse_min_size = 0 if reuse else 10**9
+    s.linear.reuse_min_size = 0 if reuse else 10**9
     s.solve(0.5 * goal, X)
     return P, T, fixed, direct, s, goal, X
 

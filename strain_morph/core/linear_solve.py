@@ -1,0 +1,147 @@
+"""The linear solves of the strain solver: K x = rhs for the Newton matrices K (3n x 3n) of
+one tet mesh, which change little from one iteration and one frame to the next.
+
+Small systems get a sparse LU (SuperLU) every iteration, and so do larger ones whose LU is
+cheap: the first factorization measures its cost in flops against one solve with its
+factors (:func:`factor_cost`), and when it costs at most ``direct_ratio`` solves (thin,
+elongated tet meshes fill in little) a fresh LU every iteration is cheaper than the GMRES
+iterations a reused one needs. Otherwise a single-precision LU of one Newton matrix is
+reused, turned by each vertex's rotation since it was factored (the strain Hessian of a
+piece that turned rigidly is the old one turned), as the preconditioner of GMRES on later
+iterations and frames; when GMRES needs more than ``krylov_max`` iterations the current
+matrix is factored instead, and when it needed more than ``refresh`` the current matrix is
+factored for the solves to come. GMRES runs ``krylov_restarts`` cycles, each from the true
+residual: within one cycle the rounding of the single-precision factors makes GMRES's own
+residual estimate drift, and a step it accepts can be off by 0.4% along the soft modes (a
+slight sideways bend of a twisted rod), which is what decides where a frame ends up.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .strain import inv3, neighbourhood_rotations
+
+
+def factor_cost(lu):
+    """Flops of the factorization ``lu`` (a SuperLU object) over those of one solve with it."""
+    L, U = lu.L, lu.U
+    below = np.diff(L.indptr) - 1                                    # column counts of L
+    right = np.bincount(U.indices, minlength=U.shape[0]) - 1         # row counts of U
+    factor = 2.0 * float(below @ right.astype(float)) + float(below.sum())
+    return factor / (2.0 * (L.nnz + U.nnz))
+
+
+class LinearSolver:
+    """Solves with the Newton matrices of one tet mesh (module docstring).
+
+    tets : (m, 4) int; vol : (m,) rest volumes; n : the vertex count; fixed : (f,) flat
+    indices ``3 * vertex + axis`` of the fixed dofs (their vertices are not turned, so their
+    identity rows stay decoupled); the keywords are :class:`~.solver.StrainSolver`'s.
+    ``factorizations`` counts the LU factorizations so far.
+    """
+
+    def __init__(self, tets, vol, n, fixed, *, reuse, krylov_max, krylov_rtol, gmres_rtol,
+                 factor_dtype, krylov_restarts, refresh, direct_ratio):
+        self.tets, self.vol, self.n, self.fixed = tets, vol, n, fixed
+        self.reuse, self.factor_dtype = reuse, factor_dtype
+        self.krylov_max, self.krylov_rtol, self.gmres_rtol = krylov_max, krylov_rtol, gmres_rtol
+        self.krylov_restarts, self.refresh = max(1, int(krylov_restarts)), int(refresh)
+        self.reuse_min_size = 3000  # below this a fresh LU is cheaper than Krylov iterations
+        self.direct_ratio = float(direct_ratio)
+        self._direct = None  # decided at the first factorization of a large system
+        self.lu = None
+        self._lu_dtype = self._F_ref_inv = self._lu_of = None
+        self.factorizations = 0
+
+    def _factor(self, K, F, dtype=np.float64):
+        # K is symmetric, so its CSR arrays are also its CSC arrays
+        Kc = sp.csc_matrix((K.data.astype(dtype), K.indices, K.indptr), shape=K.shape)
+        self.lu = spla.splu(Kc, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                            options={"SymmetricMode": True})
+        self._lu_dtype, self._lu_of = dtype, K
+        self._F_ref_inv = inv3(F)
+        self.factorizations += 1
+
+    def turns(self, F):
+        """Per-vertex rotations (n, 3, 3) from the factored state to the deformation gradients
+        F (m, 3, 3): the neighbourhood rotations (``strain.neighbourhood_rotations``) of the
+        change F F_ref^-1; fixed vertices keep the identity."""
+        Rv = neighbourhood_rotations(self.tets, F @ self._F_ref_inv, self.vol, self.n)
+        Rv[self.fixed // 3] = np.eye(3)
+        return Rv
+
+    def solve(self, K, rhs, F):
+        """Solve K x = rhs (3n,) at the state with deformation gradients F (m, 3, 3);
+        returns (x (3n,), Krylov iterations).
+
+        Small systems and those whose LU is cheap (``direct_ratio``): a double-precision LU
+        of K (not repeated for the matrix factored last). Others: single-precision factors
+        of an earlier matrix, turned by :meth:`turns`, precondition GMRES. When GMRES needs
+        more than ``krylov_max`` iterations, K is factored and GMRES repeated.
+        """
+        if self._direct is None and not (self.reuse and K.shape[0] > self.reuse_min_size):
+            self._direct = True
+        if self._direct:
+            if self._lu_of is not K or self._lu_dtype != np.float64:
+                self._factor(K, F)
+            return self.lu.solve(rhs), 0
+        if self._direct is None:
+            self._factor(K, F, self.factor_dtype)
+            self._direct = factor_cost(self.lu) <= self.direct_ratio
+            if self._direct:
+                return self.solve(K, rhs, F)
+        total = 0
+        for attempt in range(2):
+            if self.lu is not None:
+                x, count, ok = self._gmres(K, rhs, F)
+                total += count
+                if ok:
+                    if self.refresh and count > self.refresh:
+                        # stale factors: this matrix preconditions the solves to come better
+                        self._factor(K, F, self.factor_dtype)
+                    return x, total
+            self._factor(K, F, self.factor_dtype)
+        return x, total
+
+    def preconditioner(self, F):
+        """v -> the factored matrix's inverse applied to v, turned to the state F."""
+        Rv = self.turns(F)
+        lu, dtype = self.lu, self._lu_dtype
+
+        def prec(v):
+            w = np.einsum("nji,nj->ni", Rv, v.reshape(-1, 3))
+            y = lu.solve(w.ravel().astype(dtype)).reshape(-1, 3)
+            return np.einsum("nij,nj->ni", Rv, y).ravel()
+
+        return prec
+
+    def _gmres(self, K, rhs, F):
+        """GMRES preconditioned by the turned factors; returns (x, iterations, acceptable)."""
+        M = spla.LinearOperator(K.shape, matvec=self.preconditioner(F), dtype=float)
+        count = [0]
+
+        def cb(_):
+            count[0] += 1
+
+        x, info = spla.gmres(K, rhs, rtol=self.gmres_rtol, restart=self.krylov_max,
+                             maxiter=self.krylov_restarts, M=M, callback=cb, callback_type="pr_norm")
+        if info == 0:  # the true residual within gmres_rtol
+            return x, count[0], True
+        # an inexact Newton step is enough (the line search checks the decrease of W):
+        # accept a descent direction whose residual is a fraction of the right-hand side
+        rel = np.linalg.norm(K @ x - rhs) / np.linalg.norm(rhs)
+        if self.krylov_restarts > 1:  # a step this far off decides the stop rule wrongly
+            return x, count[0], rel <= self.krylov_rtol
+        return x, count[0], rel <= self.krylov_rtol or (rel <= 0.1 and x @ rhs > 0)
+
+    def reset(self):
+        """Forget reused factors (call when the matrix changes a lot)."""
+        self.lu = self._lu_of = None
+
+    def state(self):
+        """The factors at hand, for :meth:`restore`."""
+        return self.lu, self._lu_dtype, self._F_ref_inv, self._lu_of
+
+    def restore(self, state):
+        self.lu, self._lu_dtype, self._F_ref_inv, self._lu_of = state
