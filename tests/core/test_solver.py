@@ -135,8 +135,9 @@ def test_reused_factor_path_matches_direct_solve(options):
 
 def test_cheap_factorization_is_solved_directly():
     """Above the size threshold a system whose LU costs few solves (a thin bar fills in
-    little) gets a fresh double-precision LU every iteration: the same steps, bit for bit,
-    as the direct solver; with direct_ratio = 0 the reused factors and GMRES run instead."""
+    little) gets a fresh double-precision LU every iteration: the same steps as the direct
+    solver (to rounding: its first factors were single precision); with direct_ratio = 0 the
+    reused factors and GMRES run instead."""
     P, T = bar((24, 4, 4), (6.0, 1.0, 1.0))
     fixed = [0, 1, 2, 3 * 24 + 1, 3 * 24 + 2, 3 * 26 + 2]
     target = 0.5 * green_strain(P, T, twist(P, 1.5))
@@ -148,7 +149,8 @@ def test_cheap_factorization_is_solved_directly():
     X_c, info_c = chosen.solve(target, P)
     X_r, info_r = reused.solve(target, P)
     assert factor_cost(chosen.linear.lu) <= chosen.linear.direct_ratio
-    assert np.array_equal(X_c, X_d) and info_c.krylov_iterations == 0
+    assert info_c.iterations == info_d.iterations and info_c.krylov_iterations == 0
+    assert np.abs(X_c - X_d).max() <= 1e-12 * np.ptp(P)
     assert info_r.krylov_iterations > 0
 
 
