@@ -18,10 +18,12 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+import scipy.sparse as sp
 
 from .embedding import apply_embedding
+from .splines import KeySpline
 from .surface_layer import SurfaceLayer
-from .strain import polar_rotation, vertex_rotations
+from .strain import det3, polar_rotation, vertex_rotations
 
 
 def workers():
@@ -43,111 +45,113 @@ def each_frame(work, count):
             pass
 
 
-def face_rotations(M, faces):
-    """Rotation of every triangle (f, 3, 3) from per-vertex frames M (n, 3, 3)."""
-    return polar_rotation(M[faces].sum(axis=1))
+class FrameField:
+    """The frames M_i of the surface vertices from rotations of the tet vertices.
+
+    tets : (m, 4); embedding : (tet_index (n,), bary (n, 4)); faces : (f, 3); p : the tet
+    vertex count. M_i = sum_c w_ic V[corner_ic] with the barycentric weights clamped to >= 0
+    and normalised (one sparse (n, p) matrix), the identity at vertices in :attr:`flat`.
+    """
+
+    def __init__(self, tets, embedding, faces, p):
+        tet_index, bary = embedding
+        n = len(tet_index)
+        wts = np.clip(bary, 0.0, None)
+        wts /= np.maximum(wts.sum(axis=1, keepdims=True), 1e-300)
+        self.W = sp.csr_matrix((wts.ravel(), (np.repeat(np.arange(n), 4), tets[tet_index].ravel())),
+                               shape=(n, p))
+        self.faces, self.p = faces, p
+        self.flat_at(np.zeros(n, bool))
+
+    def flat_at(self, flat):
+        """Keep the vertices ``flat`` (n,) bool in world axes (frame = identity)."""
+        self.flat = flat
+        f, n = len(self.faces), len(flat)
+        corner = sp.csr_matrix((np.ones(3 * f), (np.repeat(np.arange(f), 3), self.faces.ravel())),
+                               shape=(f, n))
+        self.face_W = corner @ sp.diags((~flat).astype(float)) @ self.W  # (f, p): sums of corners
+        self.face_flat = flat[self.faces].sum(axis=1).astype(float)      # identities per face
+
+    def blend(self, V):
+        """The barycentric blend (n, 3, 3) of tet-vertex matrices V (p, 3, 3), no flat rule."""
+        return (self.W @ V.reshape(self.p, 9)).reshape(-1, 3, 3)
+
+    def vertices(self, V):
+        """Frames (n, 3, 3) of the surface vertices from tet-vertex rotations V (p, 3, 3)."""
+        M = self.blend(V)
+        M[self.flat] = np.eye(3)
+        return M
+
+    def face_rotations(self, V):
+        """Rotation of every triangle (f, 3, 3): the nearest one to the sum of its corners'
+        frames (:meth:`vertices`)."""
+        S = self.face_W @ V.reshape(self.p, 9) + self.face_flat[:, None] * np.eye(3).ravel()
+        return polar_rotation(S.reshape(-1, 3, 3))
 
 
 def surface_frames(source, target, faces, tet_mesh, embedding, tet_frames, times, scale):
-    """The surface at every time.
+    """The surface at every time of a morph from ``source`` to ``target`` (n, 3).
 
-    source, target : (n, 3); faces : (f, 3); tet_mesh : (tet_points (p, 3), tets (m, 4),
-    target_tet_points (p, 3)); embedding : (tet_index (n,), bary (n, 4)) of the source in
-    the tet mesh; tet_frames : (k, p, 3) solved tet-vertex positions at ``times`` (k,);
-    scale : the size of the shape (the layer's placement scale).
-    Returns (k, n, 3); frames at t = 0 and t = 1 are ``source`` and ``target`` exactly.
+    faces : (f, 3); tet_mesh : (tet_points (p, 3), tets (m, 4), target_tet_points (p, 3));
+    embedding : (tet_index (n,), bary (n, 4)) of the source in the tet mesh; tet_frames :
+    (k, p, 3) solved tet-vertex positions at ``times`` (k,); scale : the size of the shape
+    (the layer's placement scale). Returns (k, n, 3); frames at t = 0 and t = 1 are
+    ``source`` and ``target`` exactly. The two-key case of :func:`key_surface_frames`.
     """
     tet_points, tets, target_tets = tet_mesh
-    tet_index, bary = embedding
-    times = np.asarray(times, float)
-    frames = apply_embedding(tet_index, bary, tets, tet_frames)
-    residual = target - apply_embedding(tet_index, bary, tets, target_tets)
-    corners = tets[tet_index]                                         # (n, 4)
-    wts = np.clip(bary, 0.0, None)
-    wts /= np.maximum(wts.sum(axis=1, keepdims=True), 1e-300)
-
-    def frame_field(V):
-        M = np.einsum("nc,ncij->nij", wts, V[corners])
-        M[flat] = np.eye(3)
-        return M
-
-    # corners turned far apart (det of the blend near 0): that residual stays in world axes
-    V1 = vertex_rotations(tet_points, tets, target_tets)
-    flat = np.abs(np.linalg.det(np.einsum("nc,ncij->nij", wts, V1[corners]))) < 1e-3
-    M1 = frame_field(V1)
-    local = np.linalg.solve(M1, residual[:, :, None])[:, :, 0]
-    layer = SurfaceLayer(source, target, faces, face_rotations(M1, faces), scale)
-
-    def frame(i):  # per frame: (n, 3, 3) frames, no (k, n, 3, 3) array
-        t = times[i]
-        if t != 0.0:
-            Mt = frame_field(vertex_rotations(tet_points, tets, tet_frames[i]))
-            frames[i] += t * np.einsum("nij,nj->ni", Mt, local)
-            frames[i] = layer.frame(t, face_rotations(Mt, faces), frames[i])
-
-    each_frame(frame, len(times))
-    frames[times == 0.0] = source
-    frames[times == 1.0] = target
-    return frames
+    return key_surface_frames([source, target], faces, (tet_points, tets, [tet_points, target_tets]),
+                              embedding, tet_frames, times, scale, KeySpline([0.0, 1.0]))
 
 
 def key_surface_frames(keys, faces, tet_mesh, embedding, tet_frames, times, scale, spline):
-    """The surface at every time of a morph through K keys (:func:`surface_frames` for K = 2).
+    """The surface at every time of a morph through K keys.
 
-    keys : K (n, 3) surfaces, the first the source; tet_mesh : (tet_points (p, 3), tets (m, 4),
-    key_tets: K (p, 3) fitted key tet meshes, the first ``tet_points``); embedding, scale as
-    :func:`surface_frames`; tet_frames : (k, p, 3) at ``times`` (k,), in the time of
-    ``spline`` (a :class:`splines.KeySpline` of the key times). Each key's residual (in the
-    vertex frames at that key) and each triangle's residual rotation vector and stretch (against
-    the volume's rotations at that key) are interpolated by ``spline``; with two keys at 0 and 1
-    this is :func:`surface_frames` (to rounding). Frames at the key times are the keys exactly.
+    keys : K (n, 3) surfaces, the first the source; faces : (f, 3); tet_mesh : (tet_points
+    (p, 3), tets (m, 4), key_tets: K (p, 3) fitted key tet meshes, the first ``tet_points``);
+    embedding : (tet_index (n,), bary (n, 4)) of the source in the tet mesh; tet_frames :
+    (k, p, 3) at ``times`` (k,), in the time of ``spline`` (a :class:`splines.KeySpline` of
+    the key times); scale : the layer's placement scale. Each key's residual (in the vertex
+    frames at that key) and each triangle's residual rotation vector and stretch (against the
+    volume's rotations at that key) are interpolated by ``spline`` (with two keys at 0 and 1:
+    linearly, ``t`` times the residual). Returns (k, n, 3); frames at the key times are the
+    keys exactly.
     """
     tet_points, tets, key_tets = tet_mesh
     tet_index, bary = embedding
     times = np.asarray(times, float)
+    faces = np.asarray(faces, np.int64)
     source = keys[0]
     frames = apply_embedding(tet_index, bary, tets, tet_frames)
-    corners = tets[tet_index]                                         # (n, 4)
-    wts = np.clip(bary, 0.0, None)
-    wts /= np.maximum(wts.sum(axis=1, keepdims=True), 1e-300)
-
-    def blend(V):
-        return np.einsum("nc,ncij->nij", wts, V[corners])
-
+    field = FrameField(tets, embedding, faces, len(tet_points))
     # corners turned far apart at any key (det of the blend near 0): that residual stays in
     # world axes
     V = [vertex_rotations(tet_points, tets, X) for X in key_tets[1:]]
     flat = np.zeros(len(source), bool)
     for Vk in V:
-        flat |= np.abs(np.linalg.det(blend(Vk))) < 1e-3
-
-    def frame_field(Vk):
-        M = blend(Vk)
-        M[flat] = np.eye(3)
-        return M
+        flat |= np.abs(det3(field.blend(Vk))) < 1e-3
+    field.flat_at(flat)
 
     local, omega, stretch = [np.zeros((len(source), 3))], [np.zeros((len(faces), 3))], [np.eye(3)]
     layer = None
     for Vk, X, Xt in zip(V, keys[1:], key_tets[1:]):
-        Mk = frame_field(Vk)
         residual = X - apply_embedding(tet_index, bary, tets, Xt)
-        local.append(np.linalg.solve(Mk, residual[:, :, None])[:, :, 0])
+        local.append(np.linalg.solve(field.vertices(Vk), residual[:, :, None])[:, :, 0])
         if layer is None:
-            layer = SurfaceLayer(source, X, faces, face_rotations(Mk, faces), scale)
+            layer = SurfaceLayer(source, X, faces, field.face_rotations(Vk), scale)
             omega.append(layer.omega)
             stretch.append(layer.stretch)
         else:
-            w, s = layer.residual(X, face_rotations(Mk, faces))
+            w, s = layer.residual(X, field.face_rotations(Vk))
             omega.append(w)
             stretch.append(s)
     local, omega, stretch = (spline.curve(v) for v in (local, omega, stretch))
 
     def frame(i):  # per frame: (n, 3, 3) frames, no (k, n, 3, 3) array
         t = times[i]
-        if t != 0.0:
-            Mt = frame_field(vertex_rotations(tet_points, tets, tet_frames[i]))
-            frames[i] += np.einsum("nij,nj->ni", Mt, local(t))
-            frames[i] = layer.solve(face_rotations(Mt, faces), frames[i], omega(t), stretch(t))
+        if t != spline.times[0]:
+            Vt = vertex_rotations(tet_points, tets, tet_frames[i])
+            frames[i] += np.einsum("nij,nj->ni", field.vertices(Vt), local(t))
+            frames[i] = layer.solve(field.face_rotations(Vt), frames[i], omega(t), stretch(t))
 
     each_frame(frame, len(times))
     for k, X in enumerate(keys):

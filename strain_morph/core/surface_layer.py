@@ -96,6 +96,7 @@ class SurfaceLayer:
         self._lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                              options={"SymmetricMode": True})
         self.grad0 = (G @ self.source).reshape(-1, 3, 3)  # [f, d, c] = d x_c / d d
+        self._corners = corner_matrix(self.faces, n)
         self.omega, self.stretch = self.residual(target, rotation_1)
 
     def residual(self, target, rotation):
@@ -123,12 +124,12 @@ class SurfaceLayer:
         (the residual rotation vectors (f, 3) and stretches (f, 3, 3) interpolated to the
         frame's time by the caller), placed by ``prior`` (n, 3)."""
         D = rotation_t @ Rotation.from_rotvec(omega_t).as_matrix() @ stretch_t
-        grad = np.einsum("fde,fce->fdc", self.grad0, D)
+        grad = self.grad0 @ np.swapaxes(D, 1, 2)  # [f, d, c] = sum_e grad0[f, d, e] D[f, c, e]
         rhs = self.GtA @ grad.reshape(-1, 3) + self.mass[:, None] * prior
         x = self._lu.solve(rhs)
         # min energy subject to V(x) = V(prior): one Newton step x += lam K^-1 grad V leaves
         # a relative volume error of about the square of the gap (a gap of 1% -> 1e-4 of it)
-        g = volume_gradient(x, self.faces)
+        g = volume_gradient(x, self.faces, self._corners)
         gap = enclosed_volume(prior, self.faces) - float(np.vdot(x, g)) / 3.0  # x . grad V = 3 V
         step = self._lu.solve(g)
         curv = float(np.einsum("ij,ij->", g, step))
@@ -143,13 +144,20 @@ def enclosed_volume(points, faces):
     return float(np.vdot(P[:, 0], cross3(P[:, 1], P[:, 2]))) / 6.0
 
 
-def volume_gradient(points, faces):
-    """Gradient (n, 3) of :func:`enclosed_volume` with respect to the vertex positions."""
+def corner_matrix(faces, n):
+    """Sparse (n, 3f) matrix summing per-corner values (face k's corner c at column 3k + c)
+    into the vertices; faces : (f, 3)."""
+    f = len(faces)
+    return sp.csr_matrix((np.ones(3 * f), (faces.ravel(), np.arange(3 * f))), shape=(n, 3 * f))
+
+
+def volume_gradient(points, faces, corners=None):
+    """Gradient (n, 3) of :func:`enclosed_volume` with respect to the vertex positions.
+
+    corners : :func:`corner_matrix` of ``faces`` (built here when not given)."""
     P = points[faces]
-    n = len(points)
-    out = np.zeros((n, 3))
-    for k in range(3):  # d/dx_a of x_a . (x_b x x_c) is x_b x x_c, cyclically
-        c = cross3(P[:, (k + 1) % 3], P[:, (k + 2) % 3]) / 6.0
-        for d in range(3):
-            out[:, d] += np.bincount(faces[:, k], c[:, d], n)
-    return out
+    if corners is None:
+        corners = corner_matrix(faces, len(points))
+    # d/dx_a of x_a . (x_b x x_c) is x_b x x_c, cyclically
+    c = np.stack([cross3(P[:, (k + 1) % 3], P[:, (k + 2) % 3]) for k in range(3)], axis=1) / 6.0
+    return corners @ c.reshape(-1, 3)
