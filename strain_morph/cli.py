@@ -231,7 +231,7 @@ def run(args, stderr=None):
         if bar is not None:
             bar.close()
     frames = np.asarray(result.frames)
-    for w in getattr(result, "warnings", None) or []:
+    for w in result.warnings:
         stderr.write(f"{PROG}: warning: {w}\n")
     if fmt == "pc2":
         mesh_io.write_pc2(written[0], frames)

@@ -14,7 +14,9 @@ from .. import core
 from .reading import (apply as _apply, basis_positions, check_different, check_finite,
                       key_positions, matrix as _matrix, mode_name, pair_problem, scale_warnings,
                       seen_mesh, triangles)
+from ..core.rigid_frame import check_reference_points
 from ..core.tetrahedralize import DEFAULT_RESOLUTION
+from .records import basis_hash, check_name, key_names
 
 #: A preview: at most this resolution, this many frames, and this looser stop rule of the
 #: solver; baked as "<name> Preview" over the frames the full bake would take.
@@ -99,28 +101,11 @@ class MorphInputs:
         return kwargs
 
 
-def _reference_point_check():
-    """The core's coincident/collinear test for A, B, C positions, if it has one."""
-    try:
-        from ..core.rigid_frame import check_reference_points
-    except ImportError:
-        return None
-    return check_reference_points
-
-
 def _cache_dir():
     """The tetrahedralization cache folder from the add-on preferences, or None (the core's)."""
     from .prefs import cache_dir
 
     return cache_dir()
-
-
-def _basis_hash(source):
-    """``bake.basis_hash(source)``: the content hash the writer checks before baking."""
-    from . import bake
-
-    fn = getattr(bake, "basis_hash", None)
-    return fn(source) if fn is not None else None
 
 
 def _check_choice(value, allowed, what):
@@ -148,10 +133,8 @@ def _check_anchors(anchors, src, tgt):
                                       "clear A, B, C for the automatic choice")
         if len(set(anchors)) < 3:
             raise core.MorphError("Reference points A, B, C must be three different vertices")
-        check = _reference_point_check()
-        if check is not None:
-            for what, pts in (("source", src), ("target", tgt)):
-                check(*pts[list(anchors)], what=what)
+        for what, pts in (("source", src), ("target", tgt)):
+            check_reference_points(*pts[list(anchors)], what=what)
     return anchors
 
 
@@ -187,18 +170,10 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
         if obj is not None and obj.mode != 'OBJECT':
             raise core.MorphError(f"'{obj.name}' is in {mode_name(obj.mode)}; switch to Object "
                                   "Mode to bake")
-    from . import bake
-
-    check_name = getattr(bake, "check_name", None)
-    if check_name is not None:
-        for checked in ((name, preview_name(name)) if preview else (name,)):
-            check_name(source, checked)        # refused before the solve, not after it
-    elif not str(name).strip():
-        raise core.MorphError("Give the bake a name")
-    own_keys = getattr(bake, "key_names", None)
+    for checked in ((name, preview_name(name)) if preview else (name,)):
+        check_name(source, checked)        # refused before the solve, not after it
     replaced = (preview_name(name),) if preview else (name, preview_name(name))
-    if target_key and own_keys is not None and \
-            any(target_key in own_keys(source, n) for n in replaced):
+    if target_key and any(target_key in key_names(source, n) for n in replaced):
         raise core.MorphError(f"'{target_key}' is a key of the bake '{name}', which this bake "
                               "replaces; choose another shape key or another bake name")
     frames = int(frames)
@@ -259,7 +234,7 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
         frame_start=int(frame_start), to_local=to_local, settings=settings,
         name=preview_name(name) if preview else name, preview=bool(preview),
         solver_options=solver_options, timeline_frames=timeline_frames,
-        target_key=target_key, basis_hash=_basis_hash(source),
+        target_key=target_key, basis_hash=basis_hash(source),
         warnings=scale_warnings(source, target, space), cache_dir=_cache_dir())
 
 
