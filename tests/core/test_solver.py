@@ -8,14 +8,14 @@ import pytest
 from strain_morph.core import Cancelled
 from strain_morph.core.linear_solve import factor_cost
 from strain_morph.core.meshes import box_tets, twist
-from strain_morph.core.pipeline import _orient
+from strain_morph.core.meshes import orient_tets
 from strain_morph.core.solver import StrainSolver
 from strain_morph.core.strain import green_strain
 
 
 def bar(shape=(4, 2, 2), size=(2.0, 1.0, 1.0)):
     P, T = box_tets(shape, size)
-    return P, _orient(P, P, T)
+    return P, orient_tets(P, T)
 
 
 GAUGE = [0, 1, 2, 3 * 4 + 1, 3 * 4 + 2, 3 * 5 + 2]

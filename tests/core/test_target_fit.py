@@ -154,12 +154,11 @@ def test_cancel_and_progress():
 def test_untangle_repairs_a_fold_and_moves_only_its_neighbourhood():
     """An interior vertex pushed through its neighbours folds six tets; untangle
     unfolds them all and leaves vertices away from the fold where they were."""
-    from strain_morph.core.meshes import box_tets
-    from strain_morph.core.pipeline import _orient
+    from strain_morph.core.meshes import box_tets, orient_tets
     from strain_morph.core.target_fit import untangle
 
     P, T = box_tets((6, 6, 6), (1.0, 1.0, 1.0))
-    T = _orient(P, P, T)
+    T = orient_tets(P, T)
     Q = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     X = P @ Q.T * 1.3 + 2.0  # any similarity of the source is a valid start
     inner = np.flatnonzero(np.all((P > 0.2) & (P < 0.8), axis=1))
