@@ -36,10 +36,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cache import ContentCache, default_cache_dir
-from .checks import check_cells
+from .checks import check_cells, check_points
 from .clustering import cluster_vertices
 from .errors import Cancelled, MorphError
 from .ftetwild import expected_seconds, run_ftetwild
+from .meshes import orient_tets
+from .strain import signed_volumes
 
 __all__ = ["tetrahedralize", "check_resolution", "DEFAULT_RESOLUTION", "MIN_RESOLUTION",
            "MAX_RESOLUTION", "ALGORITHM_VERSION", "default_cache_dir", "TetSettings"]
@@ -47,7 +49,7 @@ __all__ = ["tetrahedralize", "check_resolution", "DEFAULT_RESOLUTION", "MIN_RESO
 #: Tet edges along the bounding-box diagonal (target edge length = diagonal / resolution).
 DEFAULT_RESOLUTION = 20.0
 #: Bump whenever the output for the same input and settings changes (invalidates caches).
-ALGORITHM_VERSION = 2
+ALGORITHM_VERSION = 3
 
 #: The range :func:`check_resolution` accepts.
 MIN_RESOLUTION = 2.0
@@ -168,20 +170,11 @@ def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None
 
 
 def _validate(points, faces):
-    try:
-        points = np.asarray(points, dtype=np.float64)
-        faces = np.asarray(faces)
-    except (TypeError, ValueError) as exc:
-        raise MorphError(f"mesh arrays could not be read as numbers: {exc}") from None
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise MorphError(f"points must have shape (n, 3), got {points.shape}")
-    if faces.ndim != 2 or faces.shape[1] != 3:
-        raise MorphError(f"faces must be triangles with shape (f, 3), got {faces.shape}")
-    if len(points) == 0 or len(faces) == 0:
+    if np.size(points) == 0 or np.size(faces) == 0:
         raise MorphError("the mesh is empty: it needs vertices and triangles")
-    if not np.isfinite(points).all():
-        bad = int(np.flatnonzero(~np.isfinite(points).all(axis=1))[0])
-        raise MorphError(f"vertex {bad} has a NaN or infinite coordinate")
+    points = check_points(points, "points")
+    if np.ndim(faces) != 2 or np.shape(faces)[1] != 3:
+        raise MorphError(f"faces must be triangles with shape (f, 3), got {np.shape(faces)}")
     faces = check_cells(faces, len(points), 3, name="faces", cell="face", distinct=False)
     if _diagonal(points) <= 0.0:
         raise MorphError("all vertices are at the same position: the mesh has no size")
@@ -234,14 +227,9 @@ def _clean(tet_points, tets):
     if len(tets) == 0:
         return tet_points[:0], tets
     x = tet_points[tets]
-    e1, e2, e3 = x[:, 1] - x[:, 0], x[:, 2] - x[:, 0], x[:, 3] - x[:, 0]
-    vol6 = np.einsum("ij,ij->i", np.cross(e1, e2), e3)
-    edges = np.stack([e1, e2, e3, x[:, 2] - x[:, 1], x[:, 3] - x[:, 1], x[:, 3] - x[:, 2]], 1)
-    longest = np.sqrt((edges ** 2).sum(-1).max(axis=1))
-    keep = np.abs(vol6) > 6.0 * _DEGENERATE_VOLUME * longest ** 3
-    tets = tets[keep].copy()
-    flip = vol6[keep] < 0
-    tets[flip, 2], tets[flip, 3] = tets[flip, 3].copy(), tets[flip, 2].copy()
+    longest = np.linalg.norm(x[:, [1, 2, 3, 2, 3, 3]] - x[:, [0, 0, 0, 1, 1, 2]], axis=2).max(axis=1)
+    keep = np.abs(signed_volumes(tet_points, tets)) > _DEGENERATE_VOLUME * longest ** 3
+    tets = orient_tets(tet_points, tets[keep])
     used = np.unique(tets)
     remap = np.full(len(tet_points), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
