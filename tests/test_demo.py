@@ -117,7 +117,7 @@ def test_demo_runs_end_to_end_on_the_smallest_pair(tmp_path):
     bpy.ops.wm.open_mainfile(filepath=str(r["blend"]))
     src = bpy.data.objects["Source"]
     keys = src.data.shape_keys.key_blocks
-    assert len(keys) >= 1 + 5  # Basis + one per baked frame
+    assert len(keys) == 1 + 5  # Basis + one per baked frame
     assert src.data.shape_keys.animation_data is not None
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
