@@ -8,8 +8,8 @@ settings; once with an empty cache (unless --cache-dir is given) and once cached
 (bench_tets.PREVIOUS) and with a strict stop rule (bench_tets.STRICT), side by side with today's:
 time, Newton iterations, factorizations and the distance of the frames to the strict ones (max
 over frames and vertices, divided by the bounding-box diagonal; 1e-4 is the bound).
-The cached call runs once more with the map back on one thread: the speed-up from the cores
-(frames of the surface are mapped back in parallel; bit-identical).
+The cached call runs once more on one thread: the speed-up from the cores (the map back runs
+frames in parallel; the same frames).
 
 Usage: python bench/bench_surface.py [--frames 30] [--resolution R] [--pair cat]
 """
@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from strain_morph import core  # noqa: E402
-from strain_morph.core import map_back  # noqa: E402
+from strain_morph.core import parallel  # noqa: E402
 from bench_quality import read_pair  # noqa: E402
 from bench_tets import PREVIOUS, STRICT  # noqa: E402
 
@@ -67,9 +67,9 @@ def main(argv=None):
         cache = a.cache_dir or tmp
         variants = [("first", None), ("cached", None), ("1 thread", None)]
         variants += [] if a.no_compare else [("previous", PREVIOUS), ("strict", STRICT)]
-        threads = map_back.workers()
+        threads = parallel.workers()
         for label, options in variants:
-            map_back.workers = (lambda: 1) if label == "1 thread" else (lambda: threads)
+            parallel.workers = (lambda: 1) if label == "1 thread" else (lambda: threads)
             t0 = time.perf_counter()
             r = core.morph_surface(src, dst, faces, times, resolution=a.resolution, cache_dir=cache,
                                    progress=progress, solver_options=options)
@@ -78,9 +78,10 @@ def main(argv=None):
             print(f"{label:9s} total {total:6.2f} s   {parts}", flush=True)
             runs[label] = r
         one = runs["1 thread"]
-        print(f"map back on {threads} threads: {runs['cached'].timings['map_back']:.2f} s, on one: "
-              f"{one.timings['map_back']:.2f} s (x{one.timings['map_back'] / runs['cached'].timings['map_back']:.2f}); "
-              f"same frames: {np.array_equal(one.frames, runs['cached'].frames)}")
+        for stage in ("solve", "map_back"):
+            many, alone = runs["cached"].timings[stage], one.timings[stage]
+            print(f"{stage} on {threads} threads: {many:.2f} s, on one: {alone:.2f} s (x{alone / many:.2f})")
+        print(f"same frames on one thread: {np.array_equal(one.frames, runs['cached'].frames)}")
         if "strict" in runs:
             diag = float(np.linalg.norm(np.ptp(src, axis=0)))
             print(f"{'solve':9s} {'time s':>8} {'Newton it':>9} {'factor':>6} {'to strict':>10}")

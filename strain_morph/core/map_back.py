@@ -14,35 +14,14 @@ stretches are measured at that key and interpolated on the sequence's C1 spline 
 (``splines.KeySpline``); the straight line ``t`` above is that spline for two keys.
 """
 
-import os
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 import scipy.sparse as sp
 
 from .embedding import apply_embedding
+from .parallel import parallel_map
 from .splines import KeySpline
 from .surface_layer import SurfaceLayer
 from .strain import det3, polar_rotation, vertex_rotations
-
-
-def workers():
-    """Threads for work that is independent per frame: the cores this process may use."""
-    cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
-    return max(1, len(cores))
-
-
-def each_frame(work, count):
-    """Run ``work(i)`` for i in range(count) on :func:`workers` threads (frames of the surface
-    are independent; numpy and SuperLU release the GIL in their loops), in order of i."""
-    threads = min(workers(), count)
-    if threads <= 1:
-        for i in range(count):
-            work(i)
-        return
-    with ThreadPoolExecutor(threads) as pool:
-        for _ in pool.map(work, range(count)):
-            pass
 
 
 class FrameField:
@@ -153,7 +132,7 @@ def key_surface_frames(keys, faces, tet_mesh, embedding, tet_frames, times, scal
             frames[i] += np.einsum("nij,nj->ni", field.vertices(Vt), local(t))
             frames[i] = layer.solve(field.face_rotations(Vt), frames[i], omega(t), stretch(t))
 
-    each_frame(frame, len(times))
+    parallel_map(frame, len(times))  # frames are independent
     for k, X in enumerate(keys):
         frames[times == spline.times[k]] = X
     return frames

@@ -405,12 +405,12 @@ def test_anchors_in_one_tet_get_three_of_its_corners():
 def test_frames_mapped_back_on_several_threads_equal_one_thread(cache, monkeypatch):
     """The map back runs frames on parallel threads; each frame is computed alone, so the
     result is bit-identical to one thread."""
-    from strain_morph.core import map_back
+    from strain_morph.core import parallel
     P, F = ellipsoid()
     Q = bent(P)
     times = np.linspace(0.0, 1.0, 7)
-    monkeypatch.setattr(map_back, "workers", lambda: 3)
+    monkeypatch.setattr(parallel, "workers", lambda: 3)
     threaded = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache).frames
-    monkeypatch.setattr(map_back, "workers", lambda: 1)
+    monkeypatch.setattr(parallel, "workers", lambda: 1)
     alone = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache).frames
     assert np.array_equal(threaded, alone)
