@@ -24,7 +24,7 @@ wait with no work running (what the machine's own load causes).
 does on the main thread for the camel as a Blender mesh: the panel's cheap signature, and
 the copy of the Basis and the triangles when the work starts.
 
-Usage: python bench/bench_preview.py [--resolutions 6 8 10] [--frames 5] [--ftol 1e-6]
+Usage: python bench/bench_preview.py [--resolutions 6 8 10] [--frames 5] [--ftol 1e-6] [--grid-step 0.125]
        [--repeat 2] [--pair camel] [--in-process] [--prepared] [--copy-out]
        [--reference 20] [--knobs] [--responsiveness]
 """
@@ -53,9 +53,10 @@ def cpu_seconds():
     return time.process_time(), children.ru_utime + children.ru_stime
 
 
-def run(src, dst, faces, resolution, frames, ftol, in_process, prepared):
+def run(src, dst, faces, resolution, frames, ftol, in_process, prepared, grid_step=None):
     """One preview-like morph in a fresh cache: (wall s, own CPU s, child CPU s, result)."""
-    options = {"ftol": ftol} if ftol else None
+    options = dict({"ftol": ftol} if ftol else {}, **({"grid_step": grid_step} if grid_step else {}))
+    options = options or None
     with tempfile.TemporaryDirectory() as tmp:
         if prepared:
             core.prepare_surface(src, faces, target=dst, resolution=resolution, cache_dir=tmp,
@@ -180,6 +181,8 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--ftol", type=float, default=1e-6,
                     help="the solver's stop rule for the preview (0: the strict default)")
+    ap.add_argument("--grid-step", type=float, default=0.125,
+                    help="the continuation's grid step (the preview's 1/8; 0: the full bake's)")
     ap.add_argument("--repeat", type=int, default=2, help="runs per resolution")
     ap.add_argument("--pair", choices=sorted(PAIRS), default="camel")
     ap.add_argument("--in-process", action="store_true",
@@ -219,7 +222,7 @@ def main(argv=None):
             print(f"  {name:28s} {1000 * sec:7.2f} ms")
         return
     print(f"{a.pair}: {len(src)} vertices, {len(faces)} faces, {a.frames} frames, "
-          f"ftol {a.ftol or 'strict'}, "
+          f"ftol {a.ftol or 'strict'}, grid step {a.grid_step or 'default'}, "
           f"{'after prepare_surface' if a.prepared else 'empty cache'} each run, "
           f"fTetWild {'in process' if a.in_process else 'in a child process'}")
     times = np.linspace(0.0, 1.0, a.frames)
@@ -232,7 +235,7 @@ def main(argv=None):
     for res in a.resolutions:
         for k in range(a.repeat):
             total, own, child, r = run(src, dst, faces, res, a.frames, a.ftol, a.in_process,
-                                       a.prepared)
+                                       a.prepared, a.grid_step)
             parts = "  ".join(f"{name} {sec:.2f}" for name, sec in r.timings.items())
             its = sum(s["iterations"] for s in r.stats)
             off = ""

@@ -18,11 +18,12 @@ from ..core.rigid_frame import check_reference_points
 from ..core.tetrahedralize import DEFAULT_RESOLUTION
 from .records import basis_hash, check_name, key_names
 
-#: A preview: at most this resolution, this many frames, and this looser stop rule of the
-#: solver; baked as "<name> Preview" over the frames the full bake would take.
+#: A preview: at most this resolution, this many frames, and this looser stop rule and coarser
+#: continuation grid of the solver (its five frames are grid points); baked as "<name> Preview"
+#: over the frames the full bake would take.
 PREVIEW_RESOLUTION = 12
 PREVIEW_FRAMES = 5
-PREVIEW_SOLVER = {"ftol": 1e-6}
+PREVIEW_SOLVER = {"ftol": 1e-6, "grid_step": 1.0 / 8}
 PREVIEW_SUFFIX = " Preview"
 
 
@@ -155,7 +156,7 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
     in Local space) are in ``MorphInputs.warnings``.
 
     preview : a coarse morph of the same pair (resolution at most
-    ``PREVIEW_RESOLUTION``, ``PREVIEW_FRAMES`` frames, the looser stop rule
+    ``PREVIEW_RESOLUTION``, ``PREVIEW_FRAMES`` frames, the looser stop rule and coarser grid
     ``PREVIEW_SOLVER``) baked as ``"<name> Preview"``, its slider keyed over the
     frames the full bake would take; the full bake of ``name`` replaces it. The
     settings stored on the object stay the full bake's.

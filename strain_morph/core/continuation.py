@@ -1,7 +1,7 @@
 """Path following in t: the positions of eq. (5)-(8) from frame to frame, warm started.
 
 The paper solves each intermediate shape by Newton's method starting from the previous one
-(5.3). Here the march runs on a fixed grid of times, t = j * MAX_STEP from the source (both
+(5.3). Here the march runs on a fixed grid of times, t = j * grid_step from the source (both
 directions, the key times added as grid points where W = 0 has its exact minimiser), halving a
 step whose Newton solve fails. With path tangents (``StrainSolver.predictor == "tangent"``)
 every grid point also gets dX/dt, the derivative of the minimiser of W with respect to t
@@ -22,11 +22,12 @@ from .errors import MorphError
 from .strain import det3
 
 #: Spacing of the continuation grid (a long first step from the source can land in another
-#: local minimum than the path through many frames).
+#: local minimum than the path through many frames); the solver's ``grid_step`` (this by default;
+#: a preview takes a coarser one).
 MAX_STEP = 1.0 / 24
-#: Smallest sub-step before a frame is accepted unconverged (with a warning): at most three
-#: halvings, which bounds the time a hard frame can take.
-MIN_STEP = MAX_STEP / 8
+#: Smallest sub-step, as a fraction of the grid step, before a frame is accepted unconverged
+#: (with a warning): at most three halvings, which bounds the time a hard frame can take.
+MIN_FRACTION = 1.0 / 8
 #: A frame between two grid points is their Hermite interpolation when the path is smooth
 #: there: when the Hermite extrapolation that predicted the later point missed it by at most
 #: this fraction of the diagonal. The interpolation error is about 1/64 of that miss (the
@@ -47,13 +48,14 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
     cancel : threading.Event or None; warnings : list appended to; progress :
     callable(fraction, message) or None, called once per requested time.
 
-    The continuation runs on a fixed grid from the source, t = sign * j * MAX_STEP together
+    The continuation runs on a fixed grid from the source, t = sign * j * solver.grid_step together
     with the key times; a requested time between two grid points is computed from the grid
     around it (see the module docstring) without entering the march, so every frame depends
     on its own time only, never on which other times were requested.
     Returns (out (k, n, 3), stats: k dicts as in ``MorphResult.stats``).
     """
     rest_c = exact[0.0]
+    step = solver.grid_step
     k = len(times)
     out = np.empty((k,) + rest_c.shape)
     stats = [None] * k
@@ -71,7 +73,7 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
 
     def grid(sign, reach):
         """Grid times (0 first) moving away from 0 in direction ``sign`` up to past ``reach``."""
-        pts = [sign * j * MAX_STEP for j in range(int(np.ceil(reach / MAX_STEP)) + 2)]
+        pts = [sign * j * step for j in range(int(np.ceil(reach / step)) + 2)]
         keys = [s for s in exact if s * sign > 0]
         for s in keys:  # a grid point on a key is that key
             pts = [s if abs(g - s) < 1e-12 else g for g in pts]
@@ -102,7 +104,7 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
                 report(i, stats[i])
                 continue
             near = int(np.argmin(np.abs(G - t)))
-            on_grid = abs(t - G[near]) < 1e-9 * MAX_STEP
+            on_grid = abs(t - G[near]) < 1e-9 * step
             last = near if on_grid else int(np.sum(sign * G < sign * t)) - 1
             # the grid up to the last point at or before t; with tangents the next one too
             while j < (last if on_grid or not tangents else last + 1):
@@ -250,8 +252,8 @@ def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warning
     t, X = history[-1]
     while t != t1:
         h = t1 - t
-        if abs(h) > MAX_STEP:
-            h = np.sign(h) * MAX_STEP
+        if abs(h) > solver.grid_step:
+            h = np.sign(h) * solver.grid_step
         while True:
             tn = t1 if abs(t1 - t - h) < 1e-12 else t + h
             target = strain_at(tn)
@@ -268,7 +270,7 @@ def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warning
             if not info.converged and guess is not X:  # retry from the last solution
                 Xn, info = solver.solve(target, X, cancel=cancel)
             total_it += info.iterations
-            if info.converged or abs(h) <= MIN_STEP:
+            if info.converged or abs(h) <= MIN_FRACTION * solver.grid_step:
                 break
             h *= 0.5
             solver.reset_preconditioner()

@@ -119,17 +119,22 @@ class StrainSolver:
     direct_ratio : above ``linear.reuse_min_size`` unknowns, systems whose LU costs at most this many
     solves with its factors (in flops) get a fresh LU every iteration; a reused one needs
     20-30 GMRES iterations per step and the factorization's dense kernels do several times
-    more flops per second than a triangular solve (0: always reuse).
+    more flops per second than a triangular solve (0: always reuse);
+    grid_step : spacing in t of the continuation's grid (``continuation.MAX_STEP`` by default;
+    coarser is faster and may follow another path where the morph has several).
     """
 
     def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-10, wtol=0.0, max_iter=30,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
                  gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=1.0,
                  predictor="tangent", krylov_restarts=2, refresh=20,
-                 step_stop=10.0, direct_ratio=100.0):
+                 step_stop=10.0, direct_ratio=100.0, grid_step=1.0 / 24):
         if predictor not in ("tangent", "secant"):
             raise ValueError(f"predictor must be 'tangent' or 'secant', not {predictor!r}")
         self.predictor, self.step_stop = predictor, float(step_stop)
+        if not 0.0 < float(grid_step) <= 1.0:
+            raise ValueError(f"grid_step must be in (0, 1], not {grid_step!r}")
+        self.grid_step = float(grid_step)
         self.tangent_rtol = 1e-8
         self.rest = np.asarray(rest, float)
         self.volume_weight = float(volume_weight)

@@ -111,3 +111,16 @@ def test_frames_between_grid_points_on_the_fast_path_match_a_strict_solve():
     assert gap <= 1e-4
     alone = morph_tets(P, T, target, [times[7]])
     assert np.array_equal(alone.frames[0], fast.frames[7])
+
+
+def test_a_coarser_grid_solves_its_own_points_with_fewer_iterations():
+    P, T = ROD
+    target = twist(P, np.pi / 2)
+    times = [1.0 / 24, 3.0 / 8, 1.0]
+    fine = morph_tets(P, T, target, times)
+    coarse = morph_tets(P, T, target, times, solver_options={"grid_step": 1.0 / 8})
+    assert not coarse.stats[1].get("interpolated")  # 3/8 is a point of the coarse grid
+    work = lambda r: sum(s["iterations"] for s in r.stats)  # noqa: E731
+    assert work(coarse) < work(fine)
+    with pytest.raises(ValueError, match="grid_step"):
+        morph_tets(P, T, target, times, solver_options={"grid_step": 0.0})
