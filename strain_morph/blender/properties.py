@@ -92,6 +92,7 @@ class StrainMorphBake(bpy.types.PropertyGroup):
         name="Preview",
         description="Whether this bake is a quick preview, replaced by the full bake of its name")
 
+
 class StrainMorphSequenceKey(bpy.types.PropertyGroup):
     """One key of a morph through several shapes: a target object or shape key, and its frame."""
 
