@@ -8,8 +8,8 @@ settings; once with an empty cache (unless --cache-dir is given) and once cached
 (bench_tets.PREVIOUS) and with a strict stop rule (bench_tets.STRICT), side by side with today's:
 time, Newton iterations, factorizations and the distance of the frames to the strict ones (max
 over frames and vertices, divided by the bounding-box diagonal; 1e-4 is the bound).
-The cached call runs once more on one thread: the speed-up from the cores (the map back runs
-frames in parallel; the same frames).
+The cached call runs once more on one thread: the speed-up from the cores (surface frames are
+mapped back on other threads while the solve goes on; the same frames).
 
 Usage: python bench/bench_surface.py [--frames 30] [--resolution R] [--pair cat]
 """
@@ -68,6 +68,7 @@ def main(argv=None):
         variants = [("first", None), ("cached", None), ("1 thread", None)]
         variants += [] if a.no_compare else [("previous", PREVIOUS), ("strict", STRICT)]
         threads = parallel.workers()
+        totals = {}
         for label, options in variants:
             parallel.workers = (lambda: 1) if label == "1 thread" else (lambda: threads)
             t0 = time.perf_counter()
@@ -77,10 +78,12 @@ def main(argv=None):
             parts = "  ".join(f"{k} {v:.2f}" for k, v in r.timings.items())
             print(f"{label:9s} total {total:6.2f} s   {parts}", flush=True)
             runs[label] = r
+            totals[label] = total
         one = runs["1 thread"]
-        for stage in ("solve", "map_back"):
-            many, alone = runs["cached"].timings[stage], one.timings[stage]
-            print(f"{stage} on {threads} threads: {many:.2f} s, on one: {alone:.2f} s (x{alone / many:.2f})")
+        many, alone = totals["cached"], totals["1 thread"]
+        print(f"cached call on {threads} threads: {many:.2f} s, on one: {alone:.2f} s "
+              f"(x{alone / many:.2f}; the map back runs beside the solve, its column is what is "
+              "left after it)")
         print(f"same frames on one thread: {np.array_equal(one.frames, runs['cached'].frames)}")
         if "strict" in runs:
             diag = float(np.linalg.norm(np.ptp(src, axis=0)))

@@ -37,7 +37,8 @@ MIN_FRACTION = 1.0 / 8
 SMOOTH_MISS = 1.6e-4
 
 
-def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings, progress):
+def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings, progress,
+          on_frame=None):
     """Canonical positions (k, n, 3) and stats at ``times`` by continuation from t = 0.
 
     solver : :class:`~.solver.StrainSolver` on the canonical rest shape; times : (k,) sorted;
@@ -46,7 +47,8 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
     MorphError where undefined); place(t, X) -> X with the vertices in no tetrahedron put
     at t; keep_branch(X, t) -> X on the branch of the canonical frame (C at y > 0);
     cancel : threading.Event or None; warnings : list appended to; progress :
-    callable(fraction, message) or None, called once per requested time.
+    callable(fraction, message) or None, called once per requested time; on_frame(i, X) (or
+    None) is called with ``out[i]`` as soon as it is final.
 
     The continuation runs on a fixed grid from the source, t = sign * j * solver.grid_step together
     with the key times; a requested time between two grid points is computed from the grid
@@ -64,6 +66,8 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
     factored = [solver.factorizations]
 
     def report(i, info):
+        if on_frame is not None:
+            on_frame(i, out[i])
         info["factorizations"] = solver.factorizations - factored[0]
         factored[0] = solver.factorizations
         done[0] += 1

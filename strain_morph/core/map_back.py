@@ -95,44 +95,66 @@ def key_surface_frames(keys, faces, tet_mesh, embedding, tet_frames, times, scal
     linearly, ``t`` times the residual). Returns (k, n, 3); frames at the key times are the
     keys exactly.
     """
-    tet_points, tets, key_tets = tet_mesh
-    tet_index, bary = embedding
-    times = np.asarray(times, float)
-    faces = np.asarray(faces, np.int64)
-    source = keys[0]
-    frames = apply_embedding(tet_index, bary, tets, tet_frames)
-    field = FrameField(tets, embedding, faces, len(tet_points))
-    # corners turned far apart at any key (det of the blend near 0): that residual stays in
-    # world axes
-    V = [vertex_rotations(tet_points, tets, X) for X in key_tets[1:]]
-    flat = np.zeros(len(source), bool)
-    for Vk in V:
-        flat |= np.abs(det3(field.blend(Vk))) < 1e-3
-    field.flat_at(flat)
+    mapper = SurfaceMapper(keys, faces, tet_mesh, embedding, times, scale, spline)
+    parallel_map(lambda i: mapper.map(i, tet_frames[i]), len(times))  # frames are independent
+    return mapper.finish()
 
-    local, omega, stretch = [np.zeros((len(source), 3))], [np.zeros((len(faces), 3))], [np.eye(3)]
-    layer = None
-    for Vk, X, Xt in zip(V, keys[1:], key_tets[1:]):
-        residual = X - apply_embedding(tet_index, bary, tets, Xt)
-        local.append(np.linalg.solve(field.vertices(Vk), residual[:, :, None])[:, :, 0])
-        if layer is None:
-            layer = SurfaceLayer(source, X, faces, field.face_rotations(Vk), scale)
-            omega.append(layer.omega)
-            stretch.append(layer.stretch)
-        else:
-            w, s = layer.residual(X, field.face_rotations(Vk))
-            omega.append(w)
-            stretch.append(s)
-    local, omega, stretch = (spline.curve(v) for v in (local, omega, stretch))
 
-    def frame(i):  # per frame: (n, 3, 3) frames, no (k, n, 3, 3) array
-        t = times[i]
-        if t != spline.times[0]:
-            Vt = vertex_rotations(tet_points, tets, tet_frames[i])
-            frames[i] += np.einsum("nij,nj->ni", field.vertices(Vt), local(t))
-            frames[i] = layer.solve(field.face_rotations(Vt), frames[i], omega(t), stretch(t))
+class SurfaceMapper:
+    """:func:`key_surface_frames` one frame at a time: the set-up (frame field, residuals, the
+    layer's factorization) on construction, then :meth:`map` for each solved tet frame, in any
+    order and on any thread, then :meth:`finish`. Arguments as :func:`key_surface_frames`
+    without ``tet_frames``."""
 
-    parallel_map(frame, len(times))  # frames are independent
-    for k, X in enumerate(keys):
-        frames[times == spline.times[k]] = X
-    return frames
+    def __init__(self, keys, faces, tet_mesh, embedding, times, scale, spline):
+        tet_points, tets, key_tets = tet_mesh
+        tet_index, bary = embedding
+        self.keys, self.spline = keys, spline
+        self.times = times = np.asarray(times, float)
+        faces = np.asarray(faces, np.int64)
+        source = keys[0]
+        self.tet_points, self.tets, self.embedding = tet_points, tets, embedding
+        self.frames = np.empty((len(times),) + np.shape(source))
+        field = FrameField(tets, embedding, faces, len(tet_points))
+        # corners turned far apart at any key (det of the blend near 0): that residual stays in
+        # world axes
+        V = [vertex_rotations(tet_points, tets, X) for X in key_tets[1:]]
+        flat = np.zeros(len(source), bool)
+        for Vk in V:
+            flat |= np.abs(det3(field.blend(Vk))) < 1e-3
+        field.flat_at(flat)
+        self.field = field
+
+        local, omega, stretch = [np.zeros((len(source), 3))], [np.zeros((len(faces), 3))], [np.eye(3)]
+        layer = None
+        for Vk, X, Xt in zip(V, keys[1:], key_tets[1:]):
+            residual = X - apply_embedding(tet_index, bary, tets, Xt)
+            local.append(np.linalg.solve(field.vertices(Vk), residual[:, :, None])[:, :, 0])
+            if layer is None:
+                layer = SurfaceLayer(source, X, faces, field.face_rotations(Vk), scale)
+                omega.append(layer.omega)
+                stretch.append(layer.stretch)
+            else:
+                w, s = layer.residual(X, field.face_rotations(Vk))
+                omega.append(w)
+                stretch.append(s)
+        self.layer = layer
+        self.local, self.omega, self.stretch = (spline.curve(v) for v in (local, omega, stretch))
+
+    def map(self, i, tet_frame):
+        """Surface frame i from the solved tet-vertex positions ``tet_frame`` (p, 3) at times[i];
+        per frame: (n, 3, 3) frames, no (k, n, 3, 3) array."""
+        t = self.times[i]
+        tet_index, bary = self.embedding
+        x = apply_embedding(tet_index, bary, self.tets, tet_frame)
+        if t != self.spline.times[0]:
+            Vt = vertex_rotations(self.tet_points, self.tets, tet_frame)
+            x += np.einsum("nij,nj->ni", self.field.vertices(Vt), self.local(t))
+            x = self.layer.solve(self.field.face_rotations(Vt), x, self.omega(t), self.stretch(t))
+        self.frames[i] = x
+
+    def finish(self):
+        """The frames (k, n, 3), every one mapped; the keys exactly at the key times."""
+        for k, X in enumerate(self.keys):
+            self.frames[self.times == self.spline.times[k]] = X
+        return self.frames

@@ -99,7 +99,7 @@ def _pieces(n, tets):
 
 
 def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear",
-               rigid="slerp", progress=None, cancel=None, solver_options=None):
+               rigid="slerp", progress=None, cancel=None, solver_options=None, on_frame=None):
     """Morph a tet mesh from ``rest`` to ``target`` by strain-field interpolation.
 
     rest, target : (n, 3) float, the same mesh in source and target shape;
@@ -109,6 +109,8 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
     interpolation : "linear" (eq. 4) or "length" (eq. 20-22);
     rigid : "slerp" (default) or "paper" (eq. 9-12);
     progress : callable(fraction, message), called at least once per frame;
+    on_frame : callable(i, frame) with frame i (n, 3) as soon as it is final (in the order the
+    continuation reaches them), or None;
     cancel : threading.Event, checked every Newton iteration;
     solver_options : dict of :class:`StrainSolver` keywords (its stop rule: ``xtol``,
     ``ftol``, ``wtol``, ``look``, ``max_iter``; its path: ``predictor``, ``krylov_restarts``,
@@ -141,11 +143,13 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
                       strain_model=strain_model, blend_model=blend_model,
                       motion_model=motion_model,
                       progress=progress, cancel=cancel, solver_options=solver_options,
+                      on_frame=on_frame,
                       names=("source", "target"))
 
 
 def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, blend_model,
-               motion_model, progress=None, cancel=None, solver_options=None, names=None):
+               motion_model, progress=None, cancel=None, solver_options=None, names=None,
+               on_frame=None):
     """The strain morph through keys: pieces, frames, gauge, march, rigid motion (5.1-5.5).
 
     rest : (n, 3) checked positions; tets : (m, 4) positively oriented in ``rest`` and in
@@ -161,7 +165,8 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
     - ``motion_model(frames)`` with one piece's K canonical frames returns
       ``motion(t) -> (Q, d)``, ``world = canonical @ Q.T + d``.
 
-    At the key times the frames are the keys exactly. names : what to call each key in errors.
+    At the key times the frames are the keys exactly. names : what to call each key in errors;
+    on_frame : as :func:`morph_tets`.
     Returns :class:`MorphResult`.
     """
     n = len(rest)
@@ -260,19 +265,25 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
         return X
 
     exact = {float(s): X for s, X in zip(key_times, keys_c)}
-    out, stats = march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
-                       progress)
+    motions = [motion_model(frames[p]) for p in range(count)]
+    pieces = [label == p for p in range(count)]
+    world = np.empty((len(times),) + rest.shape)
 
-    for p in range(count):  # 5.4: add the rigid motion back
-        idx = label == p
-        motion = motion_model(frames[p])
-        for i in range(len(times)):
-            Q, d = motion(times[i])
-            out[i, idx] = out[i, idx] @ Q.T + d
-    for i in range(len(times)):  # the keys bit-exact
+    def finish(i, X):
+        # frame i in world axes: the rigid motion added back (5.4), the keys bit-exact
         hit = np.flatnonzero(key_times == times[i])
         if len(hit):
-            out[i] = keys[hit[0]]
+            world[i] = keys[hit[0]]
+        else:
+            for idx, motion in zip(pieces, motions):
+                Q, d = motion(times[i])
+                world[i, idx] = X[idx] @ Q.T + d
+        if on_frame is not None:
+            on_frame(i, world[i])
+
+    _, stats = march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
+                     progress, on_frame=finish)
+    out = world
     main_anchors = piece_anchors[main] if piece_anchors[main] is not None else ()
     return MorphResult(times=times.copy(), frames=out, stats=stats, warnings=warnings,
                        anchors=tuple(main_anchors))

@@ -30,7 +30,7 @@ from . import surface as S
 from .checks import check_anchors, check_points
 from .errors import MorphError
 from .interpolation import METHODS
-from .map_back import key_surface_frames
+from .map_back import SurfaceMapper
 from .pipeline import _check_input as _check_tets_input, _orient, morph_keys
 from .rigid_frame import axis_angle_matrix, x_rotation
 from .splines import KeySpline, RotationSpline
@@ -168,7 +168,7 @@ def _check_options(interpolation, rigid, tangents="smooth"):
 
 def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
                         interpolation="linear", rigid="slerp", tangents="smooth", progress=None,
-                        cancel=None, solver_options=None):
+                        cancel=None, solver_options=None, on_frame=None):
     """Morph a tet mesh through K keys by strain-field interpolation, C1 in time.
 
     rest : (n, 3) the source (it must equal ``keys[0]``; given for symmetry with
@@ -176,7 +176,7 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
     keys : (K, n, 3) or K (n, 3) arrays, K >= 2, the first the source;
     key_times : (K,) strictly increasing; times : (k,) sorted, also outside the key times
     (extrapolation along the end tangents);
-    anchors, interpolation, rigid, progress, cancel, solver_options : as ``morph_tets``
+    anchors, interpolation, rigid, progress, cancel, solver_options, on_frame : as ``morph_tets``
     (automatic anchors are chosen towards the last key);
     tangents : "smooth" (default: the parabola's slope at a key, zero where a quantity turns
     back there) or "monotone" (also limited so that nothing overshoots its keys between them;
@@ -212,7 +212,7 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
                    strain_model=_strain_model(spline, interpolation, times_s, to_time),
                    blend_model=spline.curve, motion_model=_motion_model(spline, rigid),
                    progress=progress,
-                   cancel=cancel, solver_options=solver_options, names=names)
+                   cancel=cancel, solver_options=solver_options, names=names, on_frame=on_frame)
     for s, stat in zip(times, r.stats):
         stat["time"] = float(s)
     r.times = times.copy()
@@ -245,16 +245,16 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
     faces, times = faces_k, times_k
     _check_options(interpolation, rigid, tangents)
 
-    def solve(tets, key_tets, tet_anchors, progress):
+    def solve(tets, key_tets, tet_anchors, progress, on_frame):
         return morph_tets_sequence(None, tets, key_tets, key_times, times, anchors=tet_anchors,
                                    interpolation=interpolation, rigid=rigid, tangents=tangents,
                                    progress=progress, cancel=cancel,
-                                   solver_options=solver_options)
+                                   solver_options=solver_options, on_frame=on_frame)
 
-    def map_back(tet_mesh, embedding, tet_frames, scale):
+    def map_back(tet_mesh, embedding, scale):
         key_s, times_s, _ = _normalized(key_times, times)
-        return key_surface_frames(keys, faces, tet_mesh, embedding, tet_frames, times_s, scale,
-                                  KeySpline(key_s, monotone=tangents == "monotone"))
+        return SurfaceMapper(keys, faces, tet_mesh, embedding, times_s, scale,
+                             KeySpline(key_s, monotone=tangents == "monotone"))
 
     return S.run_stages(keys, faces, solve, map_back, anchors=anchors, resolution=resolution,
                         progress=progress, cancel=cancel, in_process=in_process,

@@ -17,6 +17,7 @@ result.
 """
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 import time
 from dataclasses import dataclass, field
 
@@ -28,7 +29,10 @@ from .contacts import ContactSettings, embed_contacts, separate_contacts
 from .embedding import embed_points
 from .checks import check_anchors, check_cells, check_points, check_times
 from .errors import Cancelled, MorphError
-from .map_back import surface_frames
+from . import parallel
+from .map_back import SurfaceMapper
+from .parallel import parallel_map
+from .splines import KeySpline
 from .pipeline import MorphResult, _pieces, morph_tets
 from .strain import signed_volumes
 from .target_fit import FitSettings, fit_target
@@ -97,15 +101,14 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     """
     source, target, faces, times = _check_input(source, target, faces, times)
 
-    def solve(tets, key_tets, tet_anchors, progress):
+    def solve(tets, key_tets, tet_anchors, progress, on_frame):
         return morph_tets(key_tets[0], tets, key_tets[1], times, anchors=tet_anchors,
                           interpolation=interpolation, rigid=rigid, progress=progress,
-                          cancel=cancel, solver_options=solver_options)
+                          cancel=cancel, solver_options=solver_options, on_frame=on_frame)
 
-    def map_back(tet_mesh, embedding, tet_frames, scale):
-        tet_points, tets, key_tets = tet_mesh
-        return surface_frames(source, target, faces, (tet_points, tets, key_tets[1]), embedding,
-                              tet_frames, times, scale)
+    def map_back(tet_mesh, embedding, scale):
+        return SurfaceMapper([source, target], faces, tet_mesh, embedding, times, scale,
+                             KeySpline([0.0, 1.0]))
 
     result = run_stages([source, target], faces, solve, map_back, anchors=anchors,
                         resolution=resolution, progress=progress, cancel=cancel,
@@ -119,11 +122,13 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
     """The chain of stages of a surface morph through K >= 2 keys (the module docstring).
 
     keys : K checked (n, 3) surfaces, the first the source; faces : (f, 3) checked;
-    solve(tets, key_tets, tet_anchors, progress) -> :class:`MorphResult`: the morph of the tet
-    mesh (p points) through ``key_tets`` (K (p, 3), the first the source tet mesh) with the
-    tets (m', 4) kept in the solve; map_back(tet_mesh, embedding, tet_frames, scale) -> (k, n, 3):
-    the surface frames from tet_mesh (tet_points (p, 3), tets (m, 4), key_tets),
-    embedding (tet_index (n,), bary (n, 4)) and the solved tet_frames (k, p, 3);
+    solve(tets, key_tets, tet_anchors, progress, on_frame) -> :class:`MorphResult`: the morph of
+    the tet mesh (p points) through ``key_tets`` (K (p, 3), the first the source tet mesh) with
+    the tets (m', 4) kept in the solve, calling on_frame(i, tet_frame) (or not, when None) as
+    each frame is final; map_back(tet_mesh, embedding, scale) -> a
+    :class:`map_back.SurfaceMapper` of tet_mesh (tet_points (p, 3), tets (m, 4), key_tets) and
+    embedding (tet_index (n,), bary (n, 4)). With several cores the surface frames are mapped
+    back on other threads while the solve goes on;
     the other arguments are :func:`morph_surface`'s. Tets inverted in the fit of any key are
     left out of the solve; automatic anchors are chosen towards the last key.
     Returns :class:`SurfaceMorphResult` whose ``tet_mesh`` holds the last key's fitted tet
@@ -172,7 +177,9 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
 
     anchors, tet_anchors = _anchors(anchors, tet_points, tets, tet_index, bary, source,
                                     key_tets[-1])
-    r = solve(tets[keep], key_tets, tet_anchors, stage("solve"))
+    r, mapper = _solve_and_map(solve, map_back, tets[keep], key_tets, tet_anchors,
+                               ((tet_points, tets, key_tets), (tet_index, bary), diag),
+                               stage("solve"))
     crushed = np.ones(int(keep.sum()), bool)
     for X_tets in key_tets[1:]:
         crushed &= _crushed(r.frames, tet_points, tets[keep], X_tets)
@@ -183,7 +190,7 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
     _check_cancel(cancel)
     if progress is not None:
         progress(0.98, "mapping the surface back")
-    frames = map_back((tet_points, tets, key_tets), (tet_index, bary), r.frames, diag)
+    frames = mapper()
     clock.lap("map_back")
     if progress is not None:
         progress(1.0, "done")
@@ -193,6 +200,41 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
                               tet_mesh=(tet_points, tets, key_tets[-1]),
                               tet_anchors=tuple(int(a) for a in tet_anchors), fit=fits,
                               timings=clock.laps)
+
+
+def _solve_and_map(solve, map_back, tets, key_tets, tet_anchors, mapping, progress):
+    """The solve, with the surface frames mapped back on other threads as the frames come
+    (one thread: after the solve). mapping : map_back's arguments. Returns (the solve's
+    :class:`MorphResult`, a callable that waits for and returns the surface frames)."""
+    threads = parallel.workers() - 1  # the solve keeps a core
+    if threads < 1:
+        r = solve(tets, key_tets, tet_anchors, progress, None)
+
+        def frames():
+            mapper = map_back(*mapping)
+            parallel_map(lambda i: mapper.map(i, r.frames[i]), len(r.frames))
+            return mapper.finish()
+
+        return r, frames
+    pool = ThreadPoolExecutor(threads)
+    setup = pool.submit(map_back, *mapping)
+    jobs = []
+    try:
+        r = solve(tets, key_tets, tet_anchors, progress,
+                  lambda i, X: jobs.append(pool.submit(lambda: setup.result().map(i, X))))
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+
+    def frames():
+        try:
+            for job in jobs:
+                job.result()
+            return setup.result().finish()
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    return r, frames
 
 
 def source_tet_mesh(source, faces, resolution, *, cache, warnings, settings=_DEFAULTS, clock=None,

@@ -248,3 +248,14 @@ def test_warns_when_c_crosses_the_line_ab():
     # the automatic choice puts C beside A, away from the line: no such warning
     r = morph_tets(P, T, twist(P, np.pi), np.linspace(0, 1, 7))
     assert not any("passes within" in w for w in r.warnings), r.warnings
+
+
+def test_each_frame_is_handed_over_once_as_it_is_final():
+    P, T = box_tets((12, 2, 2), (6.0, 1.0, 1.0))
+    seen = {}
+    times = [0.0, 0.3, 0.3, 0.55, 1.0]
+    r = morph_tets(P, T, twist(P, np.pi / 2), times,
+                   on_frame=lambda i, X: seen.setdefault(i, []).append(X.copy()))
+    assert sorted(seen) == list(range(len(times)))
+    for i, got in seen.items():
+        assert len(got) == 1 and np.array_equal(got[0], r.frames[i])
