@@ -9,7 +9,7 @@ t = 0 and exactly the target at t = 1. That surface places the gradient-domain l
 (``surface_layer``), which gives the surface its own interpolation of what the volume
 does not carry, with the volume's rotations and the volume's enclosed volume.
 
-Through several keys (``key_surface_frames``) each key's residual and residual rotations and
+Through several keys (``SurfaceMapper``) each key's residual and residual rotations and
 stretches are measured at that key and interpolated on the sequence's C1 spline in time
 (``splines.KeySpline``); the straight line ``t`` above is that spline for two keys.
 """
@@ -18,8 +18,6 @@ import numpy as np
 import scipy.sparse as sp
 
 from .embedding import apply_embedding
-from .parallel import parallel_map
-from .splines import KeySpline
 from .surface_layer import SurfaceLayer
 from .strain import det3, polar_rotation, vertex_rotations
 
@@ -68,43 +66,20 @@ class FrameField:
         return polar_rotation(S.reshape(-1, 3, 3))
 
 
-def surface_frames(source, target, faces, tet_mesh, embedding, tet_frames, times, scale):
-    """The surface at every time of a morph from ``source`` to ``target`` (n, 3).
-
-    faces : (f, 3); tet_mesh : (tet_points (p, 3), tets (m, 4), target_tet_points (p, 3));
-    embedding : (tet_index (n,), bary (n, 4)) of the source in the tet mesh; tet_frames :
-    (k, p, 3) solved tet-vertex positions at ``times`` (k,); scale : the size of the shape
-    (the layer's placement scale). Returns (k, n, 3); frames at t = 0 and t = 1 are
-    ``source`` and ``target`` exactly. The two-key case of :func:`key_surface_frames`.
-    """
-    tet_points, tets, target_tets = tet_mesh
-    return key_surface_frames([source, target], faces, (tet_points, tets, [tet_points, target_tets]),
-                              embedding, tet_frames, times, scale, KeySpline([0.0, 1.0]))
-
-
-def key_surface_frames(keys, faces, tet_mesh, embedding, tet_frames, times, scale, spline):
-    """The surface at every time of a morph through K keys.
+class SurfaceMapper:
+    """The surface of a morph through K keys (two for a pair), one frame at a time.
 
     keys : K (n, 3) surfaces, the first the source; faces : (f, 3); tet_mesh : (tet_points
     (p, 3), tets (m, 4), key_tets: K (p, 3) fitted key tet meshes, the first ``tet_points``);
-    embedding : (tet_index (n,), bary (n, 4)) of the source in the tet mesh; tet_frames :
-    (k, p, 3) at ``times`` (k,), in the time of ``spline`` (a :class:`splines.KeySpline` of
-    the key times); scale : the layer's placement scale. Each key's residual (in the vertex
-    frames at that key) and each triangle's residual rotation vector and stretch (against the
-    volume's rotations at that key) are interpolated by ``spline`` (with two keys at 0 and 1:
-    linearly, ``t`` times the residual). Returns (k, n, 3); frames at the key times are the
-    keys exactly.
+    embedding : (tet_index (n,), bary (n, 4)) of the source in the tet mesh; times : (k,) in
+    the time of ``spline`` (a :class:`splines.KeySpline` of the key times); scale : the
+    layer's placement scale. Each key's residual (in the vertex frames at that key) and each
+    triangle's residual rotation vector and stretch (against the volume's rotations at that
+    key) are interpolated by ``spline`` (with two keys at 0 and 1: linearly, ``t`` times the
+    residual). The set-up (frame field, residuals, the layer's factorization) runs on
+    construction; then :meth:`map` for each solved tet frame, in any order and on any
+    thread; :meth:`finish` returns the frames (k, n, 3), the keys exactly at the key times.
     """
-    mapper = SurfaceMapper(keys, faces, tet_mesh, embedding, times, scale, spline)
-    parallel_map(lambda i: mapper.map(i, tet_frames[i]), len(times))  # frames are independent
-    return mapper.finish()
-
-
-class SurfaceMapper:
-    """:func:`key_surface_frames` one frame at a time: the set-up (frame field, residuals, the
-    layer's factorization) on construction, then :meth:`map` for each solved tet frame, in any
-    order and on any thread, then :meth:`finish`. Arguments as :func:`key_surface_frames`
-    without ``tet_frames``."""
 
     def __init__(self, keys, faces, tet_mesh, embedding, times, scale, spline):
         tet_points, tets, key_tets = tet_mesh

@@ -230,7 +230,7 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
     mesh of the source, fitted to every key with the fit of ``morph_surface`` (each fit cached
     under ``morph_surface``'s own key for that pair), is morphed by
     :func:`morph_tets_sequence`; the surface rides on it with the gradient-domain layer, each
-    key's residual interpolated on the same spline (``map_back.key_surface_frames``;
+    key's residual interpolated on the same spline (``map_back.SurfaceMapper``;
     ``tangents`` as :func:`morph_tets_sequence`). Tets inverted in the fit of any key are left
     out of the solve. The other arguments are ``morph_surface``'s (automatic anchors towards
     the last key). Returns :class:`surface.SurfaceMorphResult` whose ``tet_mesh`` is

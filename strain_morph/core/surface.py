@@ -96,7 +96,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     ``ftol`` for a quick preview.
 
     The stages are :func:`run_stages`'s, with the solve of ``morph_tets`` and the map back of
-    ``map_back.surface_frames``. Returns :class:`SurfaceMorphResult` with frames (k, n, 3)
+    ``map_back.SurfaceMapper``. Returns :class:`SurfaceMorphResult` with frames (k, n, 3)
     float64; frames at t = 0 and t = 1 are the inputs.
     """
     source, target, faces, times = _check_input(source, target, faces, times)
