@@ -32,7 +32,8 @@ CASES = {
     "thick": ((84, 14, 14), (21.0, 3.5, 3.5), 80, None),
 }
 #: The solver as it was before path tangents: reproduces its frames and its work.
-PREVIOUS = dict(predictor="secant", krylov_restarts=1, refresh=0, step_stop=0.0, direct_ratio=0.0)
+PREVIOUS = dict(predictor="secant", krylov_restarts=1, refresh=0, step_stop=0.0, direct_ratio=0.0,
+                xtol=1e-6)
 #: The reference: the previous path with a strict stop rule.
 STRICT = dict(PREVIOUS, ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200)
 

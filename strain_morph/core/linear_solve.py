@@ -45,7 +45,16 @@ class OrderedLU:
 
     def __init__(self, lu, order=None):
         self.lu, self.order = lu, order
-        self.L, self.U = lu.L, lu.U
+
+    @property
+    def L(self):
+        """The lower factor (CSC), built on request: SuperLU keeps its own layout."""
+        return self.lu.L
+
+    @property
+    def U(self):
+        """The upper factor (CSC), built on request."""
+        return self.lu.U
 
     @staticmethod
     def _splu(Kc, spec):
@@ -151,6 +160,13 @@ class LinearSolver:
                     return x, total
             self._factor(K, F, self.factor_dtype)
         return x, total
+
+    def factor_at(self, K, F):
+        """Factors of K itself for the solves to come, unless they are at hand (a solve that
+        must be accurate converges in a few GMRES iterations from them, against dozens from
+        the factors of an earlier matrix)."""
+        if self._direct is False and self._lu_of is not K:
+            self._factor(K, F, self.factor_dtype)
 
     def preconditioner(self, F):
         """v -> the factored matrix's inverse applied to v, turned to the state F."""

@@ -47,7 +47,11 @@ strains are incompatible, is 0 by default: stopping on it moved frames by about
 1e-3 of the diagonal on surface morphs, ten times what a converged frame may
 move). Iterations stop when the decrement
 is below tol, when the largest coordinate update is below ``xtol * L``
-(L = bounding-box diagonal of the rest shape), or when an accepted step
+(L = bounding-box diagonal of the rest shape; xtol = 1e-7: the grid points of the
+continuation feed a Hermite extrapolation that multiplies their error about five times, and
+a Krylov step can be small while the error along a soft mode is not: with 1e-6 the frames of
+a thick twisted rod ended 1e-4 of the diagonal from a strict solve and the extrapolation
+missed so often that the solve took 1.4 times as long), or when an accepted step
 decreased W by less than ``ftol * E``. With ``look > 0``, after a full Newton
 step the next decrement is first estimated with the factors at hand,
 ``phi . P phi`` (P = the turned factored inverse); when that is below
@@ -124,7 +128,7 @@ class StrainSolver:
     coarser is faster and may follow another path where the morph has several).
     """
 
-    def __init__(self, rest, tets, fixed, *, xtol=1e-6, ftol=1e-10, wtol=0.0, max_iter=30,
+    def __init__(self, rest, tets, fixed, *, xtol=1e-7, ftol=1e-10, wtol=0.0, max_iter=30,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
                  gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=1.0,
                  predictor="tangent", krylov_restarts=2, refresh=20,
@@ -264,12 +268,17 @@ class StrainSolver:
         if not np.any(rhs):
             return np.zeros((len(self.rest), 3))
         lin = self.linear
-        saved = lin.gmres_rtol, lin.krylov_restarts
-        lin.gmres_rtol, lin.krylov_restarts = self.tangent_rtol, max(3, lin.krylov_restarts)
-        try:  # the soft modes of K carry most of dX/dt: a tighter Krylov target than a step's
+        saved = lin.gmres_rtol, lin.krylov_rtol, lin.krylov_restarts
+        # the soft modes of K carry most of dX/dt: a tighter Krylov target than a step's, and
+        # no inexact answer accepted (stale factors are replaced instead): a tangent off by
+        # 1e-3 moves the Hermite prediction a grid step ahead by about 1e-4 of the diagonal
+        lin.gmres_rtol, lin.krylov_rtol = self.tangent_rtol, 100 * self.tangent_rtol
+        lin.krylov_restarts = max(3, lin.krylov_restarts)
+        try:
+            lin.factor_at(K, F)
             v, _ = lin.solve(K, rhs, F)
         finally:
-            lin.gmres_rtol, lin.krylov_restarts = saved
+            lin.gmres_rtol, lin.krylov_rtol, lin.krylov_restarts = saved
         return v.reshape(-1, 3)
 
     # -- Newton iterations ------------------------------------------------------

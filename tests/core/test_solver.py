@@ -209,6 +209,7 @@ def _twist_path(reuse):
         X, _ = direct.solve(t * goal, X)
     s = StrainSolver(P, T, fixed, **strict)
     s.linear.reuse_min_size = 0 if reuse else 10**9
+    s.linear.direct_ratio = 0.0  # reused factors even where a fresh LU would be cheaper
     s.solve(0.5 * goal, X)
     return P, T, fixed, direct, s, goal, X
 
@@ -227,3 +228,19 @@ def test_tangent_is_the_rate_of_the_path_of_minima(reuse):
     V_at = s.tangent(0.5 * goal, (0.5 + 1e-6) * goal, 1e-6, X)  # assembled at X
     assert np.abs(V_at - fd).max() <= 1e-3 * np.abs(fd).max()
     assert np.all(V[np.array(fixed) // 3, np.array(fixed) % 3] == 0.0)
+
+
+def test_tangent_is_exact_with_stale_factors():
+    """A tangent is solved to its own tolerance whatever factors the solver holds: with the
+    factors of an earlier frame (t = 0.4 for a tangent at 0.5) and GMRES cycles of 3 to 12
+    iterations, whose answers are off by 1e-4 to 0.5 of the right-hand side, the rate equals
+    the one from a fresh LU of the matrix at X."""
+    P, T, fixed, direct, s, goal, X = _twist_path(True)
+    ref = direct.tangent(0.5 * goal, (0.5 + 1e-6) * goal, 1e-6, X)
+    for cycle in range(3, 13):
+        s.reset_preconditioner()
+        s.linear.krylov_max = 40
+        s.solve(0.4 * goal, X.copy())  # the factors at hand: of an earlier frame's matrix
+        s.linear.krylov_max = cycle
+        V = s.tangent(0.5 * goal, (0.5 + 1e-6) * goal, 1e-6, X)
+        assert np.abs(V - ref).max() <= 1e-6 * np.abs(ref).max(), cycle
