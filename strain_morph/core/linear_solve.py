@@ -15,15 +15,17 @@ residual: within one cycle the rounding of the single-precision factors makes GM
 residual estimate drift, and a step it accepts can be off by 0.4% along the soft modes (a
 slight sideways bend of a twisted rod), which is what decides where a frame ends up.
 
-The matrices of one mesh share one sparsity pattern, so the fill-reducing ordering (minimum
-degree on K + K^T) is computed at the first factorization only; later ones factor the matrix
-permuted by it, which saves SuperLU a quarter of its time.
+The matrices of one mesh share one sparsity pattern, so the fill-reducing ordering is chosen
+at the first factorization only: minimum degree on K + K^T, or for large systems geometric
+nested dissection (``nested_dissection``, from the rest positions) where that fills less;
+later ones factor the matrix permuted by it, which saves SuperLU a quarter of its time.
 """
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .nested_dissection import nested_dissection
 from .strain import inv3, neighbourhood_rotations
 
 
@@ -61,15 +63,26 @@ class OrderedLU:
         return spla.splu(Kc, permc_spec=spec, diag_pivot_thresh=0.0, options={"SymmetricMode": True})
 
     @classmethod
-    def first(cls, Kc):
-        """Factor Kc with minimum-degree ordering; returns (factors, reusable ordering)."""
+    def first(cls, Kc, orders=()):
+        """Factor Kc with minimum-degree ordering, and with each of ``orders`` ((n,) int:
+        ``Kc[order][:, order]`` is factored); returns (the factors that fill least, their
+        reusable ordering)."""
         lu = cls._splu(Kc, "MMD_AT_PLUS_A")
-        order = np.argsort(lu.perm_c)
+        best = cls(lu), cls._ordering(Kc, np.argsort(lu.perm_c))
+        for order in orders:
+            ordering = cls._ordering(Kc, np.asarray(order, np.int64))
+            candidate = cls.ordered(Kc, ordering)
+            if candidate.lu.nnz < best[0].lu.nnz:
+                best = candidate, ordering
+        return best
+
+    @staticmethod
+    def _ordering(Kc, order):
+        """(order, the permuted pattern and where each of its entries comes from in Kc)."""
         where = sp.csc_matrix((np.arange(1, Kc.nnz + 1, dtype=float), Kc.indices, Kc.indptr),
                               shape=Kc.shape)[order][:, order].tocsc()
         where.sort_indices()
-        pattern = (where.data.astype(np.int64) - 1, where.indices, where.indptr)
-        return cls(lu), (order, pattern)
+        return order, (where.data.astype(np.int64) - 1, where.indices, where.indptr)
 
     @classmethod
     def ordered(cls, Kc, ordering):
@@ -91,13 +104,15 @@ class LinearSolver:
 
     tets : (m, 4) int; vol : (m,) rest volumes; n : the vertex count; fixed : (f,) flat
     indices ``3 * vertex + axis`` of the fixed dofs (their vertices are not turned, so their
-    identity rows stay decoupled); the keywords are :class:`~.solver.StrainSolver`'s.
+    identity rows stay decoupled); points : (n, 3) rest positions or None (for the nested
+    dissection ordering); the other keywords are :class:`~.solver.StrainSolver`'s.
     ``factorizations`` counts the LU factorizations so far.
     """
 
     def __init__(self, tets, vol, n, fixed, *, reuse, krylov_max, krylov_rtol, gmres_rtol,
-                 factor_dtype, krylov_restarts, refresh, direct_ratio):
+                 factor_dtype, krylov_restarts, refresh, direct_ratio, points=None):
         self.tets, self.vol, self.n, self.fixed = tets, vol, n, fixed
+        self.points = points
         self.reuse, self.factor_dtype = reuse, factor_dtype
         self.krylov_max, self.krylov_rtol, self.gmres_rtol = krylov_max, krylov_rtol, gmres_rtol
         self.krylov_restarts, self.refresh = max(1, int(krylov_restarts)), int(refresh)
@@ -113,7 +128,11 @@ class LinearSolver:
         # K is symmetric, so its CSR arrays are also its CSC arrays
         Kc = sp.csc_matrix((K.data.astype(dtype), K.indices, K.indptr), shape=K.shape)
         if self._ordering is None:
-            self.lu, self._ordering = OrderedLU.first(Kc)
+            orders = ()
+            if self.points is not None and K.shape[0] > self.reuse_min_size:
+                vertices = nested_dissection(self.points, self.tets)
+                orders = ((3 * vertices[:, None] + np.arange(3)).ravel(),)
+            self.lu, self._ordering = OrderedLU.first(Kc, orders)
         else:
             self.lu = OrderedLU.ordered(Kc, self._ordering)
         self._lu_dtype, self._lu_of = dtype, K

@@ -158,8 +158,10 @@ class StrainSolver:
         self.linear = LinearSolver(
             self.tets, self.vol, n, self.fixed, reuse=reuse, krylov_max=krylov_max,
             krylov_rtol=krylov_rtol, gmres_rtol=gmres_rtol, factor_dtype=factor_dtype,
-            krylov_restarts=krylov_restarts, refresh=refresh, direct_ratio=direct_ratio)
+            krylov_restarts=krylov_restarts, refresh=refresh, direct_ratio=direct_ratio,
+            points=self.rest)
         self._last = None  # (F, K) of the last matrix assembled by solve()
+        self._factored_before = -1  # factorizations when the last solve() began
         self._work = None
 
     @property
@@ -275,7 +277,8 @@ class StrainSolver:
         lin.gmres_rtol, lin.krylov_rtol = self.tangent_rtol, 100 * self.tangent_rtol
         lin.krylov_restarts = max(3, lin.krylov_restarts)
         try:
-            lin.factor_at(K, F)
+            if X is not None or self.factorizations == self._factored_before:
+                lin.factor_at(K, F)  # factors older than the last solve: of another frame
             v, _ = lin.solve(K, rhs, F)
         finally:
             lin.gmres_rtol, lin.krylov_rtol, lin.krylov_restarts = saved
@@ -292,7 +295,7 @@ class StrainSolver:
         X = np.array(X0, float)
         F, r, W = self.energy_terms(X, target)
         scale = 0.5 * float(self.vol @ np.einsum("ec,ec->e", target, target)) + 1e-30
-        f0 = self.factorizations
+        f0 = self._factored_before = self.factorizations
         krylov_total = 0
         converged = False
         it = 0
