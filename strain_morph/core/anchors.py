@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 
 from .errors import MorphError
 from .rigid_frame import COLLINEAR_SINE
-from .strain import signed_volumes
+from .strain import inv3, polar_rotation, signed_volumes
 
 #: A tet moves rigidly with a candidate motion when each of its vertices lands within
 #: this fraction of the tet's size (rms edge length) of its target (see :func:`still_tets`).
@@ -228,22 +228,12 @@ def _spread(centres, vol, k):
     return pick
 
 
-def _rotation_of(H):
-    """Proper rotations R maximising tr(R^T H) for a stack of 3x3 H (Kabsch); (k, 3, 3)."""
-    U, _, Vt = np.linalg.svd(H)
-    s = np.sign(np.linalg.det(U @ Vt))
-    s[s == 0] = 1.0
-    U = U.copy()
-    U[:, :, 2] *= s[:, None]
-    return U @ Vt
-
-
 def _tet_motions(PX, PY):
     """Rigid motion (R, d) of each tet: polar rotation of its deformation gradient, centroids matched."""
     DX = PX[:, 1:] - PX[:, :1]
     DY = PY[:, 1:] - PY[:, :1]
-    F = np.swapaxes(np.linalg.solve(DX, DY), 1, 2)  # DY^T = F DX^T
-    R = _rotation_of(F)
+    F = np.swapaxes(inv3(DX) @ DY, 1, 2)  # DY^T = F DX^T
+    R = polar_rotation(F)
     d = PY.mean(axis=1) - np.einsum("kij,kj->ki", R, PX.mean(axis=1))
     return R, d
 
@@ -283,6 +273,6 @@ def _fit_motions(X, Y, local, vol, mask, R, d):
             continue
         cx, cy = w @ X / W, w @ Y / W
         H = ((Y - cy) * w[:, None]).T @ (X - cx)
-        R[k] = _rotation_of(H[None])[0]
+        R[k] = polar_rotation(H)  # the rotation maximising tr(R^T H) (Kabsch)
         d[k] = cy - R[k] @ cx
     return R, d
