@@ -173,7 +173,8 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
         # solve (their vertices still move with the rest of the mesh)
         fitted = "the fitted target tet mesh" if K == 2 else "the fitted key tet meshes"
         warnings.append(f"{int(np.sum(~keep))} tetrahedra of {fitted} were inverted and left "
-                        "out of the solve; a higher resolution may avoid this")
+                        "out of the solve (their vertices follow their neighbours); another "
+                        "resolution (one step lower or higher) may avoid this")
 
     anchors, tet_anchors = _anchors(anchors, tet_points, tets, tet_index, bary, source,
                                     key_tets[-1])
