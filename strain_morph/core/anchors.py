@@ -95,6 +95,8 @@ def paper_anchors(points, tets, target=None, among=None):
     P = points[used]
     a = int(used[np.argmin(np.linalg.norm(P - mean, axis=1))])
     b = int(used[np.argmax(np.abs((P - mean) @ e1))])
+    if b == a:  # a piece too small for its axes (one tet): B is the vertex farthest from A
+        b = int(used[np.argmax(np.linalg.norm(P - points[a], axis=1))])
     along2 = np.abs((P - mean) @ e2)
     # of the vertices about as far along the second axis as the farthest (a tie on
     # a flat side), the one nearest A: a C far along the body from A would turn

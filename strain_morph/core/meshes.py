@@ -1,10 +1,12 @@
 """Procedural tet meshes with closed-form deformations (tests, benchmarks, demos).
 
-Also the mesh helpers they and the core need: :func:`orient_tets`, :func:`boundary_faces` and
-:func:`vertex_normals`.
+Also the mesh helpers they and the core need: :func:`orient_tets`, :func:`boundary_faces`,
+:func:`vertex_normals`, :func:`face_pieces` and :func:`split_at_joints`.
 """
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from .strain import signed_volumes
 
@@ -114,3 +116,40 @@ def vertex_normals(points, faces):
     ok = ln > 0
     vn[ok] /= ln[ok, None]
     return vn, ok
+
+
+def face_pieces(tets):
+    """Pieces of a tet mesh joined through shared triangles: (count, label (m,) int).
+
+    tets : (m, 4) int. Two tets are in one piece when a chain of tets, each sharing a
+    triangle with the next, joins them; tets that meet only at a vertex or an edge are in
+    different pieces (the strain of the tets does not fix how one turns about the other).
+    """
+    tets = np.asarray(tets, np.int64)
+    m = len(tets)
+    if m == 0:
+        return 0, np.zeros(0, np.int64)
+    tri = np.sort(tets[:, [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]].reshape(-1, 3), axis=1)
+    _, which = np.unique(tri, axis=0, return_inverse=True)
+    incidence = coo_matrix((np.ones(4 * m), (np.repeat(np.arange(m), 4), which.ravel())),
+                           shape=(m, int(which.max()) + 1)).tocsr()
+    return connected_components(incidence @ incidence.T, directed=False)
+
+
+def split_at_joints(points, tets):
+    """The tet mesh with every vertex shared by several face pieces (:func:`face_pieces`)
+    copied once per piece, so that pieces meeting only at a vertex or an edge no longer share
+    a vertex (each then gets a rigid frame of its own).
+
+    points : (p, 3); tets : (m, 4) int, every vertex used. Returns (points (q, 3) with
+    q >= p, tets (m, 4)); the tets keep their order, the vertices are renumbered piece by
+    piece.
+    """
+    tets = np.asarray(tets, np.int64)
+    count, label = face_pieces(tets)
+    if count <= 1:
+        return points, tets
+    p = len(points)
+    pair = (label[:, None] * p + tets).ravel()       # (piece, vertex) of every corner
+    used, new = np.unique(pair, return_inverse=True)
+    return np.ascontiguousarray(points[used % p]), new.reshape(tets.shape)

@@ -30,7 +30,7 @@ from .checks import check_anchors, check_cells, check_points, check_times
 from .continuation import march
 from .errors import MorphError
 from .interpolation import METHODS, interpolate_strain
-from .meshes import orient_tets
+from .meshes import face_pieces, orient_tets
 from .rigid_frame import canonical_frame, check_reference_points, interpolated_motion, to_canonical
 from .solver import StrainSolver
 from .strain import green_strain, signed_volumes
@@ -185,6 +185,13 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
         if not all(used[v] for v in anchors):
             raise MorphError(f"anchors {list(anchors)} include a vertex that is in no tetrahedron")
     tet_label = label[tets[:, 0]]
+    joined = face_pieces(tets)[0] - count
+    if joined > 0:
+        warnings.append(
+            f"{joined} part(s) of the tet mesh meet the rest only at a vertex or an edge: the "
+            "strain does not fix how they turn about it, so their motion there is arbitrary "
+            "and the solve slow; give them vertices of their own "
+            "(strain_morph.core.meshes.split_at_joints) or join them through a triangle")
 
     # per piece: reference points and canonical frames (5.1) in every key
     frames, piece_anchors = [], []

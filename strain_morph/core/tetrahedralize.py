@@ -40,7 +40,7 @@ from .checks import check_cells, check_points
 from .clustering import cluster_vertices
 from .errors import Cancelled, MorphError
 from .ftetwild import expected_seconds, run_ftetwild
-from .meshes import orient_tets
+from .meshes import orient_tets, split_at_joints
 from .strain import signed_volumes
 
 __all__ = ["tetrahedralize", "check_resolution", "DEFAULT_RESOLUTION", "MIN_RESOLUTION",
@@ -49,7 +49,7 @@ __all__ = ["tetrahedralize", "check_resolution", "DEFAULT_RESOLUTION", "MIN_RESO
 #: Tet edges along the bounding-box diagonal (target edge length = diagonal / resolution).
 DEFAULT_RESOLUTION = 20.0
 #: Bump whenever the output for the same input and settings changes (invalidates caches).
-ALGORITHM_VERSION = 3
+ALGORITHM_VERSION = 4
 
 #: The range :func:`check_resolution` accepts.
 MIN_RESOLUTION = 2.0
@@ -219,10 +219,13 @@ class _Reporter:
 
 
 def _clean(tet_points, tets):
-    """Orient tets positively, drop degenerate ones, remove unreferenced vertices.
+    """Orient tets positively, drop degenerate ones, remove unreferenced vertices, and give
+    parts that meet the rest only at a vertex or an edge vertices of their own
+    (:func:`.meshes.split_at_joints`: nothing in the strain fixes how such a part turns about
+    the joint, so it gets its own rigid frame).
 
     tet_points : (p, 3) float64; tets : (m, 4) int64. Returns (q, 3) float64 and (k, 4) int64,
-    both C-contiguous, k <= m, q <= p.
+    both C-contiguous, k <= m.
     """
     if len(tets) == 0:
         return tet_points[:0], tets
@@ -233,4 +236,5 @@ def _clean(tet_points, tets):
     used = np.unique(tets)
     remap = np.full(len(tet_points), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
-    return np.ascontiguousarray(tet_points[used]), np.ascontiguousarray(remap[tets])
+    tet_points, tets = split_at_joints(tet_points[used], remap[tets])
+    return np.ascontiguousarray(tet_points), np.ascontiguousarray(tets)

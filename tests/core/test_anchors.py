@@ -117,3 +117,15 @@ def test_the_trunk_base_stays_still(tmp_path):
     assert len(same) > 20
     r = core.morph_surface(src, tgt, np.asarray(faces), np.linspace(0.0, 1.0, 11), cache_dir=tmp_path)
     assert largest_move(r.frames, src, same) <= STILL
+
+
+def test_a_single_tet_gets_three_distinct_anchors_off_a_line():
+    # the vertex nearest the centroid is also the farthest along the (arbitrary) first axis
+    # of a one-tet piece, whose centroid cloud has no spread
+    P = np.array([[0, 0, 1], [4, 0, 0], [-2, 4, 0], [-2, -4, 0]], float)
+    T = np.array([[0, 1, 2, 3]])
+    with np.errstate(all="raise"):
+        a, b, c = paper_anchors(P, T)
+    assert len({a, b, c}) == 3
+    u, v = P[b] - P[a], P[c] - P[a]
+    assert np.linalg.norm(np.cross(u, v)) > 0.1 * np.linalg.norm(u) * np.linalg.norm(v)

@@ -1,8 +1,10 @@
-"""meshes.vertex_normals: area-weighted unit normals and the mask of vertices that have one."""
+"""meshes: vertex normals (area-weighted, and the mask of vertices that have one); the pieces
+of a tet mesh joined through triangles, and splitting it where pieces meet at a vertex or an edge."""
 
 import numpy as np
 
-from strain_morph.core.meshes import box_tets, boundary_faces, orient_tets, vertex_normals
+from strain_morph.core.meshes import (box_tets, boundary_faces, face_pieces, orient_tets,
+                                     split_at_joints, vertex_normals)
 
 
 def test_box_surface_normals_point_outwards_and_are_unit():
@@ -38,3 +40,38 @@ def test_vertex_only_in_degenerate_triangles_has_no_normal():
     normals, ok = vertex_normals(points, faces)
     np.testing.assert_array_equal(ok, [True, True, True, False, False])
     np.testing.assert_array_equal(normals[3:], 0.0)
+
+
+def _corner(origin, scale=1.0):
+    return np.asarray(origin, float) + scale * np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+
+
+def test_face_pieces_join_through_triangles_only():
+    # tet 0 and 1 share the triangle (1, 2, 3); tet 2 meets tet 0 at vertex 0 only; tet 3
+    # meets tet 1 along the edge (1, 4) only
+    tets = np.array([[0, 1, 2, 3], [1, 2, 3, 4], [0, 5, 6, 7], [1, 4, 8, 9]])
+    count, label = face_pieces(tets)
+    assert count == 3
+    assert label[0] == label[1] and len({label[0], label[2], label[3]}) == 3
+
+
+def test_split_at_joints_copies_each_joint_vertex_once_per_piece():
+    points = np.vstack([_corner([0, 0, 0]), _corner([0, 0, 0], -1.0)[1:],   # meet at vertex 0
+                        _corner([5, 0, 0]), _corner([6, 0, 0])[1:]])        # 7..10 and 11..13
+    tets = np.array([[0, 1, 2, 3], [0, 4, 5, 6], [7, 8, 9, 10], [8, 11, 12, 13]])
+    q, t = split_at_joints(points, tets)
+    # vertex 0 is copied (two pieces meet there); vertex 8 is shared by two tets that meet at
+    # that vertex only, so it is copied too
+    assert len(q) == len(points) + 2
+    np.testing.assert_array_equal(q[t], points[tets])           # every tet keeps its corners
+    # no vertex is shared between face pieces any more
+    count, label = face_pieces(t)
+    assert count == 4
+    owners = [set(label[np.any(t == v, axis=1)]) for v in range(len(q))]
+    assert all(len(o) == 1 for o in owners)
+
+
+def test_split_at_joints_leaves_a_face_connected_mesh_alone():
+    points, tets = box_tets((2, 2, 2))
+    q, t = split_at_joints(points, tets)
+    assert q is points and t is tets

@@ -6,7 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from strain_morph import core
 from strain_morph.core import Cancelled, MorphError, morph_tets
-from strain_morph.core.meshes import bend, box_tets, twist
+from strain_morph.core.meshes import bend, box_tets, split_at_joints, twist
 from strain_morph.core.strain import signed_volumes
 
 ROD = box_tets((20, 2, 2), (10.0, 1.0, 1.0))  # 189 vertices, like the paper's small rods
@@ -259,3 +259,27 @@ def test_each_frame_is_handed_over_once_as_it_is_final():
     assert sorted(seen) == list(range(len(times)))
     for i, got in seen.items():
         assert len(got) == 1 and np.array_equal(got[0], r.frames[i])
+
+
+def test_a_part_hanging_from_a_vertex_is_reported():
+    """Two boxes meeting at one corner vertex: the strain does not fix how one turns about the
+    other, and the user is told how to fix the mesh; after splitting the joint they are two
+    pieces with frames of their own and no warning."""
+    P, T = box_tets((2, 2, 2))
+    corner = int(np.argmax(P.sum(axis=1)))                      # the (1, 1, 1) corner
+    Q = 2.0 - P                                                 # a copy that has it at (1, 1, 1)
+    keep = np.arange(len(P)) != corner
+    idx = np.full(len(P), -1)
+    idx[keep] = len(P) + np.arange(keep.sum())
+    idx[corner] = corner
+    points = np.vstack([P, Q[keep]])
+    tets = np.vstack([T, idx[T]])
+    target = points.copy()
+    target[len(P):] = corner + (points[len(P):] - points[corner]) @ np.diag([1.0, 1.0, 1.2])
+    r = morph_tets(points, tets, target, [0.0, 0.5, 1.0])
+    assert any("only at a vertex or an edge" in w for w in r.warnings)
+    q, t = split_at_joints(points, tets)
+    old = np.empty(len(q), np.int64)
+    old[t.ravel()] = tets.ravel()
+    r = morph_tets(q, t, target[old], [0.0, 0.5, 1.0])
+    assert not any("only at a vertex or an edge" in w for w in r.warnings)

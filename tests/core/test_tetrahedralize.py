@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from strain_morph.core import Cancelled, MorphError
 from strain_morph.core import ftetwild as F
@@ -400,6 +402,20 @@ def test_clean_orients_drops_degenerate_and_unreferenced():
     assert len(q) == 4 and len(t) == 2
     assert (tet_volumes(q, t) > 0).all()
     np.testing.assert_allclose(tet_volumes(q, t), 1 / 6)
+
+
+def test_clean_gives_a_part_joined_at_a_vertex_its_own_vertices():
+    """fTetWild can leave a tet hanging from the rest by one vertex: nothing in the strain
+    fixes how it turns about that vertex, so it must be a piece of its own."""
+    p = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0],
+                  [-1, 0, 0], [0, -1, 0], [0, 0, -1]], float)
+    tets = np.array([[0, 1, 2, 3], [1, 4, 2, 3], [0, 5, 6, 7]])   # the third hangs from 0
+    q, t = T._clean(p, tets)
+    assert len(q) == 9 and len(t) == 3
+    i = np.repeat(t[:, :1], 3, axis=1).ravel()
+    graph = coo_matrix((np.ones(len(i)), (i, t[:, 1:].ravel())), shape=(len(q), len(q)))
+    assert connected_components(graph, directed=False)[0] == 2
+    np.testing.assert_allclose(np.sort(np.abs(tet_volumes(q, t))), 1 / 6)
 
 
 def test_clustering_keeps_facing_sheets_apart():
