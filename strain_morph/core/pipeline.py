@@ -3,16 +3,18 @@
 1. check the input; orient every rest tetrahedron positively;
 2. split the mesh into connected pieces; each piece gets its own A, B, C
    (the user's for the piece that holds them, automatic for the others) and
-   its canonical frames in source and target (5.1);
+   its canonical frames in source and target (5.1), and its own gauge for the
+   solve (three corners of one well-shaped tet, ``gauge``);
 3. compute the target strain in the source's canonical axes (eq. 1-3);
-4. interpolate the strain (eq. 4 or 20-22) and solve for the canonical positions
-   (eq. 5-8), marching from t = 0 over a fixed grid of times with warm starts
+4. interpolate the strain (eq. 4 or 20-22) and solve for the positions, placed by
+   the gauge (eq. 5-8), marching from t = 0 over a fixed grid of times with warm starts
    (sub-stepping where a step fails); each grid point also gets the path's tangent
    dX/dt, and the next one starts from the cubic Hermite extrapolation of the last
    two; a requested time between grid points is their Hermite interpolation where
    the path is smooth, and is solved from there elsewhere, so no frame depends on
    which other times were requested (:func:`.continuation.march`);
-5. add the interpolated rigid motion back (eq. 9-12, or slerp).
+5. place each solved shape canonically by its own A, B, C and add the interpolated
+   rigid motion back (eq. 9-12, or slerp).
 
 Steps 2-5 are :func:`morph_keys`, shared with the morph through several keys
 (``sequence``): the strain at t, the rigid motion at t and the path of vertices in no
@@ -29,6 +31,7 @@ from .anchors import choose_anchors
 from .checks import check_anchors, check_cells, check_points, check_times
 from .continuation import march
 from .errors import MorphError
+from .gauge import solve_gauge
 from .interpolation import METHODS, interpolate_strain
 from .meshes import face_pieces, orient_tets
 from .rigid_frame import canonical_frame, check_reference_points, interpolated_motion, to_canonical
@@ -96,6 +99,16 @@ def _pieces(n, tets):
     j = tets[:, 1:].ravel()
     graph = coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
     return connected_components(graph, directed=False)
+
+
+def _placed(points, a, b, c):
+    """``points`` (k, 3) placed canonically by the positions a, b, c (3,) of A, B, C in the same
+    shape (5.1); where A, B, C are collinear there (the frame is undefined, and the march has
+    warned) they are returned as they are."""
+    try:
+        return to_canonical(points, canonical_frame(a, b, c))
+    except MorphError:
+        return points
 
 
 def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear",
@@ -193,13 +206,14 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
             "and the solve slow; give them vertices of their own "
             "(strain_morph.core.meshes.split_at_joints) or join them through a triangle")
 
-    # per piece: reference points and canonical frames (5.1) in every key
-    frames, piece_anchors = [], []
+    # per piece: reference points and canonical frames (5.1) in every key, and the solve's
+    # gauge (three vertices chosen for a well-posed solve, not for the rigid motion)
+    frames, piece_anchors, gauges, gauge_frames = [], [], [], []
     for p in range(count):
         sel = tet_label == p
         if not np.any(sel):  # isolated vertex: no tetrahedra, carried along rigidly with piece 0
-            piece_anchors.append(None)
-            frames.append(None)
+            for lst in (piece_anchors, frames, gauges, gauge_frames):
+                lst.append(None)
             continue
         if anchors is not None and label[anchors[0]] == p:
             abc = anchors
@@ -209,33 +223,45 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
             check_reference_points(*X[list(abc)], what=what)
         piece_anchors.append(abc)
         frames.append([canonical_frame(*X[list(abc)]) for X in keys])
+        g = solve_gauge(keys, tets[sel])
+        gauges.append(g)
+        gauge_frames.append([canonical_frame(*X[list(g)]) for X in keys])
     main = int(label[anchors[0]]) if anchors is not None else int(np.argmax(np.bincount(tet_label)))
+    placed_by = [pa if pa is not None else piece_anchors[main] for pa in piece_anchors]
     for p in range(count):  # stray vertices follow the main piece
         if frames[p] is None:
-            frames[p] = frames[main]
+            frames[p], gauge_frames[p] = frames[main], gauge_frames[main]
 
+    # the positions solved for are placed by the gauge; each frame is then placed by its own
+    # A, B, C (finish)
     keys_c = [np.empty_like(rest) for _ in range(K)]
     fixed = []
     for p in range(count):
         idx = label == p
-        for X, Xc, f in zip(keys, keys_c, frames[p]):
+        for X, Xc, f in zip(keys, keys_c, gauge_frames[p]):
             Xc[idx] = to_canonical(X[idx], f)
-        if piece_anchors[p] is not None:
-            a, b, c = piece_anchors[p]
+        if gauges[p] is not None:
+            a, b, c = gauges[p]
             fixed += [3 * a, 3 * a + 1, 3 * a + 2, 3 * b + 1, 3 * b + 2, 3 * c + 2]
             for X in keys_c:  # exact zeros for the gauge coordinates
                 X[a] = 0.0
                 X[b, 1:] = 0.0
                 X[c, 2] = 0.0
-    rest_c = keys_c[0]
     unused = np.flatnonzero(~used)
     fixed = np.unique(np.concatenate([np.array(fixed, np.int64),
                                       (3 * unused[:, None] + np.arange(3)).ravel()]))
 
-    # eq. (1)-(3) in canonical source axes; the source's own strain is zero
-    strains = [np.zeros((len(tets), 6))] + [green_strain(rest_c, tets, X) for X in keys_c[1:]]
+    # eq. (1)-(3) in the source's canonical axes (5.1; the least squares of eq. 5 and the
+    # length interpolation of eq. 20-22 work on components in those axes); the source's own
+    # strain is zero. The positions solved for are placed by the gauge (keys_c), the rest
+    # shape that measures their strain is the source placed by A, B, C (rest_abc).
+    rest_abc = np.empty_like(rest)
+    for p in range(count):
+        idx = label == p
+        rest_abc[idx] = to_canonical(rest[idx], frames[p][0])
+    strains = [np.zeros((len(tets), 6))] + [green_strain(rest_abc, tets, X) for X in keys[1:]]
     strain_at = strain_model(strains)
-    solver = StrainSolver(rest_c, tets, fixed, **(solver_options or {}))
+    solver = StrainSolver(rest_abc, tets, fixed, **(solver_options or {}))
 
     # unused vertices ride on the blend of their canonical positions
     unused_at = blend_model([X[unused] for X in keys_c])
@@ -245,24 +271,28 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
         X[unused] = unused_at(t)
         return X
 
-    c_of_piece = [pa[2] if pa is not None else -1 for pa in piece_anchors]
+    c_of_piece = [g[2] if g is not None else -1 for g in gauges]
 
     warned_line = set()
 
     def keep_branch(X, t):
-        """Turn each piece whose C fell to y < 0 by 180 degrees about x (5.1: y > 0).
+        """Turn each piece whose gauge vertex g2 fell to y < 0 by 180 degrees about x (5.1:
+        y > 0), so that the solve's placement stays on one branch.
 
         Also warns (once per piece) when C comes close to the line AB, where
         the frame of 5.1 is nearly undefined and the morph may turn abruptly.
         """
-        for p, c in enumerate(c_of_piece):
-            if c < 0:
+        for p, g2 in enumerate(c_of_piece):
+            if g2 < 0:
                 continue
-            if X[c, 1] < 0:
+            if X[g2, 1] < 0:
                 idx = label == p
                 X[idx, 1:] *= -1.0
-            a = piece_anchors[p][0]
-            if abs(X[c, 1]) < LINE_SINE * np.linalg.norm(X[c] - X[a]) and p not in warned_line:
+            a, b, c = piece_anchors[p]
+            ab, ac = X[b] - X[a], X[c] - X[a]
+            near = np.linalg.norm(np.cross(ab, ac)) < LINE_SINE * np.linalg.norm(ab) * \
+                np.linalg.norm(ac)
+            if near and p not in warned_line:
                 warned_line.add(p)
                 warnings.append(
                     f"at t = {t:.3g} the reference point C (vertex {c}) passes within "
@@ -282,9 +312,9 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
         if len(hit):
             world[i] = keys[hit[0]]
         else:
-            for idx, motion in zip(pieces, motions):
+            for idx, motion, (a, b, c) in zip(pieces, motions, placed_by):
                 Q, d = motion(times[i])
-                world[i, idx] = X[idx] @ Q.T + d
+                world[i, idx] = _placed(X[idx], X[a], X[b], X[c]) @ Q.T + d
         if on_frame is not None:
             on_frame(i, world[i])
 

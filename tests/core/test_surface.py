@@ -206,10 +206,11 @@ def test_closed_mesh_endpoints_progress_and_anchors(cache):
     assert r.fit["residual_max"] > 1e-3  # coarse tets cannot follow the target exactly ...
     assert np.abs(r.frames[3] - Q).max() <= 1e-4 * d  # ... the residual makes up for it
     assert r.fit["inverted"] == 0
-    # the bend keeps lengths: the morph keeps the volume (linear blending would lose some)
-    v0 = enclosed_volume(P, F)
+    # the bend keeps lengths: the morph's volume follows its straight line in time (the bumps
+    # change the volume a little), linear blending's falls below it
+    line = 0.5 * (enclosed_volume(P, F) + enclosed_volume(Q, F))
     lin = 0.5 * (P + Q)
-    assert abs(enclosed_volume(r.frames[2], F) / v0 - 1) < 0.5 * abs(enclosed_volume(lin, F) / v0 - 1)
+    assert abs(enclosed_volume(r.frames[2], F) / line - 1) < 0.5 * abs(enclosed_volume(lin, F) / line - 1)
     # progress covers tetrahedralization, fit and solve, in order, within [0, 1]
     fr = [f for f, _ in calls]
     assert fr == sorted(fr) and fr[0] >= 0.0 and fr[-1] == 1.0
