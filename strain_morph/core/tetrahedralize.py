@@ -57,7 +57,7 @@ MAX_RESOLUTION = 1000.0
 #: Vertex-clustering cell size, as a fraction of the target tet edge length.
 _CLUSTER_FRACTION = 0.4
 #: fTetWild envelope (max distance of its output surface from its input), relative to the diagonal.
-_ENVELOPE = 4e-3
+_ENVELOPE = 2e-3
 #: fTetWild optimization settings: stop early, the solver does not need top-quality elements.
 _STOP_ENERGY = 20.0
 _NUM_OPT_ITER = 20
