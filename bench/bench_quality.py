@@ -22,11 +22,13 @@ surface morph (Liu, Yan, Martin 2011) stored in ``../shared/data/cat/arap_surfac
 ``--fresh N``: per pair and resolution, N runs of ``core.morph_surface``, each with its own
 empty temporary cache, so that fTetWild makes a new tet mesh every time, and for each run:
 the surface figures; the tet-mesh figures of the same morph (``core.morph_tets`` on
-``r.tet_mesh`` with ``r.tet_anchors``, on the tets not inverted in the fitted target); the
+``r.tet_mesh`` with its automatic frame, on the tets not inverted in the fitted target); the
 target fit (residual max / rms in % of the diagonal, smallest volume ratio, inverted tets,
 tets left out of the solve); warnings; the time of the call. Prints min / median / worst over
 the N runs as best / median / worst (best: the smallest, worst: the largest; for the volume
-ratio the other way round). Tets crushed on the way are in the warnings.
+ratio the other way round). Tets crushed on the way are in the warnings. Then the spread:
+the largest distance of a vertex between the frames of two of the runs at the same t (in % of
+the diagonal; the worst pair of runs): how much the morph depends on the tet mesh.
 
 Usage: python bench/bench_quality.py [--fresh N] [--resolution R [R ...]] [--pairs 'P' ...]
                                      [--interpolation linear|length] [--frames 31]
@@ -206,7 +208,7 @@ def fresh_run(src, dst, faces, times, resolution, interpolation):
     P, T, Q = r.tet_mesh
     ok = signed_volumes(Q, T) * np.sign(signed_volumes(P, T)) > 0  # none inverted in the target
     tets = orient_tets(P, T[ok])
-    rt = core.morph_tets(P, tets, Q, times, anchors=r.tet_anchors, interpolation=interpolation)
+    rt = core.morph_tets(P, tets, Q, times, interpolation=interpolation)
     # what morph_surface leaves out of its solve: tets inverted in the fitted target, and
     # those the fit repaired unless leaving them out would cut the mesh
     repaired = np.zeros(len(T), bool)
@@ -226,6 +228,7 @@ def fresh_run(src, dst, faces, times, resolution, interpolation):
         seconds=seconds,
         tet_points=len(P), tets=len(T),
         warning_texts=list(r.warnings) + [f"(tet mesh) {w}" for w in rt.warnings],
+        frames=r.frames,
     )
 
 
@@ -244,7 +247,12 @@ def fresh(label, n, frames_n, resolution, interpolation):
               f"{f['tet_wobble']:.5f}; {f['seconds']:.1f} s", flush=True)
         for w in f["warning_texts"]:
             print(f"    warning: {w}")
+    diag = float(np.linalg.norm(src.max(axis=0) - src.min(axis=0)))
+    spread = max((np.linalg.norm(a["frames"] - b["frames"], axis=2).max() / diag
+                  for i, a in enumerate(runs) for b in runs[i + 1:]), default=0.0)
     lin = linear_frames(src, dst, times)
+    print(f"spread between the {n} runs' frames: {100 * spread:.2f}% of the diagonal (largest "
+          "distance of a vertex at the same t, worst pair)")
     print(f"| {'measure':32s} | {'best':>8s} | {'median':>8s} | {'worst':>8s} |")
     print(f"|{'-' * 34}|{'-' * 10}|{'-' * 10}|{'-' * 10}|")
     for key, name, fmt, low_is_worse in FIGURES:

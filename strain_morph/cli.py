@@ -100,7 +100,9 @@ def build_parser():
                         "paper's eq. 9-12 (default: slerp)")
     p.add_argument("--anchors", type=int, nargs=3, metavar=("A", "B", "C"), default=None,
                    help="three SOURCE vertex indices (0-based) that fix the position and "
-                        "orientation of the in-between frames; default: chosen automatically")
+                        "orientation of the in-between frames; default: the least-squares "
+                        "rigid motion of the vertices identical in both shapes, or of the whole "
+                        "surface when none are")
     p.add_argument("--resolution", type=float, default=None, metavar="R",
                    help="tetrahedron edges along the bounding-box diagonal of SOURCE: higher "
                         "is finer, slower and follows thin parts better (default "

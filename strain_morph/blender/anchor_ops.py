@@ -229,7 +229,7 @@ class STRAINMORPH_OT_anchors_from_selection(bpy.types.Operator):
 
 
 class STRAINMORPH_OT_anchors_auto(_JobModal, bpy.types.Operator):
-    """Set A, B, C to the engine's automatic choice for this morph, to see and adjust them"""
+    """Set A, B, C to three points on the part that deforms least, a start for choosing them by hand"""
 
     bl_idname = "strain_morph.anchors_auto"
     bl_label = "Strain Morph: Auto Reference Points"

@@ -143,8 +143,9 @@ def key_names(obj, name=DEFAULT_NAME):
 def store_settings(obj, inputs, created, used_anchors=None):
     """Write the settings the bake used into ``obj.strain_morph`` (shown by the panel).
 
-    ``used_anchors`` is the solver's choice when the bake chose A, B, C
-    automatically: it is stored so the panel shows it and a re-bake reproduces it.
+    ``used_anchors`` are the three points the solver names when the frame was automatic
+    (on the part that deforms least, a start for choosing A, B, C by hand): shown in the
+    summary line only; A, B, C stay unset, so a re-bake is automatic again.
     """
     s = inputs.settings
     props = obj.strain_morph
@@ -156,10 +157,7 @@ def store_settings(obj, inputs, created, used_anchors=None):
         props.target_key = inputs.target_key or ""
     if "use_evaluated" in s:
         props.use_evaluated = s["use_evaluated"]
-    if inputs.anchors is None and used_anchors is not None:
-        set_anchors(props, used_anchors)
-    else:
-        set_anchors(props, s["anchors"])
+    set_anchors(props, s["anchors"])
     if not sequence:
         props.frames = s["frames"]
     props.frame_start = s["frame_start"]
@@ -177,7 +175,7 @@ def summary(inputs, created, used_anchors=None):
     if s["anchors"][0] >= 0:
         anchors = "/".join(str(a) for a in s["anchors"])
     elif used_anchors is not None:
-        anchors = "auto " + "/".join(str(int(a)) for a in used_anchors)
+        anchors = "auto (" + "/".join(str(int(a)) for a in used_anchors) + ")"
     else:
         anchors = "auto"
     last = inputs.frame_start + (getattr(inputs, "timeline_frames", None) or len(created)) - 1

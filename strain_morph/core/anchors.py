@@ -62,7 +62,7 @@ def choose_anchors(rest, tets, target=None):
         around[tets[~still].ravel()] = True
         inner = np.unique(tets[still])
         inner = inner[~around[inner]]
-        if len(inner) >= 3 and not _flat(rest[inner]):
+        if len(inner) >= 3 and not collinear(rest[inner]):
             return paper_anchors(rest, tets[still], target, among=inner)
     # no part holds three vertices with all their tets moving rigidly: the whole body
     # deforms, and the whole mesh is as good a reference as any
@@ -139,7 +139,7 @@ def nearest_anchors(positions, points, candidates=None, k=8):
     return tuple(out)
 
 
-def _flat(P):
+def collinear(P):
     """Whether the points P (k, 3) lie on one line (within rounding)."""
     d = P - P[0]
     s = np.linalg.svd(d, compute_uv=False)

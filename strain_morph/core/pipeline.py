@@ -27,13 +27,14 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .anchors import choose_anchors
+from .anchors import choose_anchors, collinear
 from .checks import check_anchors, check_cells, check_points, check_times
 from .continuation import march
 from .errors import MorphError
 from .gauge import solve_gauge
 from .interpolation import METHODS, interpolate_strain
 from .meshes import face_pieces, orient_tets
+from .region_frame import principal_axes, reference_region, region_frame
 from .rigid_frame import canonical_frame, check_reference_points, interpolated_motion, to_canonical
 from .solver import StrainSolver
 from .strain import green_strain, signed_volumes
@@ -111,14 +112,53 @@ def _placed(points, a, b, c):
         return points
 
 
+#: Vertices within this fraction of the diagonal of their source position in every key are
+#: identical there (rounding only).
+IDENTICAL = 1e-9
+
+
+def _volume_shares(points, tets):
+    """(n,) each vertex's share of the volume: a quarter of that of each of its tets."""
+    vol = np.abs(signed_volumes(points, tets))
+    return np.bincount(tets.ravel(), np.repeat(vol / 4.0, 4), minlength=len(points))
+
+
+def _still_weights(rest, tets, keys):
+    """(n,) the default region of the automatic frames: the vertices identical in every key,
+    each weighted by its share of the volume (zero elsewhere); None when there are none."""
+    diag = float(np.linalg.norm(rest.max(axis=0) - rest.min(axis=0)))
+    same = np.all([np.all(np.abs(X - rest) <= IDENTICAL * diag, axis=1) for X in keys[1:]],
+                  axis=0)
+    if not np.any(same):
+        return None
+    return _volume_shares(rest, tets) * same
+
+
+def _piece_region(rest, tets, on_piece, weights):
+    """The :class:`Region` of one piece (tets (m', 4), vertices ``on_piece`` (n,) bool): its
+    vertices with positive ``weights`` (n,) when they hold three off one line, else all its
+    vertices by their volume shares; canonical axes: the region's principal axes."""
+    w = np.zeros(len(rest)) if weights is None else np.where(on_piece, weights, 0.0)
+    if np.count_nonzero(w > 0) < 3 or collinear(rest[w > 0]):
+        w = _volume_shares(rest, tets)
+    vertices = np.flatnonzero(w > 0)
+    return reference_region(rest, vertices, w[vertices],
+                            principal_axes(rest[vertices], w[vertices]))
+
+
 def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear",
-               rigid="slerp", progress=None, cancel=None, solver_options=None, on_frame=None):
+               rigid="slerp", progress=None, cancel=None, solver_options=None, on_frame=None,
+               frame_weights=None):
     """Morph a tet mesh from ``rest`` to ``target`` by strain-field interpolation.
 
     rest, target : (n, 3) float, the same mesh in source and target shape;
     tets : (m, 4) int (either orientation, consistently non-degenerate);
     times : (k,) sorted floats (0 = source, 1 = target; others extrapolate);
-    anchors : (a, b, c) vertex indices for A, B, C (5.1) or None (automatic);
+    anchors : (a, b, c) vertex indices for A, B, C (5.1), or None: the frame of each shape is
+    then the least-squares rigid motion of a weighted region (``region_frame``), the vertices
+    identical in source and target when they hold three off one line (what is still stays
+    still), else the whole mesh (each vertex weighted by its share of the volume);
+    frame_weights : (n,) float >= 0, that region's weights instead (with ``anchors=None``);
     interpolation : "linear" (eq. 4) or "length" (eq. 20-22);
     rigid : "slerp" (default) or "paper" (eq. 9-12);
     progress : callable(fraction, message), called at least once per frame;
@@ -156,19 +196,20 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
                       strain_model=strain_model, blend_model=blend_model,
                       motion_model=motion_model,
                       progress=progress, cancel=cancel, solver_options=solver_options,
-                      on_frame=on_frame,
+                      on_frame=on_frame, frame_weights=frame_weights,
                       names=("source", "target"))
 
 
 def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, blend_model,
                motion_model, progress=None, cancel=None, solver_options=None, names=None,
-               on_frame=None):
+               on_frame=None, frame_weights=None):
     """The strain morph through keys: pieces, frames, gauge, march, rigid motion (5.1-5.5).
 
     rest : (n, 3) checked positions; tets : (m, 4) positively oriented in ``rest`` and in
     every key; keys : K (n, 3) shapes, ``keys[0]`` is ``rest``; key_times : (K,) strictly
     increasing with ``key_times[0] == 0`` (the solver's time: the march starts at 0);
-    times : (k,) sorted; anchors : checked (a, b, c) or None (automatic, towards the last key).
+    times : (k,) sorted; anchors : checked (a, b, c) or None (the frames of a weighted region:
+    ``frame_weights`` (n,), or by default the vertices identical in every key, else all).
     The interpolation is plugged in:
 
     - ``strain_model(strains)`` with the K (m, 6) key strains in the source's canonical axes
@@ -206,28 +247,36 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
             "and the solve slow; give them vertices of their own "
             "(strain_morph.core.meshes.split_at_joints) or join them through a triangle")
 
-    # per piece: reference points and canonical frames (5.1) in every key, and the solve's
-    # gauge (three vertices chosen for a well-posed solve, not for the rigid motion)
-    frames, piece_anchors, gauges, gauge_frames = [], [], [], []
+    # per piece: the canonical frames (5.1) in every key, from A, B, C or from a weighted region,
+    # and the solve's gauge (three vertices chosen for a well-posed solve, not for the rigid
+    # motion)
+    if anchors is None and frame_weights is None:
+        frame_weights = _still_weights(rest, tets, keys)
+    frames, piece_anchors, regions, gauges, gauge_frames = [], [], [], [], []
     for p in range(count):
         sel = tet_label == p
         if not np.any(sel):  # isolated vertex: no tetrahedra, carried along rigidly with piece 0
-            for lst in (piece_anchors, frames, gauges, gauge_frames):
+            for lst in (piece_anchors, frames, regions, gauges, gauge_frames):
                 lst.append(None)
             continue
+        region = None
         if anchors is not None and label[anchors[0]] == p:
             abc = anchors
+            for X, what in zip(keys, names):
+                check_reference_points(*X[list(abc)], what=what)
+            frames.append([canonical_frame(*X[list(abc)]) for X in keys])
         else:
             abc = choose_anchors(rest, tets[sel], keys[-1])
-        for X, what in zip(keys, names):
-            check_reference_points(*X[list(abc)], what=what)
+            region = _piece_region(rest, tets[sel], label == p, frame_weights)
+            frames.append([region_frame(X, region) for X in keys])
         piece_anchors.append(abc)
-        frames.append([canonical_frame(*X[list(abc)]) for X in keys])
+        regions.append(region)
         g = solve_gauge(keys, tets[sel])
         gauges.append(g)
         gauge_frames.append([canonical_frame(*X[list(g)]) for X in keys])
     main = int(label[anchors[0]]) if anchors is not None else int(np.argmax(np.bincount(tet_label)))
-    placed_by = [pa if pa is not None else piece_anchors[main] for pa in piece_anchors]
+    placed_by = [(pa, rg) if pa is not None else (piece_anchors[main], regions[main])
+                 for pa, rg in zip(piece_anchors, regions)]
     for p in range(count):  # stray vertices follow the main piece
         if frames[p] is None:
             frames[p], gauge_frames[p] = frames[main], gauge_frames[main]
@@ -254,7 +303,7 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
     # eq. (1)-(3) in the source's canonical axes (5.1; the least squares of eq. 5 and the
     # length interpolation of eq. 20-22 work on components in those axes); the source's own
     # strain is zero. The positions solved for are placed by the gauge (keys_c), the rest
-    # shape that measures their strain is the source placed by A, B, C (rest_abc).
+    # shape that measures their strain is the source placed by its frame (rest_abc).
     rest_abc = np.empty_like(rest)
     for p in range(count):
         idx = label == p
@@ -288,6 +337,8 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
             if X[g2, 1] < 0:
                 idx = label == p
                 X[idx, 1:] *= -1.0
+            if regions[p] is not None:  # a region's frame is defined whatever the shape
+                continue
             a, b, c = piece_anchors[p]
             ab, ac = X[b] - X[a], X[c] - X[a]
             near = np.linalg.norm(np.cross(ab, ac)) < LINE_SINE * np.linalg.norm(ab) * \
@@ -312,9 +363,13 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
         if len(hit):
             world[i] = keys[hit[0]]
         else:
-            for idx, motion, (a, b, c) in zip(pieces, motions, placed_by):
+            for idx, motion, ((a, b, c), region) in zip(pieces, motions, placed_by):
                 Q, d = motion(times[i])
-                world[i, idx] = _placed(X[idx], X[a], X[b], X[c]) @ Q.T + d
+                if region is None:
+                    canonical = _placed(X[idx], X[a], X[b], X[c])
+                else:
+                    canonical = to_canonical(X[idx], region_frame(X, region))
+                world[i, idx] = canonical @ Q.T + d
         if on_frame is not None:
             on_frame(i, world[i])
 

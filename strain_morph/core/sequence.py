@@ -168,7 +168,7 @@ def _check_options(interpolation, rigid, tangents="smooth"):
 
 def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
                         interpolation="linear", rigid="slerp", tangents="smooth", progress=None,
-                        cancel=None, solver_options=None, on_frame=None):
+                        cancel=None, solver_options=None, on_frame=None, frame_weights=None):
     """Morph a tet mesh through K keys by strain-field interpolation, C1 in time.
 
     rest : (n, 3) the source (it must equal ``keys[0]``; given for symmetry with
@@ -176,8 +176,8 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
     keys : (K, n, 3) or K (n, 3) arrays, K >= 2, the first the source;
     key_times : (K,) strictly increasing; times : (k,) sorted, also outside the key times
     (extrapolation along the end tangents);
-    anchors, interpolation, rigid, progress, cancel, solver_options, on_frame : as ``morph_tets``
-    (automatic anchors are chosen towards the last key);
+    anchors, interpolation, rigid, progress, cancel, solver_options, on_frame, frame_weights :
+    as ``morph_tets`` (automatic frames: the vertices identical in every key, else all);
     tangents : "smooth" (default: the parabola's slope at a key, zero where a quantity turns
     back there) or "monotone" (also limited so that nothing overshoots its keys between them;
     slows down harder into an early key), see ``splines``.
@@ -212,7 +212,8 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
                    strain_model=_strain_model(spline, interpolation, times_s, to_time),
                    blend_model=spline.curve, motion_model=_motion_model(spline, rigid),
                    progress=progress,
-                   cancel=cancel, solver_options=solver_options, names=names, on_frame=on_frame)
+                   cancel=cancel, solver_options=solver_options, names=names, on_frame=on_frame,
+                   frame_weights=frame_weights)
     for s, stat in zip(times, r.stats):
         stat["time"] = float(s)
     r.times = times.copy()
@@ -245,11 +246,12 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
     faces, times = faces_k, times_k
     _check_options(interpolation, rigid, tangents)
 
-    def solve(tets, key_tets, tet_anchors, progress, on_frame):
+    def solve(tets, key_tets, tet_anchors, frame_weights, progress, on_frame):
         return morph_tets_sequence(None, tets, key_tets, key_times, times, anchors=tet_anchors,
                                    interpolation=interpolation, rigid=rigid, tangents=tangents,
                                    progress=progress, cancel=cancel,
-                                   solver_options=solver_options, on_frame=on_frame)
+                                   solver_options=solver_options, on_frame=on_frame,
+                                   frame_weights=frame_weights)
 
     def map_back(tet_mesh, embedding, scale):
         key_s, times_s, _ = _normalized(key_times, times)

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .anchors import choose_anchors, nearest_anchors
+from .anchors import collinear, nearest_anchors
 from .cache import ContentCache
 from .contacts import ContactSettings, embed_contacts, separate_contacts
 from .embedding import embed_points
@@ -33,7 +33,7 @@ from . import parallel
 from .map_back import SurfaceMapper
 from .parallel import parallel_map
 from .splines import KeySpline
-from .pipeline import MorphResult, _pieces, morph_tets
+from .pipeline import IDENTICAL, MorphResult, _pieces, morph_tets
 from .strain import signed_volumes
 from .target_fit import FitSettings, fit_target
 from .tetrahedralize import check_resolution, tetrahedralize
@@ -84,8 +84,12 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     source, target : (n, 3) float, the same surface (shared ``faces``) in two shapes;
     faces : (f, 3) int, or a pair (source faces, target faces) that must agree;
     times : (k,) sorted floats (0 = source, 1 = target; others extrapolate);
-    anchors : (a, b, c) surface vertex indices for the reference points A, B, C, or None
-    (automatic; the choice is returned in ``result.anchors``);
+    anchors : (a, b, c) surface vertex indices for the reference points A, B, C, or None:
+    the frame of each shape is then the least-squares rigid motion of the surface as the tets
+    carry it, of its vertices identical in source and target when they hold three off one
+    line (what is still stays still), else of all of it (``region_frame``);
+    ``result.anchors`` then holds three vertices on the part that deforms least, a start for
+    setting A, B, C by hand;
     interpolation : "linear" | "length"; rigid : "slerp" | "paper" (see ``morph_tets``);
     resolution : tet edges along the bounding-box diagonal (default 20);
     progress(fraction, message) covers every stage;
@@ -101,10 +105,11 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     """
     source, target, faces, times = _check_input(source, target, faces, times)
 
-    def solve(tets, key_tets, tet_anchors, progress, on_frame):
+    def solve(tets, key_tets, tet_anchors, frame_weights, progress, on_frame):
         return morph_tets(key_tets[0], tets, key_tets[1], times, anchors=tet_anchors,
                           interpolation=interpolation, rigid=rigid, progress=progress,
-                          cancel=cancel, solver_options=solver_options, on_frame=on_frame)
+                          cancel=cancel, solver_options=solver_options, on_frame=on_frame,
+                          frame_weights=frame_weights)
 
     def map_back(tet_mesh, embedding, scale):
         return SurfaceMapper([source, target], faces, tet_mesh, embedding, times, scale,
@@ -122,10 +127,11 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
     """The chain of stages of a surface morph through K >= 2 keys (the module docstring).
 
     keys : K checked (n, 3) surfaces, the first the source; faces : (f, 3) checked;
-    solve(tets, key_tets, tet_anchors, progress, on_frame) -> :class:`MorphResult`: the morph of
-    the tet mesh (p points) through ``key_tets`` (K (p, 3), the first the source tet mesh) with
-    the tets (m', 4) kept in the solve, calling on_frame(i, tet_frame) (or not, when None) as
-    each frame is final; map_back(tet_mesh, embedding, scale) -> a
+    solve(tets, key_tets, tet_anchors, frame_weights, progress, on_frame) -> :class:`MorphResult`:
+    the morph of the tet mesh (p points) through ``key_tets`` (K (p, 3), the first the source
+    tet mesh) with the tets (m', 4) kept in the solve, its frames from the tet anchors or (when
+    they are None) from the region of ``frame_weights`` (p,), calling on_frame(i, tet_frame)
+    (or not, when None) as each frame is final; map_back(tet_mesh, embedding, scale) -> a
     :class:`map_back.SurfaceMapper` of tet_mesh (tet_points (p, 3), tets (m, 4), key_tets) and
     embedding (tet_index (n,), bary (n, 4)). With several cores the surface frames are mapped
     back on other threads while the solve goes on;
@@ -176,11 +182,17 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
                         "out of the solve (their vertices follow their neighbours); another "
                         "resolution (one step lower or higher) may avoid this")
 
-    anchors, tet_anchors = _anchors(anchors, tet_points, tets, tet_index, bary, source,
-                                    key_tets[-1])
-    r, mapper = _solve_and_map(solve, map_back, tets[keep], key_tets, tet_anchors,
+    if anchors is None:
+        tet_anchors, weights = None, _frame_weights(keys, faces, tet_index, bary, tets,
+                                                    len(tet_points))
+    else:
+        tet_anchors, weights = _tet_anchors(anchors, tet_index, bary, tets), None
+    r, mapper = _solve_and_map(solve, map_back, tets[keep], key_tets, tet_anchors, weights,
                                ((tet_points, tets, key_tets), (tet_index, bary), diag),
                                stage("solve"))
+    if anchors is None:
+        tet_anchors = r.anchors
+        anchors = _surface_anchors(tet_points, tets, tet_index, source, tet_anchors)
     crushed = np.ones(int(keep.sum()), bool)
     for X_tets in key_tets[1:]:
         crushed &= _crushed(r.frames, tet_points, tets[keep], X_tets)
@@ -203,13 +215,13 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
                               timings=clock.laps)
 
 
-def _solve_and_map(solve, map_back, tets, key_tets, tet_anchors, mapping, progress):
+def _solve_and_map(solve, map_back, tets, key_tets, tet_anchors, weights, mapping, progress):
     """The solve, with the surface frames mapped back on other threads as the frames come
     (one thread: after the solve). mapping : map_back's arguments. Returns (the solve's
     :class:`MorphResult`, a callable that waits for and returns the surface frames)."""
     threads = parallel.workers() - 1  # the solve keeps a core
     if threads < 1:
-        r = solve(tets, key_tets, tet_anchors, progress, None)
+        r = solve(tets, key_tets, tet_anchors, weights, progress, None)
 
         def frames():
             mapper = map_back(*mapping)
@@ -221,7 +233,7 @@ def _solve_and_map(solve, map_back, tets, key_tets, tet_anchors, mapping, progre
     setup = pool.submit(map_back, *mapping)
     jobs = []
     try:
-        r = solve(tets, key_tets, tet_anchors, progress,
+        r = solve(tets, key_tets, tet_anchors, weights, progress,
                   lambda i, X: jobs.append(pool.submit(lambda: setup.result().map(i, X))))
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
@@ -379,22 +391,28 @@ def _tet_anchors(anchors, tet_index, bary, tets):
     return tuple(out)
 
 
-def _anchors(anchors, tet_points, tets, tet_index, bary, source, target_tets):
-    """(surface anchors, tet anchors): the given surface anchors, or automatic ones (the
-    surface vertices nearest to the engine's choice on the tet mesh), and their tet vertices
-    (the same for both, so passing the automatic anchors back gives the same morph)."""
-    if anchors is None:
-        anchors = _automatic_anchors(tet_points, tets, tet_index, source, target_tets)
-    return anchors, _tet_anchors(anchors, tet_index, bary, tets)
+def _frame_weights(keys, faces, tet_index, bary, tets, p):
+    """(p,) weights of the tet vertices for the automatic frames: the surface's vertex areas
+    (of its vertices identical in every key, when they hold three off one line), carried to
+    the tet vertices by the embedding (tet_index (n,), bary (n, 4))."""
+    source = keys[0]
+    x = source[faces]
+    area = 0.5 * np.linalg.norm(np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), axis=1)
+    w = np.bincount(faces.ravel(), np.repeat(area / 3.0, 3), minlength=len(source))
+    diag = float(np.linalg.norm(source.max(axis=0) - source.min(axis=0)))
+    same = np.all([np.all(np.abs(X - source) <= IDENTICAL * diag, axis=1) for X in keys[1:]],
+                  axis=0)
+    if np.count_nonzero(same & (w > 0)) >= 3 and not collinear(source[same & (w > 0)]):
+        w = w * same
+    return np.bincount(tets[tet_index].ravel(), (bary * w[:, None]).ravel(), minlength=p)
 
 
-def _automatic_anchors(tet_points, tets, tet_index, source, target_tets):
-    """Surface anchors from the engine's automatic choice on the largest piece of the tet mesh."""
+def _surface_anchors(tet_points, tets, tet_index, source, tet_anchors):
+    """Surface vertices standing in for the tet anchors the solve chose, on the main piece."""
     _, label = _pieces(len(tet_points), tets)
     tet_label = label[tets[:, 0]]
     main = int(np.argmax(np.bincount(tet_label)))
-    abc = choose_anchors(tet_points, tets[tet_label == main], target_tets)
     on_main = np.flatnonzero(tet_label[tet_index] == main)
     if len(on_main) < 3:
         on_main = np.arange(len(source))
-    return nearest_anchors(tet_points[list(abc)], source, on_main)
+    return nearest_anchors(tet_points[list(tet_anchors)], source, on_main)

@@ -51,8 +51,13 @@ def test_operator_bake_equals_the_solved_frames(pair, helpers, recorder):
     # the morph is not the straight blend (else this test could not tell them apart)
     straight = 0.5 * (source + target)
     assert np.abs(r.frames[2] - straight).max() > 100 * tol
-    # the anchors the solver chose are stored, so a re-bake reproduces them
-    assert get_anchors(src.strain_morph) == tuple(r.anchors)
+    # the frame stays automatic, so a re-bake reproduces the same morph
+    assert get_anchors(src.strain_morph) == (-1, -1, -1)
+    assert bpy.ops.strain_morph.bake(frames=5, frame_start=3, interpolation="LENGTH") == \
+        {'FINISHED'}
+    (_, kwargs, r2) = recorder[-1]
+    assert kwargs["anchors"] is None
+    np.testing.assert_allclose(r2.frames, r.frames, atol=1e-9 * _diag(source))
 
 
 def test_api_bake_world_space_rigid_target_gives_rigid_frames(pair, helpers, recorder):
@@ -127,11 +132,12 @@ def test_auto_button_shows_the_solvers_choice(pair, helpers):
     assert bpy.ops.strain_morph.anchors_auto() == {'FINISHED'}
     chosen = get_anchors(src.strain_morph)
     assert len(set(chosen)) == 3 and all(0 <= a < len(src.data.vertices) for a in chosen)
-    # a bake with automatic anchors uses the same three
+    # a bake with automatic anchors names the same three as its start for choosing them, and
+    # leaves the frame automatic
     set_anchors(src.strain_morph, (-1, -1, -1))
     bpy.ops.strain_morph.bake(frames=3)
-    assert get_anchors(src.strain_morph) == chosen
-    assert "auto " + "/".join(map(str, chosen)) in src.strain_morph.bake_info
+    assert get_anchors(src.strain_morph) == (-1, -1, -1)
+    assert "auto (" + "/".join(map(str, chosen)) + ")" in src.strain_morph.bake_info
 
 
 def test_core_error_arrives_as_one_report(helpers):

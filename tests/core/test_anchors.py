@@ -1,4 +1,5 @@
-"""Automatic reference points A, B, C: the frame follows the part that deforms least."""
+"""The automatic frame: what is still stays still; with nothing still, the whole body's
+least-squares rigid motion; three points on the part that deforms least for setting A, B, C."""
 
 import sys
 from pathlib import Path
@@ -10,7 +11,8 @@ from scipy.spatial.transform import Rotation
 from strain_morph import core
 from strain_morph.core import morph_tets
 from strain_morph.core.anchors import choose_anchors, paper_anchors, still_tets
-from strain_morph.core.meshes import box_tets, twist
+from strain_morph.core.meshes import bend, box_tets, twist
+from strain_morph.core.strain import signed_volumes
 
 REPO = Path(__file__).resolve().parents[2]
 BOX = box_tets((20, 2, 2), (10.0, 1.0, 1.0))  # 10 x 1 x 1, still for x <= 5
@@ -66,6 +68,36 @@ def test_the_still_half_of_a_box_stays_still(name):
     # the paper's rule on the whole box follows the long moving half: the still half swings
     paper = morph_tets(P, T, target, TIMES, anchors=paper_anchors(P, T))
     assert largest_move(paper.frames, P, same) > 5 * STILL
+
+
+def _rigid_fit(P, X, w):
+    """Weighted least-squares rigid motion P -> X: (rotation (3, 3), centroids of P and X)."""
+    cp, cx = w @ P / w.sum(), w @ X / w.sum()
+    U, _, Vt = np.linalg.svd(((X - cx) * w[:, None]).T @ (P - cp))
+    D = np.diag([1.0, 1.0, np.linalg.det(U @ Vt)])
+    return U @ D @ Vt, cp, cx
+
+
+@pytest.mark.parametrize("rigid", ["slerp", "paper"])
+def test_with_nothing_still_the_whole_body_turns_evenly(rigid):
+    """No vertex is identical in both shapes (the whole bar bends, then turns and moves): the
+    frame is the whole mesh's least-squares rigid motion, which turns at a constant rate about
+    one axis and moves along a straight line in between (with ``rigid="paper"`` as well: its
+    rule differs for the frames of three points, not for the motion of one frame's centre)."""
+    P, T = BOX
+    turn = Rotation.from_rotvec([0.4, 1.3, -0.7])
+    target = turn.apply(bend(P, np.pi / 2)) + [2.0, -3.0, 1.0]
+    assert not np.any(np.all(P == target, axis=1))
+    r = morph_tets(P, T, target, TIMES, rigid=rigid)
+    vol = np.abs(signed_volumes(P, T))
+    w = np.bincount(T.ravel(), np.repeat(vol / 4.0, 4), minlength=len(P))
+    R1, c0, c1 = _rigid_fit(P, target, w)
+    for t, X in zip(TIMES, r.frames):
+        R, _, c = _rigid_fit(P, X, w)
+        np.testing.assert_allclose(c, (1 - t) * c0 + t * c1, atol=1e-9)
+        if rigid == "slerp":
+            even = Rotation.from_rotvec(t * Rotation.from_matrix(R1).as_rotvec()).as_matrix()
+            np.testing.assert_allclose(R, even, atol=1e-9)
 
 
 def test_the_still_part_is_found_exactly():

@@ -216,10 +216,11 @@ def test_closed_mesh_endpoints_progress_and_anchors(cache):
     assert fr == sorted(fr) and fr[0] >= 0.0 and fr[-1] == 1.0
     text = " ".join(m for _, m in calls)
     assert "tetrahedralization" in text and "fitting" in text and "solved t =" in text
-    # automatic anchors are surface vertices, and passing them back gives the same morph
+    # the automatic frame: a start for setting A, B, C is returned as three surface vertices,
+    # and the same call again gives the same morph
     assert len(r.anchors) == 3 and len(set(r.anchors)) == 3
     assert all(0 <= a < len(P) for a in r.anchors)
-    r2 = core.morph_surface(P, Q, F, times, anchors=r.anchors, resolution=RES, cache_dir=cache)
+    r2 = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache)
     assert np.abs(r2.frames - r.frames).max() <= 1e-9 * d
     # the second call found contacts, embedding and fit in the cache
     assert r2.fit == r.fit and any(Path(cache).glob("fit-*.npz"))
