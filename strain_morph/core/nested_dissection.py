@@ -1,11 +1,11 @@
 """Geometric nested dissection: an elimination order for the matrices of a tet mesh.
 
-Cut the vertices in two at the median along their principal axis (of largest spread, so that
-the cuts do not depend on how the mesh is turned); the vertices of one side that
-touch the other (the smaller of the two layers) form a separator. Number the two parts first,
+Cut the vertices in two at the median along the direction, of the three principal axes and
+the three coordinate axes, whose separator is smallest: the vertices of one side that touch
+the other (the smaller of the two layers). Number the two parts first,
 each ordered the same way recursively, and the separator last: eliminating a part then never
 fills in across the cut (George 1973; Gilbert, Miller and Teng 1998 for the geometric cut).
-On large, thick meshes this gives less fill than minimum degree (a 12^3 grid of tets: a fifth
+On large, thick meshes this gives less fill than minimum degree (a 12^3 grid of tets: a sixth
 less; the 19,125-vertex rod of the benchmarks: 6% less, its factorizations 13% faster); on
 thin ones minimum degree can be much better, so the solver keeps whichever fills less.
 """
@@ -36,21 +36,37 @@ def nested_dissection(points, tets, leaf=LEAF):
     return np.asarray(out, np.int64)
 
 
+def _axes(p):
+    """The cut directions tried for the points p (k, 3), centred: the principal axis first,
+    then the other two principal axes and the coordinate axes (where spreads are about equal,
+    on a cube, the principal axes are any orthonormal triple, and a cut along a diagonal
+    direction crosses more of the mesh)."""
+    vecs = np.linalg.eigh(p.T @ p)[1]
+    return [vecs[:, 2], vecs[:, 1], vecs[:, 0], *np.eye(3)]
+
+
 def _dissect(points, index, adjacency, leaf, out):
     """Append the order of the vertices ``index`` (their adjacency among themselves given)."""
     if len(index) <= leaf:
         out.extend(index.tolist())
         return
     p = points[index] - points[index].mean(axis=0)
-    along = p @ np.linalg.eigh(p.T @ p)[1][:, -1]  # the principal axis: any rotation alike
-    left = along < np.median(along)
-    if not left.any() or left.all():  # all on the median: no cut to make
+    best = None
+    for axis in _axes(p):
+        along = p @ axis
+        left = along < np.median(along)
+        if not left.any() or left.all():  # all on the median: no cut to make
+            continue
+        touches_left = adjacency @ left.astype(float) > 0
+        touches_right = adjacency @ (~left).astype(float) > 0
+        right_layer, left_layer = ~left & touches_left, left & touches_right
+        separator = left_layer if left_layer.sum() < right_layer.sum() else right_layer
+        if best is None or separator.sum() < best[1].sum():
+            best = left, separator
+    if best is None:
         out.extend(index.tolist())
         return
-    touches_left = adjacency @ left.astype(float) > 0
-    touches_right = adjacency @ (~left).astype(float) > 0
-    right_layer, left_layer = ~left & touches_left, left & touches_right
-    separator = left_layer if left_layer.sum() < right_layer.sum() else right_layer
+    left, separator = best
     for side in (left & ~separator, ~left & ~separator):
         keep = np.flatnonzero(side)
         _dissect(points, index[keep], adjacency[keep][:, keep], leaf, out)

@@ -45,7 +45,7 @@ def test_the_last_vertices_separate_the_mesh():
 
 
 def test_less_fill_than_minimum_degree_on_a_cube():
-    """On a 12^3 grid of tets nested dissection fills a quarter less than minimum degree
+    """On a 12^3 grid of tets nested dissection fills at least a tenth less than minimum degree
     (George's O(n^4/3) against minimum degree's larger constant in 3-D)."""
     P, T = box_tets((12, 12, 12), (1.0, 1.0, 1.0))
     A = _laplacian(P, T)
