@@ -1,8 +1,10 @@
 """Speed of a preview morph on the camel pair, with an empty cache for every run.
 
 camel-01 -> camel-05 (21,887 vertices), ``core.morph_surface`` at low resolutions with few
-frames and a looser stop rule, each run in a fresh temporary cache directory (so fTetWild,
-the contact search and the target fit all run). Prints the total and the time of each stage
+frames and a looser stop rule, each run in a fresh temporary cache directory (so the volume
+mesh and the target fit are made every time), with the add-on's preview mesher (``--mesher
+lattice``, the default: lattice cubes, no fTetWild, no contact search) or fTetWild with the
+contact search (``--mesher ftetwild``). Prints the total and the time of each stage
 (contacts, tetrahedralize, embed, fit, solve, map_back) and the tet mesh size, so the
 preview settings can be chosen by what dominates. Beside the wall time it prints the CPU
 time (this process and the fTetWild child), which a busy shared machine inflates less, and
@@ -25,7 +27,7 @@ does on the main thread for the camel as a Blender mesh: the panel's cheap signa
 the copy of the Basis and the triangles when the work starts.
 
 Usage: python bench/bench_preview.py [--resolutions 6 8 10] [--frames 5] [--ftol 1e-6] [--grid-step 0.125]
-       [--repeat 2] [--pair camel] [--in-process] [--prepared] [--copy-out]
+       [--repeat 2] [--pair camel] [--mesher lattice|ftetwild] [--in-process] [--prepared] [--copy-out]
        [--reference 20] [--knobs] [--responsiveness]
 """
 
@@ -53,19 +55,20 @@ def cpu_seconds():
     return time.process_time(), children.ru_utime + children.ru_stime
 
 
-def run(src, dst, faces, resolution, frames, ftol, in_process, prepared, grid_step=None):
+def run(src, dst, faces, resolution, frames, ftol, in_process, prepared, grid_step=None,
+        mesher="ftetwild"):
     """One preview-like morph in a fresh cache: (wall s, own CPU s, child CPU s, result)."""
     options = dict({"ftol": ftol} if ftol else {}, **({"grid_step": grid_step} if grid_step else {}))
     options = options or None
     with tempfile.TemporaryDirectory() as tmp:
         if prepared:
             core.prepare_surface(src, faces, target=dst, resolution=resolution, cache_dir=tmp,
-                                 in_process=in_process)
+                                 in_process=in_process, mesher=mesher)
         own0, child0 = cpu_seconds()
         t0 = time.perf_counter()
         r = core.morph_surface(src, dst, faces, np.linspace(0.0, 1.0, frames),
                                resolution=resolution, cache_dir=tmp, in_process=in_process,
-                               solver_options=options)
+                               solver_options=options, mesher=mesher)
         wall = time.perf_counter() - t0
         own1, child1 = cpu_seconds()
         return wall, own1 - own0, child1 - child0, r
@@ -185,6 +188,8 @@ def main(argv=None):
                     help="the continuation's grid step (the preview's 1/8; 0: the full bake's)")
     ap.add_argument("--repeat", type=int, default=2, help="runs per resolution")
     ap.add_argument("--pair", choices=sorted(PAIRS), default="camel")
+    ap.add_argument("--mesher", choices=core.MESHERS, default="lattice",
+                    help="the preview's volume mesher (default lattice, the add-on's preview)")
     ap.add_argument("--in-process", action="store_true",
                     help="run fTetWild in this process (no child process start-up)")
     ap.add_argument("--reference", type=float, default=20,
@@ -224,7 +229,8 @@ def main(argv=None):
     print(f"{a.pair}: {len(src)} vertices, {len(faces)} faces, {a.frames} frames, "
           f"ftol {a.ftol or 'strict'}, grid step {a.grid_step or 'default'}, "
           f"{'after prepare_surface' if a.prepared else 'empty cache'} each run, "
-          f"fTetWild {'in process' if a.in_process else 'in a child process'}")
+          + ("lattice volume mesh" if a.mesher == "lattice" else
+             f"fTetWild {'in process' if a.in_process else 'in a child process'}"))
     times = np.linspace(0.0, 1.0, a.frames)
     diag = float(np.linalg.norm(src.max(0) - src.min(0)))
     reference = None
@@ -235,7 +241,7 @@ def main(argv=None):
     for res in a.resolutions:
         for k in range(a.repeat):
             total, own, child, r = run(src, dst, faces, res, a.frames, a.ftol, a.in_process,
-                                       a.prepared, a.grid_step)
+                                       a.prepared, a.grid_step, a.mesher)
             parts = "  ".join(f"{name} {sec:.2f}" for name, sec in r.timings.items())
             its = sum(s["iterations"] for s in r.stats)
             off = ""

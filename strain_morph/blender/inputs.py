@@ -21,9 +21,12 @@ from .records import basis_hash, check_name, key_names
 #: A preview: at most this resolution, this many frames, and this looser stop rule and coarser
 #: continuation grid of the solver (its five frames are grid points); baked as "<name> Preview"
 #: over the frames the full bake would take.
-PREVIEW_RESOLUTION = 12
+PREVIEW_RESOLUTION = 10
 PREVIEW_FRAMES = 5
 PREVIEW_SOLVER = {"ftol": 1e-6, "grid_step": 1.0 / 8}
+#: The preview's volume mesh: lattice cubes (no fTetWild, no contact search; see
+#: ``core.tetrahedralize``), so that a first preview takes about a second, not several.
+PREVIEW_MESHER = "lattice"
 PREVIEW_SUFFIX = " Preview"
 
 
@@ -44,7 +47,8 @@ class MorphInputs:
     basis_hash : ``bake.basis_hash`` of the source when read (checked before
     writing); warnings : non-fatal findings for the user; cache_dir : the
     tetrahedralization cache folder, None for the core's default; preview :
-    a coarse morph baked as ``preview_name(settings["name"])``; solver_options :
+    a coarse morph baked as ``preview_name(settings["name"])``; mesher : the volume
+    mesher (``core.morph_surface``'s; ``PREVIEW_MESHER`` for a preview); solver_options :
     the solver's stop rule (None: the engine's); timeline_frames : how many
     timeline frames the slider's keyframes span (None: one per baked frame).
 
@@ -74,6 +78,7 @@ class MorphInputs:
     warnings: list = field(default_factory=list)
     cache_dir: str | None = None
     preview: bool = False
+    mesher: str = "ftetwild"
     solver_options: dict | None = None
     timeline_frames: int | None = None
     keys: list | None = None
@@ -99,6 +104,8 @@ class MorphInputs:
             kwargs["cache_dir"] = self.cache_dir
         if self.solver_options:
             kwargs["solver_options"] = dict(self.solver_options)
+        if self.mesher != "ftetwild":
+            kwargs["mesher"] = self.mesher
         return kwargs
 
 
@@ -234,6 +241,7 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
         interpolation=interpolation.lower(), rigid=rigid.lower(), resolution=res,
         frame_start=int(frame_start), to_local=to_local, settings=settings,
         name=preview_name(name) if preview else name, preview=bool(preview),
+        mesher=PREVIEW_MESHER if preview else "ftetwild",
         solver_options=solver_options, timeline_frames=timeline_frames,
         target_key=target_key, basis_hash=basis_hash(source),
         warnings=scale_warnings(source, target, space), cache_dir=_cache_dir())

@@ -9,8 +9,9 @@ milliseconds for 20,000 vertices) and starts ``core.prepare_surface`` in threads
 the contact search and the tetrahedralization at low priority (the fTetWild child
 process too, see ``core.prepare``), then the target fit at normal priority (it
 holds Python's GIL for stretches, which a lowered thread would hold longer), into
-the cache the bake uses, first at the preview's resolution, then at the bake's. A different selection, source, target or resolution or
-space cancels it (fTetWild's child is killed) and schedules the new pair. The
+the cache the bake uses, at the bake's resolution (a preview makes its lattice volume
+mesh in a moment). A different selection, source, target or resolution or space
+cancels it (fTetWild's child is killed) and schedules the new pair. The
 Morph & Bake that follows finds the result in the cache, or waits for the running
 work instead of starting it a second time (:func:`handoff`).
 
@@ -29,7 +30,6 @@ import numpy as np
 from .. import core
 from ..core.tetrahedralize import DEFAULT_RESOLUTION
 from . import reading
-from .inputs import PREVIEW_RESOLUTION
 
 #: Seconds the panel must show the same pair before the work starts.
 DEBOUNCE = 0.5
@@ -43,9 +43,9 @@ CANCELLED = "CANCELLED"
 
 
 def resolutions(resolution):
-    """The resolutions prepared for a bake at ``resolution``: the preview's first, then its own."""
-    full = float(resolution or DEFAULT_RESOLUTION)
-    return tuple(dict.fromkeys((min(full, float(PREVIEW_RESOLUTION)), full)))
+    """The resolutions prepared for a bake at ``resolution``: its own (the preview's lattice
+    volume mesh is made in a moment, it needs none)."""
+    return (float(resolution or DEFAULT_RESOLUTION),)
 
 
 class Prework:

@@ -9,6 +9,7 @@ Public names::
     prepare_surface(source, faces, ...)            -> (tet_points, tets), cached for morph_surface
     green_strain(rest, tets, points)               -> (m, 6)
     choose_anchors(rest, tets, target=None)        -> (a, b, c)
+    MESHERS                                        -> ("ftetwild", "lattice"), the volume meshers
     MorphError, Cancelled
 """
 
@@ -19,9 +20,11 @@ from .pipeline import MorphResult, morph_tets
 from .surface import SurfaceMorphResult, morph_surface
 from .prepare import prepare_surface
 from .sequence import morph_sequence, morph_tets_sequence
+from .tetrahedralize import MESHERS
 
 __all__ = [
     "Cancelled",
+    "MESHERS",
     "choose_anchors",
     "MorphError",
     "MorphResult",

@@ -49,7 +49,8 @@ def lower_thread_priority(increment=LOW_PRIORITY):
 
 
 def prepare_surface(source, faces, *, target=None, resolution=None, cancel=None,
-                    cache_dir=None, in_process=False, progress=None, low_priority=False):
+                    cache_dir=None, in_process=False, progress=None, low_priority=False,
+                    mesher="ftetwild"):
     """Contacts and tet mesh of ``source`` at ``resolution`` (and the fit to ``target``),
     cached as ``morph_surface`` does.
 
@@ -60,7 +61,7 @@ def prepare_surface(source, faces, *, target=None, resolution=None, cancel=None,
     ``Cancelled``; kills a running fTetWild); cache_dir : the cache directory (the one the
     morph will use); in_process : run fTetWild in this process; progress(fraction,
     message) : the tetrahedralization's; low_priority : lower this thread's priority
-    before fTetWild (see the module notes).
+    before fTetWild (see the module notes); mesher : as ``morph_surface``'s.
 
     Returns (tet_points (p, 3), tets (m, 4)). Raises ``MorphError`` for bad input.
     """
@@ -81,7 +82,7 @@ def prepare_surface(source, faces, *, target=None, resolution=None, cancel=None,
 
     tet_input, moved, tet_points, tets = _surface.source_tet_mesh(
         source, faces, res, cache=cache, warnings=[], progress=report, cancel=cancel,
-        in_process=in_process)
+        in_process=in_process, mesher=mesher)
     if given_target:
         _surface._check_cancel(cancel)
         _surface.fit_stage(source, target, tet_input, moved, tet_points, tets, cache=cache,

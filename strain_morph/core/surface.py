@@ -36,7 +36,7 @@ from .splines import KeySpline
 from .pipeline import IDENTICAL, MorphResult, _pieces, morph_tets
 from .strain import signed_volumes
 from .target_fit import FitSettings, fit_target
-from .tetrahedralize import check_resolution, tetrahedralize
+from .tetrahedralize import MESHERS, check_resolution, tetrahedralize
 
 #: Bump when a stage's output for the same input and settings changes (invalidates the cache).
 VERSION = 4
@@ -78,7 +78,7 @@ _DEFAULTS = SurfaceSettings()
 
 def morph_surface(source, target, faces, times, *, anchors=None, interpolation="linear",
                   rigid="slerp", resolution=None, progress=None, cancel=None, in_process=False,
-                  cache_dir=None, solver_options=None):
+                  cache_dir=None, solver_options=None, mesher="ftetwild"):
     """Morph a triangle surface from ``source`` to ``target`` through a tet mesh.
 
     source, target : (n, 3) float, the same surface (shared ``faces``) in two shapes;
@@ -97,7 +97,9 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     in_process : run fTetWild in this process instead of a child process;
     cache_dir : the cache directory (see ``cache``);
     solver_options : the strain solver's stop rule (see ``morph_tets``), e.g. a looser
-    ``ftol`` for a quick preview.
+    ``ftol`` for a quick preview;
+    mesher : "ftetwild" (default) or "lattice" (no fTetWild and no contact search: the cubes
+    of a lattice, for a quick preview; see ``tetrahedralize``).
 
     The stages are :func:`run_stages`'s, with the solve of ``morph_tets`` and the map back of
     ``map_back.SurfaceMapper``. Returns :class:`SurfaceMorphResult` with frames (k, n, 3)
@@ -117,13 +119,13 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
 
     result = run_stages([source, target], faces, solve, map_back, anchors=anchors,
                         resolution=resolution, progress=progress, cancel=cancel,
-                        in_process=in_process, cache_dir=cache_dir)
+                        in_process=in_process, cache_dir=cache_dir, mesher=mesher)
     result.fit = result.fit[0]
     return result
 
 
 def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, progress=None,
-               cancel=None, in_process=False, cache_dir=None):
+               cancel=None, in_process=False, cache_dir=None, mesher="ftetwild"):
     """The chain of stages of a surface morph through K >= 2 keys (the module docstring).
 
     keys : K checked (n, 3) surfaces, the first the source; faces : (f, 3) checked;
@@ -142,6 +144,7 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
     """
     source, K = keys[0], len(keys)
     res = check_resolution(resolution)
+    _check_mesher(mesher)
     if anchors is not None:
         anchors = check_anchors(anchors, len(source), "surface vertex")
     diag = float(np.linalg.norm(source.max(0) - source.min(0)))
@@ -161,7 +164,7 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
     _check_cancel(cancel)
     tet_input, moved, tet_points, tets = source_tet_mesh(
         source, faces, res, cache=cache, warnings=warnings, settings=settings, clock=clock,
-        progress=stage("tet"), cancel=cancel, in_process=in_process)
+        progress=stage("tet"), cancel=cancel, in_process=in_process, mesher=mesher)
     _check_cancel(cancel)
 
     key_tets, fits = [tet_points], []
@@ -251,15 +254,24 @@ def _solve_and_map(solve, map_back, tets, key_tets, tet_anchors, weights, mappin
 
 
 def source_tet_mesh(source, faces, resolution, *, cache, warnings, settings=_DEFAULTS, clock=None,
-                    progress=None, cancel=None, in_process=False):
+                    progress=None, cancel=None, in_process=False, mesher="ftetwild"):
     """The stages that depend on the source alone: contacts, then the tet mesh (both cached).
 
     source : (n, 3); faces : (f, 3) int64; resolution : a checked resolution; cache :
     :class:`ContentCache`; warnings : list the stages' warnings are added to.
     Returns (tet_input (n, 3): the source with contacts pulled apart, moved (n,) bool,
     tet_points (p, 3), tets (m, 4)). Run ahead of :func:`morph_surface` (same cache), it
-    leaves the morph the target fit onwards.
+    leaves the morph the target fit onwards. ``mesher="lattice"``: no contact search (the
+    lattice joins parts closer than its cubes whatever the surface does there).
     """
+    _check_mesher(mesher)
+    if mesher == "lattice":
+        tet_points, tets = tetrahedralize(source, faces, resolution=resolution, cancel=cancel,
+                                          progress=progress, mesher=mesher)
+        if clock is not None:
+            clock.lap("contacts")
+            clock.lap("tetrahedralize")
+        return source, np.zeros(len(source), bool), tet_points, tets
     edge = float(np.linalg.norm(source.max(0) - source.min(0))) / resolution
     key = cache.key("contacts", VERSION, settings.contacts, source, faces, np.array([edge]))
     hit = cache.load(key, ("tet_input", "moved"))
@@ -372,6 +384,11 @@ def _check_input(source, target, faces, times):
             raise MorphError(f"the {name} mesh has zero area (all its triangles are degenerate)")
     times = check_times(times)
     return source, target, faces, times
+
+
+def _check_mesher(mesher):
+    if mesher not in MESHERS:
+        raise MorphError(f"mesher must be one of {MESHERS}, not {mesher!r}")
 
 
 def _check_cancel(cancel):

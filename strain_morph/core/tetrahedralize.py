@@ -40,11 +40,19 @@ from .checks import check_cells, check_points
 from .clustering import cluster_vertices
 from .errors import Cancelled, MorphError
 from .ftetwild import expected_seconds, run_ftetwild
+from .lattice import lattice_tets
 from .meshes import orient_tets, split_at_joints
 from .strain import signed_volumes
 
 __all__ = ["tetrahedralize", "check_resolution", "DEFAULT_RESOLUTION", "MIN_RESOLUTION",
-           "MAX_RESOLUTION", "ALGORITHM_VERSION", "default_cache_dir", "TetSettings"]
+           "MAX_RESOLUTION", "ALGORITHM_VERSION", "default_cache_dir", "TetSettings", "MESHERS"]
+
+#: The tet meshers: fTetWild (a tet mesh whose boundary follows the surface), or the cubes of a
+#: lattice the surface crosses or encloses (``lattice``: no fTetWild, for a quick preview).
+MESHERS = ("ftetwild", "lattice")
+#: The lattice's cube edge is the diagonal over this times the resolution (its Kuhn tets have
+#: edges of 1, 1.4 and 1.7 cube edges, and a staircase boundary to fill).
+LATTICE_FACTOR = 2.0
 
 #: Tet edges along the bounding-box diagonal (target edge length = diagonal / resolution).
 DEFAULT_RESOLUTION = 20.0
@@ -77,7 +85,8 @@ class TetSettings:
 
 
 def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None,
-                   in_process=False, cache_dir=None, cache=None, warnings=None):
+                   in_process=False, cache_dir=None, cache=None, warnings=None,
+                   mesher="ftetwild"):
     """Tetrahedralize the volume enclosed by (or around) a triangle surface.
 
     Parameters
@@ -104,6 +113,9 @@ def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None
         Where to put what the caller should tell the user (a child process that could not be
         started, a cache that could not be written); without it they are issued as
         ``RuntimeWarning``.
+    mesher : "ftetwild" (default) or "lattice": the Kuhn tets of the lattice cubes (edge
+        diagonal / (``LATTICE_FACTOR`` x resolution)) that the surface crosses or encloses
+        (``lattice.lattice_tets``; in this process, in well under a second, not cached).
 
     Returns
     -------
@@ -112,8 +124,18 @@ def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None
     """
     points, faces = _validate(points, faces)
     resolution = check_resolution(resolution)
+    if mesher not in MESHERS:
+        raise MorphError(f"mesher must be one of {MESHERS}, not {mesher!r}")
     report = _Reporter(progress)
     _check_cancel(cancel)
+    if mesher == "lattice":
+        tet_points, tets = _clean(*lattice_tets(points, faces,
+                                                _diagonal(points) / (LATTICE_FACTOR * resolution)))
+        if len(tets) == 0:
+            raise MorphError("the lattice holds no tetrahedra for this mesh; check that it is "
+                             "not flat (zero volume)")
+        report(1.0, f"tetrahedralization (lattice): {len(tet_points)} vertices, {len(tets)} tets")
+        return tet_points, tets
 
     store = cache if cache is not None else ContentCache(cache_dir)
     said = [len(store.warnings)]

@@ -95,15 +95,15 @@ def test_the_bake_waits_for_running_work_instead_of_repeating_it(pair, helpers, 
     assert result == {'FINISHED'} and len(keys) == 3
 
 
-def test_the_preview_resolution_is_prepared_first(pair, ui):
+def test_the_bakes_resolution_is_prepared_and_a_preview_needs_no_fTetWild(pair, ui):
     src, tgt = pair
     src.strain_morph.resolution = RES + 3
     draw_panel()
     run_timer()
-    assert prework.current().resolutions == (RES, RES + 3.0) and len(ui.runs) == 2
-    api.bake(src, tgt, frames=3, preview=True)
-    api.bake(src, tgt, frames=3, resolution=RES + 3)
-    assert len(ui.runs) == 2
+    assert prework.current().resolutions == (RES + 3.0,) and len(ui.runs) == 1
+    api.bake(src, tgt, frames=3, preview=True)      # lattice cubes: no fTetWild child
+    api.bake(src, tgt, frames=3, resolution=RES + 3)   # found in the cache
+    assert len(ui.runs) == 1
 
 
 @pytest.mark.parametrize("change", ["selection", "resolution", "target key", "edit mode"])
