@@ -22,12 +22,16 @@ mesh in a thread at low priority, then the target fit in a thread at normal prio
 the main thread sleeps 2 ms at a time, and prints the longest
 time the main thread waited (what the Blender UI would feel), beside the same loop's longest
 wait with no work running (what the machine's own load causes).
+``--bake`` times ``api.bake(preview=True)`` in Blender (the bpy module) on the pair as two
+objects, with an empty cache each run: a Preview from the Python API, reading the meshes and
+writing the keys included.
 ``--copy-out`` times, in Blender (the bpy module), what the panel's work before the click
 does on the main thread for the camel as a Blender mesh: the panel's cheap signature, and
 the copy of the Basis and the triangles when the work starts.
 
-Usage: python bench/bench_preview.py [--resolutions 6 8 10] [--frames 5] [--ftol 1e-6] [--grid-step 0.125]
+Usage: python bench/bench_preview.py [--resolutions 10] [--frames 5] [--ftol 1e-6] [--grid-step 0.25]
        [--repeat 2] [--pair camel] [--mesher lattice|ftetwild] [--in-process] [--prepared] [--copy-out]
+       [--bake]
        [--reference 20] [--knobs] [--responsiveness]
 """
 
@@ -178,14 +182,50 @@ def copy_out(src, faces, repeat=20):
         strain_morph.unregister()
 
 
+def blender_bake(src, dst, faces, repeat):
+    """Seconds of ``api.bake(preview=True)`` in Blender (the bpy module) on the pair as two
+    objects, each with an empty cache: what a Preview costs from the Python API."""
+    import os
+
+    import bpy
+
+    import strain_morph
+    from strain_morph import api
+
+    strain_morph.register()
+    try:
+        objects = []
+        for name, points in (("source", src), ("target", dst)):
+            mesh = bpy.data.meshes.new(name)
+            mesh.from_pydata(points.tolist(), [], faces.tolist())
+            objects.append(bpy.data.objects.new(name, mesh))
+            bpy.context.scene.collection.objects.link(objects[-1])
+        out = []
+        old = os.environ.get("STRAIN_MORPH_CACHE")
+        for _ in range(repeat):
+            with tempfile.TemporaryDirectory() as tmp:
+                os.environ["STRAIN_MORPH_CACHE"] = tmp
+                t0 = time.perf_counter()
+                api.bake(*objects, name="Morph", frames=30, preview=True,
+                         progress=lambda f, m: None)
+                out.append(time.perf_counter() - t0)
+        if old is None:
+            os.environ.pop("STRAIN_MORPH_CACHE", None)
+        else:
+            os.environ["STRAIN_MORPH_CACHE"] = old
+        return out
+    finally:
+        strain_morph.unregister()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--resolutions", type=float, nargs="+", default=[8, 10, 12])
+    ap.add_argument("--resolutions", type=float, nargs="+", default=[10])
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--ftol", type=float, default=1e-6,
                     help="the solver's stop rule for the preview (0: the strict default)")
-    ap.add_argument("--grid-step", type=float, default=0.125,
-                    help="the continuation's grid step (the preview's 1/8; 0: the full bake's)")
+    ap.add_argument("--grid-step", type=float, default=0.25,
+                    help="the continuation's grid step (the preview's 1/4; 0: the full bake's)")
     ap.add_argument("--repeat", type=int, default=2, help="runs per resolution")
     ap.add_argument("--pair", choices=sorted(PAIRS), default="camel")
     ap.add_argument("--mesher", choices=core.MESHERS, default="lattice",
@@ -200,6 +240,8 @@ def main(argv=None):
                     help="longest main-thread wait while the volume mesh is prepared in a thread")
     ap.add_argument("--copy-out", action="store_true",
                     help="time the main-thread steps of the work before the click in Blender")
+    ap.add_argument("--bake", action="store_true",
+                    help="time api.bake(preview=True) in Blender (bpy), empty cache each run")
     ap.add_argument("--prepared", action="store_true",
                     help="time the morph after core.prepare_surface (contacts, tets, fit cached)")
     a = ap.parse_args(argv)
@@ -219,6 +261,11 @@ def main(argv=None):
             print(f"{a.pair} R {res:g}: work before the click {total:.2f} s; the main thread "
                   f"waited at most {1000 * worst:.0f} ms ({slow} waits over 100 ms); with no "
                   f"work at most {1000 * idle:.0f} ms ({idle_slow} over 100 ms)", flush=True)
+        return
+    if a.bake:
+        secs = blender_bake(src, dst, faces, a.repeat)
+        print(f"{a.pair}: api.bake(preview=True) in Blender, empty cache: "
+              + ", ".join(f"{x:.2f} s" for x in secs))
         return
     if a.copy_out:
         n, steps = copy_out(src, faces)

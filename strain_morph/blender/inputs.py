@@ -23,7 +23,7 @@ from .records import basis_hash, check_name, key_names
 #: over the frames the full bake would take.
 PREVIEW_RESOLUTION = 10
 PREVIEW_FRAMES = 5
-PREVIEW_SOLVER = {"ftol": 1e-6, "grid_step": 1.0 / 8}
+PREVIEW_SOLVER = {"ftol": 1e-6, "grid_step": 1.0 / 4}
 #: The preview's volume mesh: lattice cubes (no fTetWild, no contact search; see
 #: ``core.tetrahedralize``), so that a first preview takes about a second, not several.
 PREVIEW_MESHER = "lattice"
