@@ -18,6 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .embedding import apply_embedding
+from .pipeline import IDENTICAL
 from .surface_layer import SurfaceLayer
 from .strain import det3, polar_rotation, vertex_rotations
 
@@ -66,6 +67,18 @@ class FrameField:
         return polar_rotation(S.reshape(-1, 3, 3))
 
 
+def _still(keys, tet_points, key_tets, tets, tet_index):
+    """(n,) bool: the surface vertices identical in every key whose tets are identical in every
+    key too (the volume solve holds such tets where they are)."""
+    source = keys[0]
+    diag = float(np.linalg.norm(source.max(axis=0) - source.min(axis=0)))
+    same = np.all([np.all(np.abs(X - source) <= IDENTICAL * diag, axis=1) for X in keys[1:]],
+                  axis=0)
+    corners = np.all([np.all(np.abs(X - tet_points) <= IDENTICAL * diag, axis=1)
+                      for X in key_tets[1:]], axis=0)
+    return same & corners[tets[tet_index]].all(axis=1)
+
+
 class SurfaceMapper:
     """The surface of a morph through K keys (two for a pair), one frame at a time.
 
@@ -106,7 +119,8 @@ class SurfaceMapper:
             residual = X - apply_embedding(tet_index, bary, tets, Xt)
             local.append(np.linalg.solve(field.vertices(Vk), residual[:, :, None])[:, :, 0])
             if layer is None:
-                layer = SurfaceLayer(source, X, faces, field.face_rotations(Vk), scale)
+                layer = SurfaceLayer(source, X, faces, field.face_rotations(Vk), scale,
+                                     held=_still(keys, tet_points, key_tets, tets, tet_index))
                 omega.append(layer.omega)
                 stretch.append(layer.stretch)
             else:

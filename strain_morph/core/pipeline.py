@@ -123,15 +123,19 @@ def _volume_shares(points, tets):
     return np.bincount(tets.ravel(), np.repeat(vol / 4.0, 4), minlength=len(points))
 
 
-def _still_weights(rest, tets, keys):
-    """(n,) the default region of the automatic frames: the vertices identical in every key,
-    each weighted by its share of the volume (zero elsewhere); None when there are none."""
+def _identical(rest, keys):
+    """(n,) bool: the vertices within ``IDENTICAL`` of the diagonal of their source position
+    in every key."""
     diag = float(np.linalg.norm(rest.max(axis=0) - rest.min(axis=0)))
-    same = np.all([np.all(np.abs(X - rest) <= IDENTICAL * diag, axis=1) for X in keys[1:]],
+    return np.all([np.all(np.abs(X - rest) <= IDENTICAL * diag, axis=1) for X in keys[1:]],
                   axis=0)
-    if not np.any(same):
-        return None
-    return _volume_shares(rest, tets) * same
+
+
+def _still_corners(tets, identical):
+    """(n,) bool: the corners of the tets all four of whose corners are ``identical`` (n,)."""
+    corners = np.zeros(len(identical), bool)
+    corners[tets[identical[tets].all(axis=1)].ravel()] = True
+    return corners
 
 
 def _piece_region(rest, tets, on_piece, weights):
@@ -154,10 +158,12 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
     rest, target : (n, 3) float, the same mesh in source and target shape;
     tets : (m, 4) int (either orientation, consistently non-degenerate);
     times : (k,) sorted floats (0 = source, 1 = target; others extrapolate);
-    anchors : (a, b, c) vertex indices for A, B, C (5.1), or None: the frame of each shape is
-    then the least-squares rigid motion of a weighted region (``region_frame``), the vertices
-    identical in source and target when they hold three off one line (what is still stays
-    still), else the whole mesh (each vertex weighted by its share of the volume);
+    anchors : (a, b, c) vertex indices for A, B, C (5.1), or None: the corners of the tets
+    identical in source and target are then held where they are in every frame when they hold
+    three off one line (what is still stays still, exactly, and is the frame), and else the
+    frame of each shape is the least-squares rigid motion of a weighted region
+    (``region_frame``): the identical vertices, when they hold three off one line, else the
+    whole mesh (each vertex weighted by its share of the volume);
     frame_weights : (n,) float >= 0, that region's weights instead (with ``anchors=None``);
     interpolation : "linear" (eq. 4) or "length" (eq. 20-22);
     rigid : "slerp" (default) or "paper" (eq. 9-12);
@@ -208,8 +214,9 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
     rest : (n, 3) checked positions; tets : (m, 4) positively oriented in ``rest`` and in
     every key; keys : K (n, 3) shapes, ``keys[0]`` is ``rest``; key_times : (K,) strictly
     increasing with ``key_times[0] == 0`` (the solver's time: the march starts at 0);
-    times : (k,) sorted; anchors : checked (a, b, c) or None (the frames of a weighted region:
-    ``frame_weights`` (n,), or by default the vertices identical in every key, else all).
+    times : (k,) sorted; anchors : checked (a, b, c) or None (the corners of the tets identical
+    in every key held where they are, else the frames of a weighted region: ``frame_weights``
+    (n,), or the identical vertices, or all, by their volume shares).
     The interpolation is plugged in:
 
     - ``strain_model(strains)`` with the K (m, 6) key strains in the source's canonical axes
@@ -249,9 +256,14 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
 
     # per piece: the canonical frames (5.1) in every key, from A, B, C or from a weighted region,
     # and the solve's gauge (three vertices chosen for a well-posed solve, not for the rigid
-    # motion)
-    if anchors is None and frame_weights is None:
-        frame_weights = _still_weights(rest, tets, keys)
+    # motion); with automatic frames, the corners of the tets that are identical in every key
+    # are held where they are when they hold three off one line (they are the gauge and the
+    # frame then: what is still stays still, exactly)
+    identical = _identical(rest, keys) if anchors is None else np.zeros(n, bool)
+    still = _still_corners(tets, identical)
+    if frame_weights is None and np.any(identical):  # else the identical vertices are the region
+        frame_weights = _volume_shares(rest, tets) * identical
+    pinned = np.zeros(n, bool)
     frames, piece_anchors, regions, gauges, gauge_frames = [], [], [], [], []
     for p in range(count):
         sel = tet_label == p
@@ -267,10 +279,19 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
             frames.append([canonical_frame(*X[list(abc)]) for X in keys])
         else:
             abc = choose_anchors(rest, tets[sel], keys[-1])
-            region = _piece_region(rest, tets[sel], label == p, frame_weights)
+            held = still & (label == p)
+            if np.count_nonzero(held) >= 3 and not collinear(rest[held]):
+                pinned |= held
+                region = _piece_region(rest, tets[sel], held, _volume_shares(rest, tets[sel]))
+            else:
+                region = _piece_region(rest, tets[sel], label == p, frame_weights)
             frames.append([region_frame(X, region) for X in keys])
         piece_anchors.append(abc)
         regions.append(region)
+        if np.any(pinned[label == p]):  # held where they are: no gauge, the keys as they are
+            gauges.append(None)
+            gauge_frames.append(None)
+            continue
         g = solve_gauge(keys, tets[sel])
         gauges.append(g)
         gauge_frames.append([canonical_frame(*X[list(g)]) for X in keys])
@@ -287,8 +308,9 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
     fixed = []
     for p in range(count):
         idx = label == p
-        for X, Xc, f in zip(keys, keys_c, gauge_frames[p]):
-            Xc[idx] = to_canonical(X[idx], f)
+        for k, (X, Xc) in enumerate(zip(keys, keys_c)):
+            Xc[idx] = X[idx] if gauge_frames[p] is None else to_canonical(X[idx],
+                                                                         gauge_frames[p][k])
         if gauges[p] is not None:
             a, b, c = gauges[p]
             fixed += [3 * a, 3 * a + 1, 3 * a + 2, 3 * b + 1, 3 * b + 2, 3 * c + 2]
@@ -296,8 +318,12 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
                 X[a] = 0.0
                 X[b, 1:] = 0.0
                 X[c, 2] = 0.0
+    held = np.flatnonzero(pinned)
+    for X in keys_c[1:]:  # exactly where they are in the source
+        X[held] = rest[held]
     unused = np.flatnonzero(~used)
     fixed = np.unique(np.concatenate([np.array(fixed, np.int64),
+                                      (3 * held[:, None] + np.arange(3)).ravel(),
                                       (3 * unused[:, None] + np.arange(3)).ravel()]))
 
     # eq. (1)-(3) in the source's canonical axes (5.1; the least squares of eq. 5 and the
@@ -318,6 +344,7 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
     def place(t, X):
         X = X.copy()
         X[unused] = unused_at(t)
+        X[held] = rest[held]  # exactly: an extrapolated guess carries their rounding along
         return X
 
     c_of_piece = [g[2] if g is not None else -1 for g in gauges]

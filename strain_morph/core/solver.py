@@ -282,6 +282,7 @@ class StrainSolver:
             v, _ = lin.solve(K, rhs, F)
         finally:
             lin.gmres_rtol, lin.krylov_rtol, lin.krylov_restarts = saved
+        v[self.fixed] = 0.0  # exactly: an iterative solve leaves rounding in the identity rows
         return v.reshape(-1, 3)
 
     # -- Newton iterations ------------------------------------------------------
@@ -307,6 +308,7 @@ class StrainSolver:
                 phi, K = self.linearize(F, r, mode)
                 self._last = (F, K)
                 step, ncg = self.linear.solve(K, -phi, F)
+                step[self.fixed] = 0.0  # exactly, as in tangent()
                 krylov_total += ncg
                 decrement = -float(phi @ step)
                 if np.isfinite(decrement) and decrement > 0:

@@ -39,7 +39,7 @@ from .target_fit import FitSettings, fit_target
 from .tetrahedralize import MESHERS, check_resolution, tetrahedralize
 
 #: Bump when a stage's output for the same input and settings changes (invalidates the cache).
-VERSION = 4
+VERSION = 5
 
 
 @dataclass(frozen=True)
@@ -306,7 +306,9 @@ def fit_stage(source, target, tet_input, moved, tet_points, tets, *, cache, sett
         _check_cancel(cancel)
         target_tets, fit = fit_target(tet_points, tets, tet_index, bary, target,
                                       settings=settings.fit, progress=progress,
-                                      cancel=cancel)
+                                      cancel=cancel,
+                                      pinned=_held_tet_vertices(source, target, tet_index,
+                                                                tets, len(tet_points)))
         cache.save(key, tet_index=tet_index, bary=bary, target_tets=target_tets,
                    info=np.array(json.dumps(fit)))
     else:
@@ -317,6 +319,21 @@ def fit_stage(source, target, tet_input, moved, tet_points, tets, *, cache, sett
             progress(1.0, "fitted target tet mesh: cached")
     clock.lap("fit")
     return tet_index, bary, target_tets, fit
+
+
+def _held_tet_vertices(source, target, tet_index, tets, p):
+    """(p,) bool: the tet vertices the fit keeps at their source positions: those of tets that
+    hold a surface vertex identical in source and target, and of none that holds one that
+    moves (the solve then holds the corners of the tets that are identical as a whole)."""
+    diag = float(np.linalg.norm(source.max(axis=0) - source.min(axis=0)))
+    same = np.all(np.abs(target - source) <= IDENTICAL * diag, axis=1)
+    if not np.any(same):
+        return np.zeros(p, bool)
+    m = len(tets)
+    near_same, near_moving = np.zeros(p, bool), np.zeros(p, bool)
+    near_same[tets[np.bincount(tet_index[same], minlength=m) > 0].ravel()] = True
+    near_moving[tets[np.bincount(tet_index[~same], minlength=m) > 0].ravel()] = True
+    return near_same & ~near_moving
 
 
 def _without(keep, drop, tets, n):

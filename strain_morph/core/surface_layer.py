@@ -28,6 +28,8 @@ fixes the placement and the shape's coarsest modes; everything finer comes from 
 gradients, whose rotations are the volume's). The enclosed volume is the volume solve's
 own, ``V(x(t)) = V(p(t))`` (one Lagrange multiplier, one Newton step on the cubic constraint):
 the layer adds surface detail and leaves the volume to the physics.
+Vertices identical in every key whose tets are identical in every key too (``held``: what is
+still, which the volume solve holds where it is) keep the volume's answer, x_i = p_i(t).
 One sparse factorization serves every frame. At t = 0 all D_f are the identity and
 p = source; at t = 1 they are the target's gradients and p = target: both ends are
 reproduced exactly.
@@ -83,7 +85,7 @@ class SurfaceLayer:
     solve's surface.
     """
 
-    def __init__(self, source, target, faces, rotation_1, scale):
+    def __init__(self, source, target, faces, rotation_1, scale, held=None):
         self.source = np.asarray(source, float)
         self.faces = np.asarray(faces, np.int64)
         n = len(self.source)
@@ -93,6 +95,13 @@ class SurfaceLayer:
         vertex_area = np.bincount(self.faces.ravel(), np.repeat(area / 3.0, 3), n)
         self.mass = np.maximum(vertex_area, 1e-12 * max(area.max(), 1e-300)) / np.square(scale)
         K = (self.GtA @ G + sp.diags(self.mass)).tocsc()
+        # held vertices (what is still in every key, and in the volume) keep the volume's answer
+        self.held = None if held is None or not np.any(held) else np.flatnonzero(held)
+        if self.held is not None:
+            self.free = np.flatnonzero(~np.asarray(held, bool))
+            K = K.tocsr()[self.free]
+            self._coupling = K[:, self.held]
+            K = K[:, self.free].tocsc()
         self._lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                              options={"SymmetricMode": True})
         self.grad0 = (G @ self.source).reshape(-1, 3, 3)  # [f, d, c] = d x_c / d d
@@ -126,15 +135,21 @@ class SurfaceLayer:
         D = rotation_t @ Rotation.from_rotvec(omega_t).as_matrix() @ stretch_t
         grad = self.grad0 @ np.swapaxes(D, 1, 2)  # [f, d, c] = sum_e grad0[f, d, e] D[f, c, e]
         rhs = self.GtA @ grad.reshape(-1, 3) + self.mass[:, None] * prior
-        x = self._lu.solve(rhs)
+        if self.held is None:
+            x = self._lu.solve(rhs)
+            free = slice(None)
+        else:
+            free = self.free
+            x = np.array(prior, float)
+            x[free] = self._lu.solve(rhs[free] - self._coupling @ x[self.held])
         # min energy subject to V(x) = V(prior): one Newton step x += lam K^-1 grad V leaves
         # a relative volume error of about the square of the gap (a gap of 1% -> 1e-4 of it)
         g = volume_gradient(x, self.faces, self._corners)
         gap = enclosed_volume(prior, self.faces) - float(np.vdot(x, g)) / 3.0  # x . grad V = 3 V
-        step = self._lu.solve(g)
-        curv = float(np.einsum("ij,ij->", g, step))
+        step = self._lu.solve(g[free])
+        curv = float(np.einsum("ij,ij->", g[free], step))
         if curv > 0:
-            x += (gap / curv) * step
+            x[free] += (gap / curv) * step
         return x
 
 

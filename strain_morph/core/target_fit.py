@@ -162,13 +162,14 @@ def _unfold_rotations(R, F, sign, inc):
 
 
 def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=None, progress=None,
-               cancel=None):
+               cancel=None, pinned=None):
     """Target positions of all tet vertices: the embedded surface on the target, interior ARAP.
 
     tet_points : (p, 3) float, source tet vertices; tets : (m, 4) int;
     tet_index : (n,) int and bary : (n, 4) float, the embedding of the n surface vertices
     (it reproduces the source surface from tet_points); target_surface : (n, 3) float;
-    settings : :class:`FitSettings` (default: its defaults).
+    settings : :class:`FitSettings` (default: its defaults); pinned : (p,) bool or None, tet
+    vertices kept exactly at their source positions (where the target surface is the source's).
     progress(fraction, message) is called once per iteration; cancel (threading.Event)
     is checked once per iteration and raises Cancelled.
 
@@ -230,18 +231,28 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=No
     # slivers (tiny volume, normal size) resist being flipped as much as their neighbours
     tw = np.linalg.norm(edges, axis=2).mean(axis=1) ** 3 / (6.0 * np.sqrt(2.0))
     tw *= avol.sum() / tw.sum()
+    held = np.zeros(p, bool) if pinned is None else np.asarray(pinned, bool)
+    free = np.flatnonzero(~held)
     for rnd in range(n_rounds):
         w_now = weights
         A = (_laplacian(G, tw, tets, p) + B.T @ diags(w_now) @ B + reg * diags(np.ones(p))).tocsc()
+        rhs_c = B.T @ (w_now[:, None] * Y)
+        if np.any(held):  # the held vertices' part moved to the right-hand side
+            A_free = A.tocsr()[free]
+            rhs_c[free] -= A_free[:, np.flatnonzero(held)] @ X0[held]
+            A = A_free[:, free].tocsc()
         lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
-        rhs_c = B.T @ (w_now[:, None] * Y)
         prev = None
         for it in range(cfg.max_iterations if rnd == 0 else cfg.round_iterations):
             if cancel is not None and cancel.is_set():
                 raise Cancelled("cancelled while fitting the target tet mesh")
             rhs = _rhs_rigid(G, tw, R, tets, p) + rhs_c + reg * X
-            X = lu.solve(rhs)
+            if np.any(held):
+                X = X0.copy()
+                X[free] = lu.solve(rhs[free])
+            else:
+                X = lu.solve(rhs)
             F = deformation_gradient(G, X[tets])
             R = polar_rotation(F)
             R = _unfold_rotations(R, F, sign, inc)
@@ -271,6 +282,7 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=No
     if folded:  # what lowering the weights could not unfold: untangle locally, surface aside
         X_fit = X
         X, _ = untangle(X, X0, tets, ratio <= 0, rings=cfg.untangle_rings)
+        X[held] = X0[held]
         ratio = signed_volumes(X, tets) * sign / avol
         moved = np.any(X != X_fit, axis=1)
         repaired = np.flatnonzero(moved[tets].any(axis=1) | (ratio <= 0)).tolist()

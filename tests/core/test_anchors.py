@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from strain_morph import core
@@ -100,6 +101,19 @@ def test_with_nothing_still_the_whole_body_turns_evenly(rigid):
             np.testing.assert_allclose(R, even, atol=1e-9)
 
 
+def test_identical_tets_are_held_exactly():
+    """The tets identical in both shapes stay exactly where they are, in every frame (also
+    those interpolated between the solver's grid points)."""
+    P, T = BOX
+    target = curl_right_half(P, np.pi / 2)
+    same = np.all(P == target, axis=1)
+    held = np.unique(T[same[T].all(axis=1)])
+    assert len(held) > 50
+    r = morph_tets(P, T, target, np.linspace(0.0, 1.0, 25))
+    diag = np.linalg.norm(np.ptp(P, axis=0))
+    assert np.abs(r.frames[:, held] - P[held]).max() <= 1e-12 * diag
+
+
 def test_the_still_part_is_found_exactly():
     P, T = BOX
     still = still_tets(P, T, curl_right_half(P, np.pi / 2))
@@ -149,6 +163,12 @@ def test_the_trunk_base_stays_still(tmp_path):
     assert len(same) > 20
     r = core.morph_surface(src, tgt, np.asarray(faces), np.linspace(0.0, 1.0, 11), cache_dir=tmp_path)
     assert largest_move(r.frames, src, same) <= STILL
+    # those farther than two tet edges from any vertex that moves do not move at all
+    diag = np.linalg.norm(np.ptp(src, axis=0))
+    moving = np.flatnonzero(~np.all(src == tgt, axis=1))
+    far = same[cKDTree(src[moving]).query(src[same])[0] > 2 * diag / 20]
+    assert len(far) > 0
+    assert np.abs(r.frames[:, far] - src[far]).max() <= 1e-12 * diag
 
 
 def test_a_single_tet_gets_three_distinct_anchors_off_a_line():
