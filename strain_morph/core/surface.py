@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .anchors import collinear, nearest_anchors
 from .cache import ContentCache
 from .contacts import ContactSettings, embed_contacts, separate_contacts
 from .embedding import embed_points
@@ -33,8 +32,10 @@ from . import parallel
 from .map_back import SurfaceMapper
 from .parallel import parallel_map
 from .splines import KeySpline
-from .pipeline import IDENTICAL, MorphResult, _pieces, morph_tets
+from .pipeline import MorphResult, _pieces, morph_tets
 from .strain import signed_volumes
+from .surface_reference import (anchor_tet_vertices, frame_weights, held_tet_vertices,
+                                surface_anchors)
 from .target_fit import FitSettings, fit_target
 from .tetrahedralize import MESHERS, check_resolution, tetrahedralize
 
@@ -186,16 +187,16 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
                         "resolution (one step lower or higher) may avoid this")
 
     if anchors is None:
-        tet_anchors, weights = None, _frame_weights(keys, faces, tet_index, bary, tets,
+        tet_anchors, weights = None, frame_weights(keys, faces, tet_index, bary, tets,
                                                     len(tet_points))
     else:
-        tet_anchors, weights = _tet_anchors(anchors, tet_index, bary, tets), None
+        tet_anchors, weights = anchor_tet_vertices(anchors, tet_index, bary, tets), None
     r, mapper = _solve_and_map(solve, map_back, tets[keep], key_tets, tet_anchors, weights,
                                ((tet_points, tets, key_tets), (tet_index, bary), diag),
                                stage("solve"))
     if anchors is None:
         tet_anchors = r.anchors
-        anchors = _surface_anchors(tet_points, tets, tet_index, source, tet_anchors)
+        anchors = surface_anchors(tet_points, tets, tet_index, source, tet_anchors)
     crushed = np.ones(int(keep.sum()), bool)
     for X_tets in key_tets[1:]:
         crushed &= _crushed(r.frames, tet_points, tets[keep], X_tets)
@@ -307,7 +308,7 @@ def fit_stage(source, target, tet_input, moved, tet_points, tets, *, cache, sett
         target_tets, fit = fit_target(tet_points, tets, tet_index, bary, target,
                                       settings=settings.fit, progress=progress,
                                       cancel=cancel,
-                                      pinned=_held_tet_vertices(source, target, tet_index,
+                                      pinned=held_tet_vertices(source, target, tet_index,
                                                                 tets, len(tet_points)))
         cache.save(key, tet_index=tet_index, bary=bary, target_tets=target_tets,
                    info=np.array(json.dumps(fit)))
@@ -319,21 +320,6 @@ def fit_stage(source, target, tet_input, moved, tet_points, tets, *, cache, sett
             progress(1.0, "fitted target tet mesh: cached")
     clock.lap("fit")
     return tet_index, bary, target_tets, fit
-
-
-def _held_tet_vertices(source, target, tet_index, tets, p):
-    """(p,) bool: the tet vertices the fit keeps at their source positions: those of tets that
-    hold a surface vertex identical in source and target, and of none that holds one that
-    moves (the solve then holds the corners of the tets that are identical as a whole)."""
-    diag = float(np.linalg.norm(source.max(axis=0) - source.min(axis=0)))
-    same = np.all(np.abs(target - source) <= IDENTICAL * diag, axis=1)
-    if not np.any(same):
-        return np.zeros(p, bool)
-    m = len(tets)
-    near_same, near_moving = np.zeros(p, bool), np.zeros(p, bool)
-    near_same[tets[np.bincount(tet_index[same], minlength=m) > 0].ravel()] = True
-    near_moving[tets[np.bincount(tet_index[~same], minlength=m) > 0].ravel()] = True
-    return near_same & ~near_moving
 
 
 def _without(keep, drop, tets, n):
@@ -413,40 +399,3 @@ def _check_cancel(cancel):
         raise Cancelled("cancelled")
 
 
-def _tet_anchors(anchors, tet_index, bary, tets):
-    """Tet vertex of each surface anchor: the corner of its tet with the largest barycentric
-    weight not taken by an earlier anchor (three anchors in one tet still get three corners)."""
-    a = np.asarray(anchors, dtype=np.int64)
-    order = np.argsort(-bary[a], axis=1)             # (3, 4) corners, heaviest first
-    corners = tets[tet_index[a][:, None], order]     # (3, 4) tet vertices in that order
-    out = []
-    for row in corners:                              # three anchors
-        out.append(int(next(v for v in row if v not in out)))
-    return tuple(out)
-
-
-def _frame_weights(keys, faces, tet_index, bary, tets, p):
-    """(p,) weights of the tet vertices for the automatic frames: the surface's vertex areas
-    (of its vertices identical in every key, when they hold three off one line), carried to
-    the tet vertices by the embedding (tet_index (n,), bary (n, 4))."""
-    source = keys[0]
-    x = source[faces]
-    area = 0.5 * np.linalg.norm(np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), axis=1)
-    w = np.bincount(faces.ravel(), np.repeat(area / 3.0, 3), minlength=len(source))
-    diag = float(np.linalg.norm(source.max(axis=0) - source.min(axis=0)))
-    same = np.all([np.all(np.abs(X - source) <= IDENTICAL * diag, axis=1) for X in keys[1:]],
-                  axis=0)
-    if np.count_nonzero(same & (w > 0)) >= 3 and not collinear(source[same & (w > 0)]):
-        w = w * same
-    return np.bincount(tets[tet_index].ravel(), (bary * w[:, None]).ravel(), minlength=p)
-
-
-def _surface_anchors(tet_points, tets, tet_index, source, tet_anchors):
-    """Surface vertices standing in for the tet anchors the solve chose, on the main piece."""
-    _, label = _pieces(len(tet_points), tets)
-    tet_label = label[tets[:, 0]]
-    main = int(np.argmax(np.bincount(tet_label)))
-    on_main = np.flatnonzero(tet_label[tet_index] == main)
-    if len(on_main) < 3:
-        on_main = np.arange(len(source))
-    return nearest_anchors(tet_points[list(tet_anchors)], source, on_main)

@@ -13,6 +13,7 @@ from strain_morph.core import surface as S
 from strain_morph.core.contacts import ContactSettings, find_contacts
 from strain_morph.core.strain import signed_volumes
 from strain_morph.core.surface_layer import enclosed_volume
+from strain_morph.core.surface_reference import anchor_tet_vertices
 
 RES = 10  # coarse tets keep fTetWild fast
 
@@ -401,7 +402,7 @@ def test_anchors_in_one_tet_get_three_of_its_corners():
     # heaviest corner: each still gets its own tet vertex, the heaviest one left
     tets = np.array([[4, 5, 6, 7]])
     bary = np.array([[0.7, 0.1, 0.1, 0.1], [0.6, 0.3, 0.05, 0.05], [0.5, 0.2, 0.25, 0.05]])
-    assert S._tet_anchors([0, 1, 2], np.zeros(3, np.int64), bary, tets) == (4, 5, 6)
+    assert anchor_tet_vertices([0, 1, 2], np.zeros(3, np.int64), bary, tets) == (4, 5, 6)
 
 
 def test_frames_mapped_back_on_several_threads_equal_one_thread(cache, monkeypatch):
