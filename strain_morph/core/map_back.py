@@ -18,7 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .embedding import apply_embedding
-from .pipeline import IDENTICAL
+from .pipeline import identical_vertices
 from .surface_layer import SurfaceLayer
 from .strain import det3, polar_rotation, vertex_rotations
 
@@ -70,13 +70,8 @@ class FrameField:
 def _still(keys, tet_points, key_tets, tets, tet_index):
     """(n,) bool: the surface vertices identical in every key whose tets are identical in every
     key too (the volume solve holds such tets where they are)."""
-    source = keys[0]
-    diag = float(np.linalg.norm(source.max(axis=0) - source.min(axis=0)))
-    same = np.all([np.all(np.abs(X - source) <= IDENTICAL * diag, axis=1) for X in keys[1:]],
-                  axis=0)
-    corners = np.all([np.all(np.abs(X - tet_points) <= IDENTICAL * diag, axis=1)
-                      for X in key_tets[1:]], axis=0)
-    return same & corners[tets[tet_index]].all(axis=1)
+    corners = identical_vertices(tet_points, key_tets[1:])
+    return identical_vertices(keys[0], keys[1:]) & corners[tets[tet_index]].all(axis=1)
 
 
 class SurfaceMapper:

@@ -123,12 +123,11 @@ def _volume_shares(points, tets):
     return np.bincount(tets.ravel(), np.repeat(vol / 4.0, 4), minlength=len(points))
 
 
-def _identical(rest, keys):
-    """(n,) bool: the vertices within ``IDENTICAL`` of the diagonal of their source position
-    in every key."""
+def identical_vertices(rest, keys):
+    """(n,) bool: the vertices within ``IDENTICAL`` of the diagonal of ``rest`` (n, 3) of their
+    position there in every one of ``keys`` (each (n, 3); ``rest`` itself among them or not)."""
     diag = float(np.linalg.norm(rest.max(axis=0) - rest.min(axis=0)))
-    return np.all([np.all(np.abs(X - rest) <= IDENTICAL * diag, axis=1) for X in keys[1:]],
-                  axis=0)
+    return np.all([np.all(np.abs(X - rest) <= IDENTICAL * diag, axis=1) for X in keys], axis=0)
 
 
 def _still_corners(tets, identical):
@@ -259,7 +258,7 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
     # motion); with automatic frames, the corners of the tets that are identical in every key
     # are held where they are when they hold three off one line (they are the gauge and the
     # frame then: what is still stays still, exactly)
-    identical = _identical(rest, keys) if anchors is None else np.zeros(n, bool)
+    identical = identical_vertices(rest, keys[1:]) if anchors is None else np.zeros(n, bool)
     still = _still_corners(tets, identical)
     if frame_weights is None and np.any(identical):  # else the identical vertices are the region
         frame_weights = _volume_shares(rest, tets) * identical

@@ -9,7 +9,7 @@ embedding (tet_index (n,), bary (n, 4)) carries each to the tet vertices.
 import numpy as np
 
 from .anchors import collinear, nearest_anchors
-from .pipeline import IDENTICAL, _pieces
+from .pipeline import _pieces, identical_vertices
 
 __all__ = ["held_tet_vertices", "anchor_tet_vertices", "frame_weights", "surface_anchors"]
 
@@ -18,8 +18,7 @@ def held_tet_vertices(source, target, tet_index, tets, p):
     """(p,) bool: the tet vertices the fit keeps at their source positions: those of tets that
     hold a surface vertex identical in source and target, and of none that holds one that
     moves (the solve then holds the corners of the tets that are identical as a whole)."""
-    diag = float(np.linalg.norm(source.max(axis=0) - source.min(axis=0)))
-    same = np.all(np.abs(target - source) <= IDENTICAL * diag, axis=1)
+    same = identical_vertices(source, [target])
     if not np.any(same):
         return np.zeros(p, bool)
     m = len(tets)
@@ -49,9 +48,7 @@ def frame_weights(keys, faces, tet_index, bary, tets, p):
     x = source[faces]
     area = 0.5 * np.linalg.norm(np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), axis=1)
     w = np.bincount(faces.ravel(), np.repeat(area / 3.0, 3), minlength=len(source))
-    diag = float(np.linalg.norm(source.max(axis=0) - source.min(axis=0)))
-    same = np.all([np.all(np.abs(X - source) <= IDENTICAL * diag, axis=1) for X in keys[1:]],
-                  axis=0)
+    same = identical_vertices(source, keys[1:])
     if np.count_nonzero(same & (w > 0)) >= 3 and not collinear(source[same & (w > 0)]):
         w = w * same
     return np.bincount(tets[tet_index].ravel(), (bary * w[:, None]).ravel(), minlength=p)
