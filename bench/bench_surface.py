@@ -5,7 +5,8 @@ camel-01 -> camel-05 (21,887 vertices, 43,814 faces, open and dirty), 30 frames,
 settings; once with an empty cache (unless --cache-dir is given) and once cached. Prints the breakdown
 (contacts, tetrahedralize, embed, fit target, solve, map back). Targets: < 40 s uncached,
 < 10 s cached, on 2 cores. Then, on the cached tet mesh, the solve with the previous solver path
-(bench_tets.PREVIOUS) and with a strict stop rule (bench_tets.STRICT), side by side with today's:
+(bench_tets.PREVIOUS), with today's on the grid t = j / 24 (bench_tets.FIXED_GRID) and with a
+strict stop rule (bench_tets.STRICT), side by side with today's:
 time, Newton iterations, factorizations and the distance of the frames to the strict ones (max
 over frames and vertices, divided by the bounding-box diagonal; 1e-4 is the bound).
 The cached call runs once more on one thread: the speed-up from the cores (surface frames are
@@ -29,7 +30,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 from strain_morph import core  # noqa: E402
 from strain_morph.core import parallel  # noqa: E402
 from bench_quality import read_pair  # noqa: E402
-from bench_tets import PREVIOUS, STRICT  # noqa: E402
+from bench_tets import FIXED_GRID, PREVIOUS, STRICT  # noqa: E402
 
 PAIRS = {"camel": ("camel/camel-01.off", "camel/camel-05.off"), "cat": ("cat/cat-5.off", "cat/cat-0.off")}
 
@@ -66,7 +67,8 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         cache = a.cache_dir or tmp
         variants = [("first", None), ("cached", None), ("1 thread", None)]
-        variants += [] if a.no_compare else [("previous", PREVIOUS), ("strict", STRICT)]
+        variants += [] if a.no_compare else [("fixed grid", FIXED_GRID), ("previous", PREVIOUS),
+                                             ("strict", STRICT)]
         threads = parallel.workers()
         totals = {}
         for label, options in variants:
@@ -76,7 +78,7 @@ def main(argv=None):
                                    progress=progress, solver_options=options)
             total = time.perf_counter() - t0
             parts = "  ".join(f"{k} {v:.2f}" for k, v in r.timings.items())
-            print(f"{label:9s} total {total:6.2f} s   {parts}", flush=True)
+            print(f"{label:10s} total {total:6.2f} s   {parts}", flush=True)
             runs[label] = r
             totals[label] = total
         one = runs["1 thread"]
@@ -87,14 +89,15 @@ def main(argv=None):
         print(f"same frames on one thread: {np.array_equal(one.frames, runs['cached'].frames)}")
         if "strict" in runs:
             diag = float(np.linalg.norm(np.ptp(src, axis=0)))
-            print(f"{'solve':9s} {'time s':>8} {'Newton it':>9} {'factor':>6} {'to strict':>10}")
-            for label in ("cached", "previous", "strict"):
+            print(f"{'solve':10s} {'time s':>8} {'Newton it':>9} {'factor':>6} {'to strict':>10}")
+            for label in ("cached", "fixed grid", "previous", "strict"):
                 q = runs[label]
                 gap = float(np.linalg.norm(q.frames - runs["strict"].frames, axis=2).max()) / diag
-                print(f"{label:9s} {q.timings['solve']:8.2f} {sum(s['iterations'] for s in q.stats):9d} "
+                print(f"{label:10s} {q.timings['solve']:8.2f} {sum(s['iterations'] for s in q.stats):9d} "
                       f"{sum(s.get('factorizations', 0) for s in q.stats):6d} {gap:10.1e}")
-            print(f"previous / new solve time: "
-                  f"{runs['previous'].timings['solve'] / runs['cached'].timings['solve']:.2f}")
+            for label in ("fixed grid", "previous"):
+                print(f"{label} / new solve time: "
+                      f"{runs[label].timings['solve'] / runs['cached'].timings['solve']:.2f}")
         r = runs["cached"]
         its = [s["iterations"] for s in r.stats]
         if a.save:

@@ -34,6 +34,8 @@ CASES = {
 #: The solver as it was before path tangents: reproduces its frames and its work.
 PREVIOUS = dict(predictor="secant", krylov_restarts=1, refresh=0, step_stop=0.0, direct_ratio=0.0,
                 xtol=1e-6)
+#: Today's solver on the continuation grid t = j / 24 it had before its steps followed the path.
+FIXED_GRID = dict(max_step=1.0 / 24)
 #: The reference: the previous path with a strict stop rule.
 STRICT = dict(PREVIOUS, ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200)
 

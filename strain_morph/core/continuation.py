@@ -1,16 +1,20 @@
 """Path following in t: the positions of eq. (5)-(8) from frame to frame, warm started.
 
 The paper solves each intermediate shape by Newton's method starting from the previous one
-(5.3). Here the march runs on a fixed grid of times, t = j * grid_step from the source (both
-directions, the key times added as grid points where W = 0 has its exact minimiser), halving a
-step whose Newton solve fails. With path tangents (``StrainSolver.predictor == "tangent"``)
-every grid point also gets dX/dt, the derivative of the minimiser of W with respect to t
-(:meth:`StrainSolver.tangent`); the next grid point starts from the cubic Hermite
-extrapolation of the last two, and a requested time between two grid points is their cubic
-Hermite interpolation where the path is smooth there, and is solved from that interpolation
-elsewhere. With ``predictor == "secant"`` every point, on the grid or between, starts from
-the quadratic (or linear) extrapolation of the solutions before it. Either way a frame
-depends on its own time only, never on which other times were requested.
+(5.3). Here the march runs on a grid of times from the source (both directions, the key times
+grid points where W = 0 has its exact minimiser), halving a step whose Newton solve fails.
+With path tangents (``StrainSolver.predictor == "tangent"``) every grid point also gets dX/dt,
+the derivative of the minimiser of W with respect to t (:meth:`StrainSolver.tangent`); the
+next grid point starts from the cubic Hermite extrapolation of the last two, and a requested
+time between two grid points is their cubic Hermite interpolation where the path is smooth
+there, and is solved from that interpolation elsewhere. How far that extrapolation missed
+the point it predicted measures the path's fourth derivative, hence the error of the
+interpolation between the points (:func:`interpolation_error`), and sets the next step
+(:func:`next_step`): ``grid_step`` at first and never less, up to ``max_step`` where the path
+is smooth and every Newton step gets a fresh LU. With ``predictor == "secant"`` the grid is t = j * grid_step and every point, on
+the grid or between, starts from the quadratic (or linear) extrapolation of the solutions
+before it. Either way the grid depends on the path and the mesh alone, so a frame depends on
+its own time only, never on which other times were requested.
 
 :func:`march` is the entry point; the strain at t, the placement of vertices in no tetrahedron
 and the branch of the canonical frame are plugged in by :func:`.pipeline.morph_keys`.
@@ -21,20 +25,45 @@ import numpy as np
 from .errors import MorphError
 from .strain import det3
 
-#: Spacing of the continuation grid (a long first step from the source can land in another
-#: local minimum than the path through many frames); the solver's ``grid_step`` (this by default;
-#: a preview takes a coarser one).
+#: The first steps of the continuation grid and its smallest (a long first step from the
+#: source can land in another local minimum than the path through many frames): the solver's
+#: ``grid_step`` (this by default; a preview takes a coarser one).
 MAX_STEP = 1.0 / 24
 #: Smallest sub-step, as a fraction of the grid step, before a frame is accepted unconverged
 #: (with a warning): at most three halvings, which bounds the time a hard frame can take.
 MIN_FRACTION = 1.0 / 8
 #: A frame between two grid points is their Hermite interpolation when the path is smooth
-#: there: when the Hermite extrapolation that predicted the later point missed it by at most
-#: this fraction of the diagonal. The interpolation error is about 1/64 of that miss (the
-#: h^4 terms of cubic Hermite interpolation half way and extrapolation one step ahead): 2.5e-6
-#: of the diagonal, against the 1e-4 a frame may move. (A bent and twisted bar, 80 frames: 75
-#: interpolated, all within 5e-7 of the diagonal of a strict solve.)
-SMOOTH_MISS = 1.6e-4
+#: there: when the interpolation error estimated from the miss of the Hermite extrapolation
+#: that predicted the later point (:func:`interpolation_error`) is at most this fraction of
+#: the diagonal, against the 1e-4 a frame may move.
+SMOOTH_ERROR = 2.5e-6
+#: The step after a grid point aims at this fraction of ``SMOOTH_ERROR``, and is at most
+#: ``STEP_CHANGE`` times larger or smaller than the step before.
+STEP_AIM = 0.5
+STEP_CHANGE = 2.0
+
+
+def interpolation_error(miss, h_before, h):
+    """The largest error of the cubic Hermite interpolation between two grid points (of the
+    diagonal), from ``miss``: how far the Hermite extrapolation of the two grid points before
+    them (``h_before`` apart) missed the later one, a step ``h`` ahead.
+
+    Both are the path's fourth derivative times powers of the steps: at t0 + s * h_before the
+    error of the cubic of [t0, t1] is X''''/24 s^2 (s - 1)^2 h_before^4, so the miss has
+    s = 1 + h / h_before, and the error half way through the step h is X''''/384 h^4: the
+    miss times (s - 1)^2 / (16 s^2), 1/64 for equal steps.
+    """
+    s = 1.0 + h / h_before
+    return miss * (s - 1.0) ** 2 / (16.0 * s * s)
+
+
+def next_step(error, h, smallest, largest):
+    """The step after a grid point whose interpolation error (:func:`interpolation_error`)
+    over the step h before it was ``error``: the one whose error (as h^4) is ``STEP_AIM`` of
+    ``SMOOTH_ERROR``, at most ``STEP_CHANGE`` times larger or smaller than h, within
+    [smallest, largest]."""
+    factor = STEP_CHANGE if error <= 0.0 else (STEP_AIM * SMOOTH_ERROR / error) ** 0.25
+    return min(max(h * min(max(factor, 1.0 / STEP_CHANGE), STEP_CHANGE), smallest), largest)
 
 
 def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings, progress,
@@ -50,10 +79,10 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
     callable(fraction, message) or None, called once per requested time; on_frame(i, X) (or
     None) is called with ``out[i]`` as soon as it is final.
 
-    The continuation runs on a fixed grid from the source, t = sign * j * solver.grid_step together
-    with the key times; a requested time between two grid points is computed from the grid
-    around it (see the module docstring) without entering the march, so every frame depends
-    on its own time only, never on which other times were requested.
+    The continuation runs on a grid from the source set by the path alone (the module
+    docstring), through the key times; a requested time between two grid points is computed
+    from the grid around it without entering the march, so every frame depends on its own
+    time only, never on which other times were requested.
     Returns (out (k, n, 3), stats: k dicts as in ``MorphResult.stats``).
     """
     rest_c = exact[0.0]
@@ -75,15 +104,45 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
             progress(done[0] / k, f"solved t = {times[i]:.3g} ({done[0]} of {k} solver times, "
                                   f"{info['iterations']} Newton iterations)")
 
-    def grid(sign, reach):
-        """Grid times (0 first) moving away from 0 in direction ``sign`` up to past ``reach``."""
+    tangents = solver.predictor == "tangent"
+    def largest():
+        """The longest step: ``max_step`` where each Newton step gets a fresh LU; with reused
+        factors a longer step costs more Krylov iterations and factorizations per grid point
+        than it saves (a 19k-vertex twisted rod: 1.6 factorizations per grid point instead of
+        1, more Newton iterations in all), so the grid stays at ``step`` there."""
+        return solver.max_step if solver.direct else step
+    tol = 1e-9 * step
+
+    def fixed_grid(sign, reach):
+        """Grid times (0 first) moving away from 0 in direction ``sign`` up to past ``reach``:
+        t = sign * j * step and the key times."""
         pts = [sign * j * step for j in range(int(np.ceil(reach / step)) + 2)]
         keys = [s for s in exact if s * sign > 0]
         for s in keys:  # a grid point on a key is that key
             pts = [s if abs(g - s) < 1e-12 else g for g in pts]
-        return np.array(sorted(set(pts) | set(keys), key=lambda g: sign * g))
+        return sorted(set(pts) | set(keys), key=lambda g: sign * g)
 
-    tangents = solver.predictor == "tangent"
+    def next_time(G, path, sign):
+        """The grid point after the last of G: a step set by the path so far
+        (:func:`next_step`; ``step`` for the first two, the halved step after a grid point
+        that needed sub-steps), ending on the next key when it reaches it and halving what is
+        left before a key when less than a step would be."""
+        j = len(G) - 1
+        h = step
+        if j >= 2:
+            h_before = abs(G[j] - G[j - 1])
+            error, substeps = path[j][3], path[j][4]
+            h = (max(step, 0.5 * h_before) if substeps > 1 or not np.isfinite(error)
+                 else next_step(error, h_before, step, largest()))
+        g = G[j] + sign * h
+        ahead = [s for s in exact if sign * (s - G[j]) > tol]
+        if ahead:
+            key = min(ahead, key=lambda s: sign * s)
+            if sign * (g - key) >= -tol:
+                g = key
+            elif sign * (key - g) < h:
+                g = G[j] + 0.5 * (key - G[j])
+        return g
 
     def run(order, sign):
         """Solve the times in ``order`` (moving away from t = 0 in direction ``sign``).
@@ -91,30 +150,33 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
         With path tangents (``solver.predictor == "tangent"``) every grid point also gets
         its rate dX/dt: the next grid point starts from the cubic Hermite extrapolation of
         the last two, and a time between two grid points is their Hermite interpolation
-        where that extrapolation missed the later point by at most ``SMOOTH_MISS`` of the
-        diagonal, and is solved from the interpolation otherwise.
+        where the interpolation error estimated from that extrapolation's miss is at most
+        ``SMOOTH_ERROR`` of the diagonal, and is solved from the interpolation otherwise.
         """
         if not order:
             return
-        G = grid(sign, max(abs(float(times[i])) for i in order))
+        fixed = None if tangents else fixed_grid(sign, max(abs(float(times[i])) for i in order))
+        G = [0.0]  # the grid times solved so far
         history = [(0.0, rest_c)]  # (time, canonical positions) of the grid solved so far
-        path = {0: (0.0, rest_c, _rate(solver, strain_at, 0.0, rest_c), np.inf)} if tangents else {}
+        path = {0: (0.0, rest_c, _rate(solver, strain_at, 0.0, rest_c), np.inf, 0)} if tangents else {}
         grid_info = exact_info(rest_c)
-        j, pending, prev_i = 0, 0, None
+        pending, prev_i = 0, None
         for i in order:
             t = float(times[i])
             if prev_i is not None and t == times[prev_i]:  # a repeated time
                 out[i], stats[i] = out[prev_i], dict(stats[prev_i])
                 report(i, stats[i])
                 continue
-            near = int(np.argmin(np.abs(G - t)))
-            on_grid = abs(t - G[near]) < 1e-9 * step
-            last = near if on_grid else int(np.sum(sign * G < sign * t)) - 1
             # the grid up to the last point at or before t; with tangents the next one too
-            while j < (last if on_grid or not tangents else last + 1):
-                j += 1
-                grid_info = grid_point(float(G[j]), history, path, j)
+            while sign * G[-1] < sign * t - tol:
+                g = next_time(G, path, sign) if tangents else fixed[len(G)]
+                if not tangents and sign * g > sign * t + tol:
+                    break
+                G.append(g)
+                grid_info = grid_point(g, history, path, len(G) - 1)
                 pending += grid_info["iterations"]
+            on_grid = abs(G[-1] - t) < tol
+            last = len(G) - 1 if on_grid or not tangents else len(G) - 2
             if on_grid:
                 X, info = history[-1][1], dict(grid_info, iterations=pending)
             elif tangents:
@@ -151,11 +213,15 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
             info = _advance(solver, strain_at, history, g, place, keep_branch, cancel, warnings)[1]
         else:
             X, info = _advance(solver, strain_at, history, g, place, keep_branch, cancel,
-                               warnings, first=guess)
+                               warnings, first=guess, longest=abs(g - history[-1][0]))
             rate = info.pop("rate")
         if tangents:  # a linear first guess says nothing about the h^4 terms
-            miss = np.abs(X - guess).max() / solver.L if j >= 2 else np.inf
-            path[j] = (g, X, rate, miss)
+            error = np.inf
+            if j >= 2:
+                miss = np.abs(X - guess).max() / solver.L
+                error = interpolation_error(miss, abs(path[j - 1][0] - path[j - 2][0]),
+                                            abs(g - path[j - 1][0]))
+            path[j] = (g, X, rate, error, info["substeps"])
             path.pop(j - 4, None)
         return info
 
@@ -215,8 +281,8 @@ def _rate(solver, strain_at, t, X=None):
 def _between(solver, strain_at, points, t, place, keep_branch, cancel, warnings):
     """The frame at t between the last two of the grid ``points`` [(t, X, dX/dt, miss), ...].
 
-    Their cubic Hermite interpolation where the path is smooth (the later point's ``miss``,
-    see ``SMOOTH_MISS``); otherwise solved from that interpolation (or from the grid before t
+    Their cubic Hermite interpolation where the path is smooth (the later point's estimated
+    interpolation error, see ``SMOOTH_ERROR``); otherwise solved from that interpolation (or from the grid before t
     when the interpolation inverts a tetrahedron). The solver's reused factors are put back
     afterwards, so the grid march does not depend on the times asked in between.
     Returns (X, stats dict).
@@ -224,7 +290,7 @@ def _between(solver, strain_at, points, t, place, keep_branch, cancel, warnings)
     guess = place(t, _hermite(points[-2], points[-1], t))
     F, _, W = solver.energy_terms(guess, strain_at(t))
     ratio = float(det3(F).min())
-    if points[-1][3] <= SMOOTH_MISS and ratio > 0.0:
+    if points[-1][3] <= SMOOTH_ERROR and ratio > 0.0:
         return guess, dict(iterations=0, energy=W, converged=True, substeps=0,
                            min_volume_ratio=ratio, interpolated=True)
     state = solver.save_state()
@@ -241,23 +307,26 @@ def _between(solver, strain_at, points, t, place, keep_branch, cancel, warnings)
         solver.restore_state(state)
 
 
-def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warnings, first=None):
+def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warnings, first=None,
+             longest=None):
     """Continuation from the last solution in ``history`` to t1 with sub-steps.
 
     history : list of (time, positions) already solved on this march, oldest
     first; the predictor extrapolates from its last three entries, and
     sub-step solutions are appended to it. first : a better start for a full
     step to t1 (the path tangents' prediction); with it, the stats also carry
-    "rate", dX/dt at t1 (:meth:`StrainSolver.tangent`). Returns (X, stats dict).
+    "rate", dX/dt at t1 (:meth:`StrainSolver.tangent`). longest : the longest sub-step
+    (``solver.grid_step`` by default). Returns (X, stats dict).
     """
     total_it, substeps, ok = 0, 0, True
     info = None
     rate = None
     t, X = history[-1]
+    longest = solver.grid_step if longest is None else max(longest, solver.grid_step)
     while t != t1:
         h = t1 - t
-        if abs(h) > solver.grid_step:
-            h = np.sign(h) * solver.grid_step
+        if abs(h) > longest:
+            h = np.sign(h) * longest
         while True:
             tn = t1 if abs(t1 - t - h) < 1e-12 else t + h
             target = strain_at(tn)

@@ -180,6 +180,12 @@ class LinearSolver:
             self._factor(K, F, self.factor_dtype)
         return x, total
 
+    @property
+    def direct(self):
+        """True when every matrix is factored afresh (small systems, cheap LUs), False when
+        earlier factors are reused, None before the first factorization decides."""
+        return self._direct
+
     def factor_at(self, K, F):
         """Factors of K itself for the solves to come, unless they are at hand (a solve that
         must be accurate converges in a few GMRES iterations from them, against dozens from

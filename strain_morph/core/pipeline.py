@@ -352,31 +352,29 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
 
     def keep_branch(X, t):
         """Turn each piece whose gauge vertex g2 fell to y < 0 by 180 degrees about x (5.1:
-        y > 0), so that the solve's placement stays on one branch.
-
-        Also warns (once per piece) when C comes close to the line AB, where
-        the frame of 5.1 is nearly undefined and the morph may turn abruptly.
-        """
+        y > 0), so that the solve's placement stays on one branch; warns as :func:`check_line`."""
         for p, g2 in enumerate(c_of_piece):
-            if g2 < 0:
-                continue
-            if X[g2, 1] < 0:
+            if g2 >= 0 and X[g2, 1] < 0:
                 idx = label == p
                 X[idx, 1:] *= -1.0
-            if regions[p] is not None:  # a region's frame is defined whatever the shape
-                continue
+        check_line(X, t)
+        return X
+
+    def check_line(X, t):
+        """Warn (once per piece) when C comes close to the line AB in the solved positions X
+        at time t, where the frame of 5.1 is nearly undefined and the morph may turn abruptly."""
+        for p in range(count):
+            if c_of_piece[p] < 0 or regions[p] is not None or p in warned_line:
+                continue  # a region's frame is defined whatever the shape
             a, b, c = piece_anchors[p]
             ab, ac = X[b] - X[a], X[c] - X[a]
-            near = np.linalg.norm(np.cross(ab, ac)) < LINE_SINE * np.linalg.norm(ab) * \
-                np.linalg.norm(ac)
-            if near and p not in warned_line:
+            if np.linalg.norm(np.cross(ab, ac)) < LINE_SINE * np.linalg.norm(ab) * np.linalg.norm(ac):
                 warned_line.add(p)
                 warnings.append(
                     f"at t = {t:.3g} the reference point C (vertex {c}) passes within "
                     f"{np.degrees(LINE_SINE):.1f} degrees of the line through A and B; the rigid "
                     "frame is nearly undefined there and the morph may turn abruptly. Choose "
                     "a C farther from that line (e.g. beside A, across the body)")
-        return X
 
     exact = {float(s): X for s, X in zip(key_times, keys_c)}
     motions = [motion_model(frames[p]) for p in range(count)]
@@ -385,6 +383,7 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
 
     def finish(i, X):
         # frame i in world axes: the rigid motion added back (5.4), the keys bit-exact
+        check_line(X, float(times[i]))
         hit = np.flatnonzero(key_times == times[i])
         if len(hit):
             world[i] = keys[hit[0]]

@@ -124,21 +124,26 @@ class StrainSolver:
     solves with its factors (in flops) get a fresh LU every iteration; a reused one needs
     20-30 GMRES iterations per step and the factorization's dense kernels do several times
     more flops per second than a triangular solve (0: always reuse);
-    grid_step : spacing in t of the continuation's grid (``continuation.MAX_STEP`` by default;
-    coarser is faster and may follow another path where the morph has several).
+    grid_step : the continuation grid's first and smallest step in t (``continuation.MAX_STEP``
+    by default; coarser is faster and may follow another path where the morph has several);
+    max_step : its largest, taken where the path is smooth (with ``predictor="tangent"`` and
+    direct linear solves, see :attr:`direct`; not less than ``grid_step``).
     """
 
     def __init__(self, rest, tets, fixed, *, xtol=1e-7, ftol=1e-10, wtol=0.0, max_iter=30,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
                  gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=1.0,
                  predictor="tangent", krylov_restarts=2, refresh=20,
-                 step_stop=10.0, direct_ratio=100.0, grid_step=1.0 / 24):
+                 step_stop=10.0, direct_ratio=100.0, grid_step=1.0 / 24, max_step=0.25):
         if predictor not in ("tangent", "secant"):
             raise ValueError(f"predictor must be 'tangent' or 'secant', not {predictor!r}")
         self.predictor, self.step_stop = predictor, float(step_stop)
         if not 0.0 < float(grid_step) <= 1.0:
             raise ValueError(f"grid_step must be in (0, 1], not {grid_step!r}")
         self.grid_step = float(grid_step)
+        if not 0.0 < float(max_step) <= 1.0:
+            raise ValueError(f"max_step must be in (0, 1], not {max_step!r}")
+        self.max_step = max(float(max_step), self.grid_step)
         self.tangent_rtol = 1e-8
         self.rest = np.asarray(rest, float)
         self.volume_weight = float(volume_weight)
@@ -169,6 +174,13 @@ class StrainSolver:
         """LU factorizations so far."""
         return self.linear.factorizations
 
+    @property
+    def direct(self):
+        """Whether every Newton step gets a fresh LU of its matrix, so that its cost does not
+        grow with the distance from the last factored state (decided at the first
+        factorization; False before it)."""
+        return bool(self.linear.direct)
+
     # -- one vectorised pass over all elements ---------------------------------
     def _volume_residual(self, F, r):
         """log det F - log J* (m,) and the rows d log det F / dx_k = G F^-1, (m, 4, 3); J* from
@@ -191,11 +203,11 @@ class StrainSolver:
         """det F of every element: deformed over rest volume, (m,)."""
         return det3(deformation_gradient(self.G, X[self.tets]))
 
-    def _gradient(self, F, GS, r):
+    def _gradient(self, F, GS, r, volume=None):
         grad = (GS @ np.swapaxes(F, 1, 2)) * self.vol[:, None, None]  # eq. (7): V_e F S g_k
         if self.volume_weight:  # beta V_e (log J - log J*) F^-T g_k
-            rb, GFi = self._volume_residual(F, r)
-            grad = grad + (self.volume_weight * self.vol * rb)[:, None, None] * GFi
+            rb, GFi = self._volume_residual(F, r) if volume is None else volume
+            grad += (self.volume_weight * self.vol * rb)[:, None, None] * GFi
         phi = np.bincount(self.dof.ravel(), grad.ravel(), 3 * len(self.rest))
         phi[self.fixed] = 0.0
         return phi
@@ -214,21 +226,25 @@ class StrainSolver:
         m = len(self.tets)
         S = voigt_to_tensor(r)  # residual as a stress-like tensor
         GS = self.G @ S
-        phi = self._gradient(F, GS, r)
+        volume = self._volume_residual(F, r) if self.volume_weight else None
+        phi = self._gradient(F, GS, r, volume)
         if self._work is None:  # reused buffers: fresh 100 MB arrays cost page faults every call
-            self._work = (np.empty((6, 4, 3, m)), np.empty((m, 12, 6)), np.empty((m, 12, 12)))
-        Bs, Bt, Ke = self._work
-        B = strain_jacobian(F, self.sG, out=Bs).reshape(m, 6, 12)  # eq. (8), scaled by sqrt(V_e)
-        Bt[...] = np.swapaxes(B, 1, 2)
-        np.matmul(Bt, np.swapaxes(Bt, 1, 2), out=Ke)  # Gauss-Newton part (m, 12, 12)
+            self._work = (np.empty((6, 4, 3, m)), np.empty((m, 6, 12)), np.empty((m, 12, 12)),
+                          np.empty((m, 12, 12)))
+        Bs, B, Ke, tmp = self._work
+        strain_jacobian(F, self.sG, out=Bs)  # eq. (8), scaled by sqrt(V_e), element axis last
+        B[...] = np.moveaxis(Bs.reshape(6, 12, m), -1, 0)  # (m, 6, 12), contiguous for matmul
+        np.matmul(np.swapaxes(B, 1, 2), B, out=Ke)  # Gauss-Newton part (m, 12, 12)
         if self.volume_weight:  # beta V_e [b b^T + (log J - log J*) d2 log J], b = G F^-1
-            rb, GFi = self._volume_residual(F, r)
+            rb, GFi = volume
             b = GFi.reshape(m, 12)
-            bw = b * (self.volume_weight * self.vol)[:, None]
-            Ke += bw[:, :, None] * b[:, None, :]
-            if mode == "newton":  # d2 log J / dx_ka dx_lb = -(G F^-1)_la (G F^-1)_kb
-                swap = np.einsum("ela,ekb->ekalb", GFi, GFi).reshape(m, 12, 12)
-                Ke -= (self.volume_weight * self.vol * rb)[:, None, None] * swap
+            np.multiply(b[:, :, None], b[:, None, :], out=tmp)  # b b^T
+            if mode == "newton":  # d2 log J / dx_ka dx_lb = -(G F^-1)_la (G F^-1)_kb: b b^T, a <-> b
+                Ke.reshape(m, 4, 3, 4, 3)[...] -= (
+                    (self.volume_weight * self.vol * rb)[:, None, None, None, None]
+                    * tmp.reshape(m, 4, 3, 4, 3).transpose(0, 1, 4, 3, 2))
+            tmp *= (self.volume_weight * self.vol)[:, None, None]
+            Ke += tmp
         if mode != "gauss-newton":
             if mode == "projected":
                 GS = self.G @ psd_part(S)

@@ -31,6 +31,53 @@ def test_hermite_uses_the_rates():
     assert np.abs(continuation._hermite(p0, wrong, 0.5) - X(0.5)).max() > 0.1
 
 
+@pytest.mark.parametrize("h_before, h", [(0.1, 0.1), (0.1, 0.2), (0.2, 0.1), (0.05, 0.17)])
+def test_interpolation_error_from_the_miss_is_exact_on_a_quartic_path(h_before, h):
+    # X(t) = c t^4 has a constant fourth derivative: the error of the Hermite interpolation
+    # between two grid points follows from the miss of the extrapolation that predicted the
+    # later one exactly, whatever the two steps
+    c = np.random.default_rng(2).normal(size=(6, 3))
+    X, V = (lambda t: c * t**4), (lambda t: 4 * c * t**3)  # noqa: E731
+    t0 = 0.3
+    t1, t2 = t0 + h_before, t0 + h_before + h
+    p0, p1, p2 = ((s, X(s), V(s)) for s in (t0, t1, t2))
+    miss = np.abs(continuation._hermite(p0, p1, t2) - X(t2)).max()
+    between = np.linspace(t1, t2, 201)
+    worst = max(np.abs(continuation._hermite(p1, p2, s) - X(s)).max() for s in between)
+    assert continuation.interpolation_error(miss, h_before, h) == pytest.approx(worst, rel=1e-6)
+
+
+def test_the_next_step_aims_at_the_error_bound_within_its_limits():
+    aim = continuation.STEP_AIM * continuation.SMOOTH_ERROR
+    # the error scales as h^4: 16 times the aim halves the step, a 16th doubles it
+    assert continuation.next_step(16 * aim, 0.1, 0.01, 1.0) == pytest.approx(0.05)
+    assert continuation.next_step(aim / 16, 0.1, 0.01, 1.0) == pytest.approx(0.2)
+    assert continuation.next_step(aim, 0.1, 0.01, 1.0) == pytest.approx(0.1)
+    # by at most STEP_CHANGE from one step to the next, and within [smallest, largest]
+    assert continuation.next_step(0.0, 0.1, 0.01, 1.0) == pytest.approx(0.1 * continuation.STEP_CHANGE)
+    assert continuation.next_step(1e6 * aim, 0.1, 0.01, 1.0) == pytest.approx(0.1 / continuation.STEP_CHANGE)
+    assert continuation.next_step(aim / 16, 0.1, 0.01, 0.15) == 0.15
+    assert continuation.next_step(16 * aim, 0.1, 0.08, 1.0) == 0.08
+
+
+def test_steps_grow_where_the_path_is_smooth_with_the_same_frames():
+    # a twisted rod's path is smooth: longer steps than the first ones need fewer Newton
+    # iterations, and every frame stays within 1e-4 of the diagonal of a strict solve
+    P, T = box_tets((30, 3, 3), (10.0, 1.0, 1.0))
+    target = twist(P, np.pi)
+    times = np.linspace(0, 1, 21)
+    fixed = morph_tets(P, T, target, times, solver_options={"max_step": continuation.MAX_STEP})
+    grown = morph_tets(P, T, target, times)
+    strict = morph_tets(P, T, target, times, solver_options=dict(
+        ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200, predictor="secant"))
+    work = lambda r: sum(s["iterations"] for s in r.stats)  # noqa: E731
+    assert work(grown) < 0.75 * work(fixed)
+    L = np.linalg.norm(np.ptp(P, axis=0))
+    assert np.linalg.norm(grown.frames - strict.frames, axis=2).max() / L <= 1e-4
+    with pytest.raises(ValueError, match="max_step"):
+        morph_tets(P, T, target, times, solver_options={"max_step": 0.0})
+
+
 def test_extrapolation_is_quadratic_then_secant():
     a, b, c = np.random.default_rng(1).normal(size=(3, 4, 3))
     X = lambda t: a + b * t + c * t**2  # noqa: E731
@@ -54,13 +101,14 @@ def test_a_repeated_time_gives_the_same_frame_and_stats():
 def test_grid_points_are_solved_and_times_between_them_interpolated():
     P, T = ROD
     step = continuation.MAX_STEP
-    r = morph_tets(P, T, twist(P, np.pi / 2), [4 * step, 4.5 * step, 5 * step])
+    fixed = {"max_step": step}  # the grid t = j * step
+    r = morph_tets(P, T, twist(P, np.pi / 2), [4 * step, 4.5 * step, 5 * step], solver_options=fixed)
     on, between, on_next = r.stats
     assert not on.get("interpolated") and not on_next.get("interpolated")
     assert between.get("interpolated")
     # the frame between costs no Newton iteration of its own: it carries the solve of the
     # next grid point, which it needs, and that grid point is then free
-    grid_only = morph_tets(P, T, twist(P, np.pi / 2), [4 * step, 5 * step])
+    grid_only = morph_tets(P, T, twist(P, np.pi / 2), [4 * step, 5 * step], solver_options=fixed)
     assert between["iterations"] == grid_only.stats[1]["iterations"] > 0
     assert on_next["iterations"] == 0
     assert np.array_equal(r.frames[[0, 2]], grid_only.frames)
@@ -117,8 +165,8 @@ def test_a_coarser_grid_solves_its_own_points_with_fewer_iterations():
     P, T = ROD
     target = twist(P, np.pi / 2)
     times = [1.0 / 24, 3.0 / 8, 1.0]
-    fine = morph_tets(P, T, target, times)
-    coarse = morph_tets(P, T, target, times, solver_options={"grid_step": 1.0 / 8})
+    fine = morph_tets(P, T, target, times, solver_options={"max_step": 1.0 / 24})
+    coarse = morph_tets(P, T, target, times, solver_options={"grid_step": 1.0 / 8, "max_step": 1.0 / 8})
     assert not coarse.stats[1].get("interpolated")  # 3/8 is a point of the coarse grid
     work = lambda r: sum(s["iterations"] for s in r.stats)  # noqa: E731
     assert work(coarse) < work(fine)
