@@ -87,9 +87,13 @@ class SurfaceMapper:
     residual). The set-up (frame field, residuals, the layer's factorization) runs on
     construction; then :meth:`map` for each solved tet frame, in any order and on any
     thread; :meth:`finish` returns the frames (k, n, 3), the keys exactly at the key times.
+    still : the frames are automatic (the solve holds what is identical in every key where it
+    is): the surface vertices identical in every key then stay exactly where they are, the
+    layer fitting the rest around them; otherwise those in tets identical in every key keep
+    the volume's answer.
     """
 
-    def __init__(self, keys, faces, tet_mesh, embedding, times, scale, spline):
+    def __init__(self, keys, faces, tet_mesh, embedding, times, scale, spline, still=False):
         tet_points, tets, key_tets = tet_mesh
         tet_index, bary = embedding
         self.keys, self.spline = keys, spline
@@ -114,8 +118,13 @@ class SurfaceMapper:
             residual = X - apply_embedding(tet_index, bary, tets, Xt)
             local.append(np.linalg.solve(field.vertices(Vk), residual[:, :, None])[:, :, 0])
             if layer is None:
+                if still:  # what is identical in every key stays where it is
+                    held = identical_vertices(source, keys[1:])
+                    held_at = source[held]
+                else:
+                    held, held_at = _still(keys, tet_points, key_tets, tets, tet_index), None
                 layer = SurfaceLayer(source, X, faces, field.face_rotations(Vk), scale,
-                                     held=_still(keys, tet_points, key_tets, tets, tet_index))
+                                     held=held, held_at=held_at)
                 omega.append(layer.omega)
                 stretch.append(layer.stretch)
             else:

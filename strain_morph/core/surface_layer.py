@@ -28,8 +28,8 @@ fixes the placement and the shape's coarsest modes; everything finer comes from 
 gradients, whose rotations are the volume's). The enclosed volume is the volume solve's
 own, ``V(x(t)) = V(p(t))`` (one Lagrange multiplier, one Newton step on the cubic constraint):
 the layer adds surface detail and leaves the volume to the physics.
-Vertices identical in every key whose tets are identical in every key too (``held``: what is
-still, which the volume solve holds where it is) keep the volume's answer, x_i = p_i(t).
+Vertices ``held`` keep given positions (what is still: with automatic frames, the vertices
+identical in every key, where they are) or the volume's answer, x_i = p_i(t).
 One sparse factorization serves every frame. At t = 0 all D_f are the identity and
 p = source; at t = 1 they are the target's gradients and p = target: both ends are
 reproduced exactly.
@@ -81,11 +81,12 @@ class SurfaceLayer:
     """The gradient-domain layer of one surface morph (see the module docstring).
 
     source, target : (n, 3); faces : (f, 3); rotation_1 : (f, 3, 3), the volume's rotation
-    of every triangle at t = 1; length : the scale above which the layer follows the volume
-    solve's surface.
+    of every triangle at t = 1; scale : the length above which the layer follows the volume
+    solve's surface; held : (n,) bool, the vertices that keep ``held_at`` ((h, 3), their
+    positions in every frame) or, without it, the volume's answer.
     """
 
-    def __init__(self, source, target, faces, rotation_1, scale, held=None):
+    def __init__(self, source, target, faces, rotation_1, scale, held=None, held_at=None):
         self.source = np.asarray(source, float)
         self.faces = np.asarray(faces, np.int64)
         n = len(self.source)
@@ -95,8 +96,9 @@ class SurfaceLayer:
         vertex_area = np.bincount(self.faces.ravel(), np.repeat(area / 3.0, 3), n)
         self.mass = np.maximum(vertex_area, 1e-12 * max(area.max(), 1e-300)) / np.square(scale)
         K = (self.GtA @ G + sp.diags(self.mass)).tocsc()
-        # held vertices (what is still in every key, and in the volume) keep the volume's answer
+        # held vertices (what is still) keep held_at (h, 3), or the volume's answer without it
         self.held = None if held is None or not np.any(held) else np.flatnonzero(held)
+        self.held_at = None if self.held is None or held_at is None else np.asarray(held_at, float)
         if self.held is not None:
             self.free = np.flatnonzero(~np.asarray(held, bool))
             K = K.tocsr()[self.free]
@@ -141,6 +143,8 @@ class SurfaceLayer:
         else:
             free = self.free
             x = np.array(prior, float)
+            if self.held_at is not None:
+                x[self.held] = self.held_at
             x[free] = self._lu.solve(rhs[free] - self._coupling @ x[self.held])
         # min energy subject to V(x) = V(prior): one Newton step x += lam K^-1 grad V leaves
         # a relative volume error of about the square of the gap (a gap of 1% -> 1e-4 of it)

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from strain_morph import core
@@ -18,7 +17,7 @@ from strain_morph.core.strain import signed_volumes
 REPO = Path(__file__).resolve().parents[2]
 BOX = box_tets((20, 2, 2), (10.0, 1.0, 1.0))  # 10 x 1 x 1, still for x <= 5
 TIMES = np.linspace(0.0, 1.0, 9)
-STILL = 0.002  # of the diagonal: how far vertices identical in both shapes may move
+STILL = 0.002  # of the diagonal: how far vertices identical in both shapes may move (tet mesh)
 
 
 def curl_right_half(P, angle):
@@ -153,7 +152,8 @@ def test_user_anchors_are_kept():
 
 
 def test_the_trunk_base_stays_still(tmp_path):
-    """The bundled trunk: its base (identical in both shapes) stays put in between."""
+    """The bundled trunk: its base (identical in both shapes) stays exactly where it is in
+    between, also next to the part that moves, and the surface around it stays smooth."""
     sys.path.insert(0, str(REPO / "tools"))
     import make_assets as M
 
@@ -161,14 +161,19 @@ def test_the_trunk_base_stays_still(tmp_path):
     tgt, _ = M.read_obj(REPO / "assets" / "trunk" / "target.obj")
     same = np.flatnonzero(np.all(src == tgt, axis=1))
     assert len(same) > 20
-    r = core.morph_surface(src, tgt, np.asarray(faces), np.linspace(0.0, 1.0, 11), cache_dir=tmp_path)
-    assert largest_move(r.frames, src, same) <= STILL
-    # those farther than two tet edges from any vertex that moves do not move at all
+    times = np.linspace(0.0, 1.0, 11)
+    r = core.morph_surface(src, tgt, np.asarray(faces), times, cache_dir=tmp_path)
     diag = np.linalg.norm(np.ptp(src, axis=0))
-    moving = np.flatnonzero(~np.all(src == tgt, axis=1))
-    far = same[cKDTree(src[moving]).query(src[same])[0] > 2 * diag / 20]
-    assert len(far) > 0
-    assert np.abs(r.frames[:, far] - src[far]).max() <= 1e-12 * diag
+    assert np.abs(r.frames[:, same] - src[same]).max() <= 1e-12 * diag
+    # the edges from the still base to the moving part change steadily, as elsewhere
+    moving = ~np.all(src == tgt, axis=1)
+    edges = np.unique(np.sort(np.concatenate([np.asarray(faces)[:, [a, b]] for a, b in
+                                              ((0, 1), (1, 2), (2, 0))]), axis=1), axis=0)
+    border = edges[moving[edges].sum(axis=1) == 1]
+    assert len(border) > 0
+    length = np.linalg.norm(r.frames[:, border[:, 0]] - r.frames[:, border[:, 1]], axis=2)
+    straight = length[0] + times[:, None] * (length[-1] - length[0])
+    assert np.abs(length - straight).max() <= 0.05 * length[0].mean()
 
 
 def test_a_single_tet_gets_three_distinct_anchors_off_a_line():
