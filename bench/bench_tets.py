@@ -2,6 +2,7 @@
 solver's fast path against the previous one and a strict solve.
 
     python bench/bench_tets.py [--cases small,medium,large] [--no-previous] [--no-strict]
+                               [--fixed-grid] [--strict-dir DIR]
 
 Cases (rods twisted by 180 degrees, as Fig. 4):
   small    80 vertices, 30 frames     paper: 3.4 s
@@ -15,10 +16,16 @@ one GMRES cycle per step, no refresh of stale factors, the decrement alone ends 
 and with a strict stop rule (``STRICT``, the reference). For each run: time, Newton
 iterations, factorizations and the distance to the strict frames (max over frames and
 vertices, divided by the bounding-box diagonal; 1e-4 is the bound a frame may move).
+``--fixed-grid`` adds today's solver on the grid t = j / 24 (``FIXED_GRID``). ``--strict-dir``
+keeps the strict frames of each case in that directory and reads them from there on later runs
+(the strict solve of the 19k rod takes about 15 minutes); the file names the case, its frames and
+the strict options, and the run says when its frames were read.
 """
 
 import argparse
+import hashlib
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -57,6 +64,34 @@ def run(name, options=None, verbose=False):
                 diagonal=float(np.linalg.norm(np.ptp(P, axis=0))))
 
 
+def strict_run(name, directory, verbose=False):
+    """The strict run of case ``name``; with ``directory``, its frames read from there when a
+    run with the same case and options left them, else solved and written there."""
+    if directory is None:
+        return run(name, STRICT, verbose)
+    key = hashlib.sha256(repr((CASES[name], sorted(STRICT.items()))).encode()).hexdigest()[:12]
+    path = Path(directory) / f"strict-{name}-{key}.npz"
+    if path.exists():
+        with np.load(path) as z:
+            saved = {k: z[k] for k in z.files}
+        P, _ = box_tets(*CASES[name][:2])
+        print(f"  ({name} strict: frames read from {path}, solved {str(saved['when'])})", flush=True)
+        return dict(case=name, vertices=len(P), tets=int(saved["tets"]), frames=CASES[name][2],
+                    total=float(saved["total"]), per_frame=float(saved["total"]) / CASES[name][2],
+                    paper=CASES[name][3], iterations=int(saved["iterations"]),
+                    factorizations=int(saved["factorizations"]), interpolated=0,
+                    min_volume_ratio=float(saved["min_volume_ratio"]), converged=bool(saved["converged"]),
+                    result=type("Saved", (), {"frames": saved["frames"]}),
+                    diagonal=float(np.linalg.norm(np.ptp(P, axis=0))))
+    r = run(name, STRICT, verbose)
+    Path(directory).mkdir(parents=True, exist_ok=True)
+    np.savez(path, frames=r["result"].frames, total=r["total"], tets=r["tets"],
+             iterations=r["iterations"], factorizations=r["factorizations"],
+             min_volume_ratio=r["min_volume_ratio"], converged=r["converged"],
+             when=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()))
+    return r
+
+
 def distance(r, ref):
     """Max over frames and vertices of |X - X_ref|, over the diagonal."""
     return float(np.linalg.norm(r["result"].frames - ref["result"].frames, axis=2).max()) / r["diagonal"]
@@ -67,23 +102,27 @@ def main():
     ap.add_argument("--cases", default="small,medium,large")
     ap.add_argument("--no-previous", action="store_true", help="skip the previous solver path")
     ap.add_argument("--no-strict", action="store_true", help="skip the strict reference solve")
+    ap.add_argument("--fixed-grid", action="store_true", help="also today's solver on the grid t = j / 24")
+    ap.add_argument("--strict-dir", default=None, help="keep and reuse the strict frames here")
     ap.add_argument("--verbose", action="store_true", help="print a line per frame")
     args = ap.parse_args()
-    print(f"{'case':7} {'run':9} {'verts':>7} {'tets':>7} {'frames':>6} {'total s':>9} {'s/frame':>8} "
+    print(f"{'case':7} {'run':10} {'verts':>7} {'tets':>7} {'frames':>6} {'total s':>9} {'s/frame':>8} "
           f"{'x paper':>8} {'Newton it':>9} {'factor':>6} {'to strict':>10} {'min vol':>8}", flush=True)
     for name in args.cases.split(","):
-        variants = [("new", None)] + ([] if args.no_previous else [("previous", PREVIOUS)])
+        variants = [("new", None)] + ([("fixed grid", FIXED_GRID)] if args.fixed_grid else [])
+        variants += [] if args.no_previous else [("previous", PREVIOUS)]
         variants += [] if args.no_strict else [("strict", STRICT)]
         runs = {}
         for label, options in variants:
-            runs[label] = r = run(name, options, args.verbose)
+            runs[label] = r = (strict_run(name, args.strict_dir, args.verbose) if label == "strict"
+                               else run(name, options, args.verbose))
             print(f"  ({name} {label}: {r['total']:.2f} s, {r['iterations']} Newton iterations, "
                   f"{r['factorizations']} factorizations, {r['interpolated']} frames interpolated)",
                   flush=True)
         for label, r in runs.items():
             gap = f"{distance(r, runs['strict']):10.1e}" if "strict" in runs else f"{'-':>10}"
             speed = f"{r['paper'] / r['total']:8.1f}" if r["paper"] else f"{'-':>8}"
-            print(f"{name:7} {label:9} {r['vertices']:7d} {r['tets']:7d} {r['frames']:6d} {r['total']:9.2f} "
+            print(f"{name:7} {label:10} {r['vertices']:7d} {r['tets']:7d} {r['frames']:6d} {r['total']:9.2f} "
                   f"{r['per_frame']:8.3f} {speed} {r['iterations']:9d} {r['factorizations']:6d} {gap} "
                   f"{r['min_volume_ratio']:8.4f}{'' if r['converged'] else '  (not all converged)'}",
                   flush=True)
