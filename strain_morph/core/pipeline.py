@@ -7,7 +7,7 @@
    solve (three corners of one well-shaped tet, ``gauge``);
 3. compute the target strain in the source's canonical axes (eq. 1-3);
 4. interpolate the strain (eq. 4 or 20-22) and solve for the positions, placed by
-   the gauge (eq. 5-8), marching from t = 0 over a fixed grid of times with warm starts
+   the gauge (eq. 5-8), marching from t = 0 over a grid of times set by the path, warm started
    (sub-stepping where a step fails); each grid point also gets the path's tangent
    dX/dt, and the next one starts from the cubic Hermite extrapolation of the last
    two; a requested time between grid points is their Hermite interpolation where

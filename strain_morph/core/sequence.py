@@ -17,10 +17,10 @@ to K >= 2 keys at strictly increasing ``key_times``:
   splines the parameters of eq. (9)-(12) instead;
 - times beyond the last key (or before the first) follow the end tangents: exaggeration.
 
-The solve is ``morph_tets``'s own (``pipeline.morph_keys``): the march runs on the fixed grid of
-the normalized time ``s = (t - t_0) / (t_{K-1} - t_0)`` (steps of 1/24, plus the key times,
-where the frame is the key exactly), so a frame never depends on which other times were asked
-for. With two keys the splines are the straight lines of eq. (4) and the slerp, so the result
+The solve is ``morph_tets``'s own (``pipeline.morph_keys``): the march runs on a grid of the
+normalized time ``s = (t - t_0) / (t_{K-1} - t_0)`` set by the path alone (steps of 1/24 at
+first and at least, through the key times, where the frame is the key exactly), so a frame
+never depends on which other times were asked for. With two keys the splines are the straight lines of eq. (4) and the slerp, so the result
 is ``morph_tets``'s (``morph_surface``'s) for ``key_times = (0, 1)``.
 """
 
