@@ -25,8 +25,14 @@ Example (inside Blender, or ``blender -b scene.blend --python-expr ...``)::
 The calls are synchronous (they run on the calling thread and return when the
 keys are written). Errors are :class:`strain_morph.core.MorphError` (a
 ValueError) with a message a user can act on; on error nothing in the scene
-changes.
+changes. What the panel reports as warnings (tetrahedra left out of the solve, a
+reference point C near the line AB, a non-uniform object scale, ...) a bake issues as
+:class:`MorphWarning` (Python's ``warnings``: printed on stderr once each by default,
+made an error with ``warnings.simplefilter("error", MorphWarning)``, collected with
+``warnings.catch_warnings(record=True)``).
 """
+
+import warnings as _warnings
 
 import bpy
 
@@ -34,9 +40,13 @@ from . import core
 from .blender import bake as _bake
 from .blender import job as _job
 
-__all__ = ["bake", "remove_bake", "bakes", "baked_keys", "MorphError"]
+__all__ = ["bake", "remove_bake", "bakes", "baked_keys", "MorphError", "MorphWarning"]
 
 MorphError = core.MorphError
+
+
+class MorphWarning(UserWarning):
+    """A warning of a finished bake: what the panel reports, the keys are written."""
 
 
 def _registered(obj):
@@ -93,7 +103,8 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
 
     Returns the created ``bpy.types.ShapeKey`` list in frame order. The Basis,
     the other bakes and the user's own shape keys are untouched. The settings are
-    stored on ``source.strain_morph``.
+    stored on ``source.strain_morph``. The bake's warnings are issued as
+    :class:`MorphWarning` after the keys are written.
     """
     _registered(source)
     if frame_start is None:
@@ -124,7 +135,10 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
     else:
         _job.wait_for_prework(inputs, progress)
         result = _job.check_result(inputs, inputs.morph(progress=progress))
-    return _bake.write_bake(source, inputs, result)
+    keys = _bake.write_bake(source, inputs, result)
+    for w in list(inputs.warnings) + list(result.warnings):
+        _warnings.warn(str(w), MorphWarning, stacklevel=2)
+    return keys
 
 
 def remove_bake(source, name=_bake.DEFAULT_NAME):

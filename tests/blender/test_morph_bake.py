@@ -2,6 +2,7 @@
 
 import math
 import time
+import warnings
 
 import bpy
 import numpy as np
@@ -159,3 +160,22 @@ def test_core_error_arrives_as_one_report(helpers):
     assert str(info.value).count("Error:") == 1, str(info.value)
     assert "unexpectedly" not in str(info.value)
     assert helpers.snapshot() == before
+
+
+def test_api_bake_issues_what_the_panel_reports_as_warnings(pair, helpers, recorder):
+    # the panel reports a bake's warnings; a script gets them as MorphWarning, after the keys
+    # are written, and a bake without any issues none
+    src, tgt = pair
+    tgt.scale = (1.0, 1.0, 2.5)                      # non-uniform scale, Local space: a warning
+    bpy.context.view_layer.update()
+    with pytest.warns(api.MorphWarning, match="non-uniform scale") as caught:
+        keys = api.bake(src, tgt, frames=3, frame_start=1)
+    assert [k.name for k in keys] == [f"Morph {i:04d}" for i in range(1, 4)]
+    ((_, _, result),) = recorder
+    assert [str(w.message) for w in caught] == (
+        job.gather(src, tgt, frames=3, frame_start=1).warnings + list(result.warnings))
+    tgt.scale = (1.0, 1.0, 1.0)
+    bpy.context.view_layer.update()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", api.MorphWarning)
+        api.bake(src, tgt, frames=3, frame_start=1)
