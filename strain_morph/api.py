@@ -136,8 +136,8 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
         _job.wait_for_prework(inputs, progress)
         result = _job.check_result(inputs, inputs.morph(progress=progress))
     keys = _bake.write_bake(source, inputs, result)
-    for w in list(inputs.warnings) + list(result.warnings):
-        _warnings.warn(str(w), MorphWarning, stacklevel=2)
+    for w in _job.bake_warnings(inputs, result):
+        _warnings.warn(w, MorphWarning, stacklevel=2)
     return keys
 
 

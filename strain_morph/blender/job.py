@@ -21,6 +21,7 @@ import bpy
 import numpy as np
 
 from .. import core
+from ..core.surface import RESOLUTION_ADVICE
 
 RUNNING = "RUNNING"
 DONE = "DONE"
@@ -307,8 +308,23 @@ def finish(job, report):
     return {'FINISHED'}, keys
 
 
+#: What a preview's warnings about its volume mesh advise instead of another resolution (its
+#: lattice is fixed; the full bake makes its own volume mesh).
+PREVIEW_ADVICE = ("this is the preview's coarse volume mesh; the full bake (Morph & Bake) "
+                  "builds its own")
+
+
+def bake_warnings(inputs, result):
+    """The warnings of a finished bake as the user reads them (list of str): the inputs' and
+    the morph's; a preview's advice to try another resolution becomes ``PREVIEW_ADVICE``."""
+    out = [str(w) for w in list(inputs.warnings) + list(result.warnings)]
+    if getattr(inputs, "preview", False):
+        out = [w.replace(RESOLUTION_ADVICE, PREVIEW_ADVICE) for w in out]
+    return out
+
+
 def report_done(obj, inputs, result, report):
     """The warnings of a finished bake and its one-line summary."""
-    for w in list(inputs.warnings) + list(result.warnings):
-        report({'WARNING'}, str(w))
+    for w in bake_warnings(inputs, result):
+        report({'WARNING'}, w)
     report({'INFO'}, "Baked " + obj.strain_morph.bake_info)

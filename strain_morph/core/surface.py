@@ -74,6 +74,8 @@ _STAGES = {"tet": (0.0, 0.30), "fit": (0.30, 0.45), "solve": (0.45, 0.98)}
 #: A tet whose volume ratio falls below this fraction of its smaller end ratio on the way
 #: is reported as crushed.
 _CRUSH_FRACTION = 0.1
+#: The advice of the warnings about the volume mesh (the Blender layer words it for a preview).
+RESOLUTION_ADVICE = "another resolution (one step lower or higher) may avoid this"
 _DEFAULTS = SurfaceSettings()
 
 
@@ -183,8 +185,8 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
         # solve (their vertices still move with the rest of the mesh)
         fitted = "the fitted target tet mesh" if K == 2 else "the fitted key tet meshes"
         warnings.append(f"{int(np.sum(~keep))} tetrahedra of {fitted} were inverted and left "
-                        "out of the solve (their vertices follow their neighbours); another "
-                        "resolution (one step lower or higher) may avoid this")
+                        "out of the solve (their vertices follow their neighbours); "
+                        + RESOLUTION_ADVICE)
 
     if anchors is None:
         tet_anchors, weights = None, frame_weights(keys, faces, tet_index, bary, tets,
@@ -202,7 +204,7 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
         crushed &= _crushed(r.frames, tet_points, tets[keep], X_tets)
     if np.any(crushed):
         warnings.append(f"{int(crushed.sum())} tetrahedra are crushed to under a tenth of their "
-                        "volume on the way; a different resolution may avoid this")
+                        f"volume on the way; {RESOLUTION_ADVICE}")
     clock.lap("solve")
     _check_cancel(cancel)
     if progress is not None:

@@ -282,3 +282,21 @@ def test_modal_notices_a_job_stopped_from_outside(pair, helpers, monkeypatch):
     job.stop_all()                                   # what closing the file does
     assert op.modal(bpy.context, _Event('TIMER')) == {'CANCELLED'}
     assert not j._thread.is_alive() and modal.live_count() == 0
+
+
+def test_a_previews_warnings_point_to_the_full_bake_not_to_another_resolution(pair):
+    # the preview's volume mesh does not follow the Resolution setting: its warnings about
+    # that mesh say the full bake builds its own instead
+    from types import SimpleNamespace
+
+    from strain_morph.core.surface import RESOLUTION_ADVICE
+
+    src, tgt = pair
+    left_out = f"3 tetrahedra of the fitted target tet mesh were inverted; {RESOLUTION_ADVICE}"
+    result = SimpleNamespace(warnings=[left_out, "at t = 0.5 the reference point C ..."])
+    full = job.gather(src, tgt, frames=3)
+    assert job.bake_warnings(full, result) == result.warnings
+    preview = job.gather(src, tgt, frames=3, preview=True)
+    said = job.bake_warnings(preview, result)
+    assert RESOLUTION_ADVICE not in said[0] and said[0].endswith(job.PREVIEW_ADVICE)
+    assert said[1] == result.warnings[1]

@@ -366,7 +366,7 @@ def test_dirty_camel_morphs(cache):
     tp, tt, tx = r.tet_mesh
     folded = int(np.sum(signed_volumes(tx, tt) * np.sign(signed_volumes(tp, tt)) <= 0))
     assert folded == r.fit["inverted"] <= 0.01 * len(tt)
-    assert (folded > 0) == any("inverted" in w for w in r.warnings)
+    assert (folded > 0) == any("inverted" in w and S.RESOLUTION_ADVICE in w for w in r.warnings)
 
 
 def test_crushed_flags_tets_that_dip_far_below_both_ends():
