@@ -296,6 +296,9 @@ class StrainSolver:
             if X is not None or self.factorizations == self._factored_before:
                 lin.factor_at(K, F)  # factors older than the last solve: of another frame
             v, _ = lin.solve(K, rhs, F)
+        except RuntimeError:  # a singular matrix (after an unconverged solve): no rate; the
+            lin.reset()       # prediction of the next point then misses and the frames
+            return np.zeros((len(self.rest), 3))  # before it are solved, not interpolated
         finally:
             lin.gmres_rtol, lin.krylov_rtol, lin.krylov_restarts = saved
         v[self.fixed] = 0.0  # exactly: an iterative solve leaves rounding in the identity rows
@@ -323,7 +326,12 @@ class StrainSolver:
             for mode in self.modes:
                 phi, K = self.linearize(F, r, mode)
                 self._last = (F, K)
-                step, ncg = self.linear.solve(K, -phi, F)
+                try:
+                    step, ncg = self.linear.solve(K, -phi, F)
+                except RuntimeError:  # a singular matrix (a tet all but flat): no step from it
+                    self.linear.reset()
+                    decrement = np.nan
+                    continue
                 step[self.fixed] = 0.0  # exactly, as in tangent()
                 krylov_total += ncg
                 decrement = -float(phi @ step)

@@ -244,3 +244,28 @@ def test_tangent_is_exact_with_stale_factors():
         s.linear.krylov_max = cycle
         V = s.tangent(0.5 * goal, (0.5 + 1e-6) * goal, 1e-6, X)
         assert np.abs(V - ref).max() <= 1e-6 * np.abs(ref).max(), cycle
+
+
+def test_a_singular_newton_matrix_fails_the_step_not_the_morph(monkeypatch):
+    # SuperLU raises on an exactly singular matrix (a tet all but flat on a hard path): the
+    # Newton step fails instead, the continuation halves its step and carries on, and the frame
+    # is reported if it stays unconverged; the morph never dies with the factorization's error
+    from strain_morph.core import linear_solve, morph_tets
+
+    P, T = box_tets((6, 1, 1), (3.0, 0.5, 0.5))
+    target = twist(P, np.pi / 2)
+    times = np.linspace(0.0, 1.0, 5)
+    clean = morph_tets(P, T, target, times)
+    real, calls = linear_solve.LinearSolver.solve, [0]
+
+    def singular_once(self, K, rhs, F):
+        calls[0] += 1
+        if calls[0] == 3:
+            raise RuntimeError("Factor is exactly singular")
+        return real(self, K, rhs, F)
+
+    monkeypatch.setattr(linear_solve.LinearSolver, "solve", singular_once)
+    r = morph_tets(P, T, target, times)
+    assert calls[0] > 3
+    L = np.linalg.norm(np.ptp(P, axis=0))
+    assert np.linalg.norm(r.frames - clean.frames, axis=2).max() / L <= 1e-4
