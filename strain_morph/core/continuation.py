@@ -11,10 +11,11 @@ there, and is solved from that interpolation elsewhere. How far that extrapolati
 the point it predicted measures the path's fourth derivative, hence the error of the
 interpolation between the points (:func:`interpolation_error`), and sets the next step
 (:func:`next_step`): ``grid_step`` at first and never less, up to ``max_step`` where the path
-is smooth and every Newton step gets a fresh LU. With ``predictor == "secant"`` the grid is t = j * grid_step and every point, on
-the grid or between, starts from the quadratic (or linear) extrapolation of the solutions
-before it. Either way the grid depends on the path and the mesh alone, so a frame depends on
-its own time only, never on which other times were requested.
+is smooth and every Newton step gets a fresh LU. With ``predictor == "secant"`` the grid is
+t = j * grid_step and every point, on the grid or between, starts from the quadratic (or
+linear) extrapolation of the solutions before it. Either way the grid depends on the path and
+the mesh alone, so a frame depends on its own time only, never on which other times were
+requested.
 
 :func:`march` is the entry point; the strain at t, the placement of vertices in no tetrahedron
 and the branch of the canonical frame are plugged in by :func:`.pipeline.morph_keys`.
@@ -105,12 +106,14 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
                                   f"{info['iterations']} Newton iterations)")
 
     tangents = solver.predictor == "tangent"
+
     def largest():
         """The longest step: ``max_step`` where each Newton step gets a fresh LU; with reused
         factors a longer step costs more Krylov iterations and factorizations per grid point
         than it saves (a 19k-vertex twisted rod: 1.6 factorizations per grid point instead of
         1, more Newton iterations in all), so the grid stays at ``step`` there."""
         return solver.max_step if solver.direct else step
+
     tol = 1e-9 * step
 
     def fixed_grid(sign, reach):
@@ -158,7 +161,9 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
         fixed = None if tangents else fixed_grid(sign, max(abs(float(times[i])) for i in order))
         G = [0.0]  # the grid times solved so far
         history = [(0.0, rest_c)]  # (time, canonical positions) of the grid solved so far
-        path = {0: (0.0, rest_c, _rate(solver, strain_at, 0.0, rest_c), np.inf, 0)} if tangents else {}
+        # grid point j: (time, positions, rate dX/dt, interpolation error before it, sub-steps)
+        path = ({0: (0.0, rest_c, _rate(solver, strain_at, 0.0, rest_c), np.inf, 0)} if tangents
+                else {})
         grid_info = exact_info(rest_c)
         pending, prev_i = 0, None
         for i in order:
@@ -282,7 +287,8 @@ def _between(solver, strain_at, points, t, place, keep_branch, cancel, warnings)
     """The frame at t between the last two of the grid ``points`` [(t, X, dX/dt, miss), ...].
 
     Their cubic Hermite interpolation where the path is smooth (the later point's estimated
-    interpolation error, see ``SMOOTH_ERROR``); otherwise solved from that interpolation (or from the grid before t
+    interpolation error, see ``SMOOTH_ERROR``); otherwise solved from that interpolation (or
+    from the grid before t
     when the interpolation inverts a tetrahedron). The solver's reused factors are put back
     afterwards, so the grid march does not depend on the times asked in between.
     Returns (X, stats dict).
