@@ -304,81 +304,112 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=No
     return X, info
 
 
-def untangle(X, rest, tets, bad, *, rings=2, eps=0.05, rounds=4, max_iter=300):
+#: Rounds of :func:`untangle`; each doubles the vertex rings around the folded tets that move.
+ROUNDS = 4
+#: Updates of the regularisation per round of :func:`untangle` (one minimisation each).
+UPDATES = 10
+
+
+def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300):
     """Move the vertices around the tets in ``bad`` until none of them is inverted.
 
     X : (p, 3) positions with some inverted tets; rest : (p, 3) the source tet
     vertices (the shape of each tet in ``rest`` is its ideal shape); tets : (m, 4);
     bad : (m,) bool, the tets to repair. The vertices of the tets within
-    ``rings - 1`` vertex rings of ``bad`` move, all others stay. They minimise
-    the regularised shape and volume distortion of the tets they touch (Escobar
-    et al. 2003, "Simultaneous untangling and smoothing of tetrahedral meshes"):
+    ``rings - 1`` vertex rings of ``bad`` move, all others stay. They minimise the
+    regularised distortion of the tets they touch of Garanzha et al. 2021
+    ("Foldover-free maps in 50 lines of code"), the mean over those tets of ::
 
-        sum_e w_e [ |F_e|^2 / (3 h(J_e)^(2/3)) + (J_e - 1)^2 / 2 ],
-        h(J) = (J + sqrt(J^2 + 4 delta^2)) / 2,
+        |F_e|^2 / (3 chi(J_e)^(2/3))  +  (J_e^2 + 1) / (2 chi(J_e)),
+        chi(J) = (J + sqrt(J^2 + eps^2)) / 2,
 
-    J_e = det F_e relative to the source orientation; delta, positive while
-    some J_e < eps, lets the minimisation pass through inverted states and
-    becomes 0 (a barrier) once all are above. Each round grows the moving
-    region by one ring. Returns (X (p, 3), number of tets (anywhere) still
+    J_e = det F_e relative to the source orientation (both terms are 1 for a rotation).
+    For eps > 0 chi is positive whatever the sign of J, so the minimisation can pass
+    through inverted states; each update sets eps = sqrt(1e-12 + 0.04 min(J_min, 0)^2)
+    and minimises again (L-BFGS), so eps shrinks with the worst fold and the volume
+    term becomes a barrier; once nothing is folded one more minimisation with the
+    barrier on lifts the flattest tets. Every tet counts the same, however small:
+    validity is a property of each tet. The least folded state reached is kept
+    (fewest tets with J <= 0 anywhere, then the least negative J), so the result is
+    never more folded than ``X``; tets folded on the way join ``bad``, and while any
+    stays folded the moving region grows round by round (0, 1, 3, 7 more rings with
+    the default ``rounds``). Returns (X (p, 3), number of tets (anywhere) still
     with J <= 0).
     """
     X = np.array(X, float)
     rest = np.asarray(rest, float)
     tets = np.asarray(tets, np.int64)
-    p, m = len(X), len(tets)
+    p = len(X)
     G = shape_gradients(rest, tets)
     sign = np.sign(signed_volumes(rest, tets))
-    edges = rest[tets[:, [1, 2, 3, 2, 3, 3]]] - rest[tets[:, [0, 0, 0, 1, 1, 2]]]
-    w = np.linalg.norm(edges, axis=2).mean(axis=1) ** 3
     target = np.asarray(bad, bool).copy()
 
     def jacobians(Y):
         return det3(deformation_gradient(G, Y[tets])) * sign
 
+    best = (_folding(jacobians(X)), X.copy())  # the fewest folded tets, then the least folded
     for rnd in range(rounds):
+        target |= jacobians(X) <= 0  # and any tet folded on the way
         if not np.any(jacobians(X)[target] <= 0):
             break
-        region = _tet_neighbourhood(tets, target, p, rings=rings + rnd - 1) if rings + rnd > 1 else target
+        grow = rings - 1 + (2 ** rnd - 1)
+        region = _tet_neighbourhood(tets, target, p, rings=grow) if grow > 0 else target
         free = np.unique(tets[region])
         is_free = np.zeros(p, bool)
         is_free[free] = True
         touched = np.flatnonzero(is_free[tets].any(axis=1))
-        T, Gt, wt, st = tets[touched], G[touched], w[touched], sign[touched]
-        wt = wt / wt.sum()
-        delta = [0.0]
-
-        def energy(z):
-            Y = X.copy()
-            Y[free] = z.reshape(-1, 3)
-            F = deformation_gradient(Gt, Y[T])
-            C = cofactor3(F)
-            J = det3(F) * st
-            root = np.sqrt(J * J + 4.0 * delta[0] ** 2)
-            h = 0.5 * (J + root)
-            if np.any(h <= 0):
-                return np.inf, np.zeros_like(z)
-            nf = np.einsum("eij,eij->e", F, F)
-            hp = h ** (-2.0 / 3.0)
-            e_shape = nf * hp / 3.0
-            E = float(wt @ (e_shape + 0.5 * (J - 1.0) ** 2))
-            dh = 0.5 * (1.0 + J / np.where(root > 0, root, 1.0))
-            dEdJ = -(2.0 / 3.0) * e_shape / h * dh + (J - 1.0)
-            dEdF = (2.0 / 3.0) * hp[:, None, None] * F + (dEdJ * st)[:, None, None] * C
-            dEdF *= wt[:, None, None]
-            gk = np.einsum("eij,ekj->eki", dEdF, Gt)  # dE/dx_k = dE/dF g_k
-            grad = np.zeros((p, 3))
-            for c in range(3):
-                grad[:, c] = np.bincount(T.ravel(), gk[:, :, c].ravel(), p)
-            return E, grad[free].ravel()
-
-        for _ in range(5):
-            Jmin = float(jacobians(X)[touched].min())
-            delta[0] = np.sqrt(eps * (eps - Jmin)) if Jmin < eps else 0.0
+        energy = _distortion(X, free, tets[touched], G[touched], sign[touched])
+        barrier = False
+        for _ in range(UPDATES):
+            J_min = float(jacobians(X)[touched].min())
+            if J_min > 0 and barrier:
+                break
+            barrier = J_min > 0
+            energy.eps = np.sqrt(1e-12 + 0.04 * min(J_min, 0.0) ** 2)
             res = minimize(energy, X[free].ravel(), jac=True, method="L-BFGS-B",
                            options={"maxiter": max_iter})
-            if np.isfinite(res.fun):
-                X[free] = res.x.reshape(-1, 3)
-            if jacobians(X)[touched].min() > 0 and delta[0] == 0.0:
+            if not np.isfinite(res.fun):
                 break
+            X[free] = res.x.reshape(-1, 3)
+            best = min(best, (_folding(jacobians(X)), X.copy()), key=lambda b: b[0])
+        X = best[1].copy()
     return X, int(np.sum(jacobians(X) <= 0))
+
+
+class _distortion:
+    """The regularised distortion of :func:`untangle` as a function of the free vertices'
+    coordinates z (3 k,): (energy, gradient (3 k,)). X : (p, 3) the other vertices'
+    positions; free : (k,) the free vertices; T : (t, 4) the tets they touch, Gt (t, 4, 3)
+    their shape gradients, st (t,) their source orientations; ``eps`` the regularisation."""
+
+    def __init__(self, X, free, T, Gt, st):
+        self.X, self.free, self.T, self.Gt, self.st = X, free, T, Gt, st
+        self.eps = 0.0
+
+    def __call__(self, z):
+        Y = self.X.copy()
+        Y[self.free] = z.reshape(-1, 3)
+        F = deformation_gradient(self.Gt, Y[self.T])
+        J = det3(F) * self.st
+        root = np.sqrt(J * J + self.eps ** 2)
+        chi = 0.5 * (J + root)
+        if np.any(chi <= 0):
+            return np.inf, np.zeros_like(z)
+        dchi = 0.5 * (1.0 + J / root)
+        w = 1.0 / len(J)
+        scale = chi ** (-2.0 / 3.0)
+        shape = np.einsum("eij,eij->e", F, F) * scale / 3.0
+        volume = 0.5 * (J * J + 1.0) / chi
+        dJ = (J - (2.0 / 3.0 * shape + volume) * dchi) / chi
+        dF = (2.0 / 3.0) * scale[:, None, None] * F + (dJ * self.st)[:, None, None] * cofactor3(F)
+        gk = np.einsum("eij,ekj->eki", w * dF, self.Gt)  # dE/dx_k = dE/dF g_k
+        grad = np.zeros(Y.shape)
+        for c in range(3):
+            grad[:, c] = np.bincount(self.T.ravel(), gk[:, :, c].ravel(), len(Y))
+        return w * float(np.sum(shape + volume)), grad[self.free].ravel()
+
+
+def _folding(J):
+    """How folded a mesh is, from its tets' volume ratios J (m,): (count of J <= 0, the
+    most negative J); smaller is better."""
+    return int(np.sum(J <= 0)), -float(min(J.min(), 0.0))

@@ -171,3 +171,68 @@ def test_untangle_repairs_a_fold_and_moves_only_its_neighbourhood():
     assert np.all(signed_volumes(Y, T) * np.sign(signed_volumes(P, T)) > 0)
     far = np.linalg.norm(P - P[v], axis=1) > 0.6
     np.testing.assert_array_equal(Y[far], X[far])
+
+
+def _crushed_band(seed):
+    """A bar whose middle is squashed to 5% of its length, its vertices there jittered along
+    the bar by half the squashed spacing: (source, folded positions, tets, folded mask)."""
+    from strain_morph.core.meshes import orient_tets
+
+    P, T = box_tets((10, 6, 6), (1.0, 0.6, 0.6))
+    T = orient_tets(P, T)
+    x = P[:, 0]
+    X = P.copy()
+    X[:, 0] = np.where(x < 0.3, x, np.where(x > 0.7, x - 0.4 * 0.95, 0.3 + (x - 0.3) * 0.05))
+    inside = (x > 0.3 + 1e-9) & (x < 0.7 - 1e-9) & np.all((P[:, 1:] > 1e-9) & (P[:, 1:] < 0.6 - 1e-9), axis=1)
+    X[inside, 0] += np.random.default_rng(seed).normal(0.0, 0.5 * 0.1 * 0.05, inside.sum())
+    folded = signed_volumes(X, T) * np.sign(signed_volumes(P, T)) <= 0
+    return P, X, T, folded
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_untangle_never_leaves_a_crushed_band_more_folded(seed):
+    """In a crushed part (every tet at 5% of its volume) a minimisation that may pass through
+    folded states can end with more folds than it started with; untangle returns the least
+    folded state it reached, counting every tet, not only those it was given."""
+    from strain_morph.core.target_fit import untangle
+
+    P, X, T, folded = _crushed_band(seed)
+    assert folded.sum() > 0
+    Y, left = untangle(X, P, T, folded)
+    ratio = signed_volumes(Y, T) * np.sign(signed_volumes(P, T))
+    assert left == int(np.sum(ratio <= 0)) <= folded.sum()
+
+
+def test_untangle_unfolds_a_crushed_band():
+    """The folded tets of a crushed band are unfolded: the moving region grows around every
+    tet still folded, those folded on the way included."""
+    from strain_morph.core.target_fit import untangle
+
+    P, X, T, folded = _crushed_band(0)
+    Y, left = untangle(X, P, T, folded)
+    assert left == 0
+    assert np.all(signed_volumes(Y, T) * np.sign(signed_volumes(P, T)) > 0)
+
+
+@pytest.mark.parametrize("eps", [0.3, 0.01])
+def test_untangling_distortion_gradient_matches_finite_differences(eps):
+    """The gradient of untangle's regularised distortion (tangled and untangled tets alike)."""
+    from strain_morph.core.meshes import orient_tets
+    from strain_morph.core.strain import shape_gradients
+    from strain_morph.core.target_fit import _distortion
+
+    P, T = box_tets((3, 3, 3), (1.0, 1.0, 1.0))
+    T = orient_tets(P, T)
+    rng = np.random.default_rng(1)
+    X = P + rng.normal(0.0, 0.15, P.shape)  # some tets inverted
+    assert np.any(signed_volumes(X, T) * np.sign(signed_volumes(P, T)) <= 0)
+    free = np.arange(0, len(P), 2)
+    energy = _distortion(X, free, T, shape_gradients(P, T), np.sign(signed_volumes(P, T)))
+    energy.eps = eps
+    z = X[free].ravel()
+    _, grad = energy(z)
+    for _ in range(3):
+        d = rng.normal(size=z.shape)
+        h = 1e-6
+        fd = (energy(z + h * d)[0] - energy(z - h * d)[0]) / (2 * h)
+        assert fd == pytest.approx(grad @ d, rel=1e-5)
