@@ -47,7 +47,11 @@ class FitSettings:
     max_rounds, weight_drop, rings : rounds of weight lowering near inverted tets, each
     dividing the surface weights within ``rings`` vertex rings of them by ``weight_drop``.
     min_volume_ratio : a fitted tet counts as inverted below this volume ratio.
-    untangle_rings : vertex rings around still-folded tets that :func:`untangle` may move.
+    lift_ratio : after the rounds, tets at or below this volume ratio of their source tet
+    (inverted ones included) are lifted above it by :func:`untangle` with this floor, which
+    moves only the vertices around them: a tet crushed flat asks the strain solve for a
+    near-singular strain, while the surface layer carries what the lifted tets no longer fit.
+    untangle_rings : vertex rings around those tets that :func:`untangle` may move at first.
     """
 
     surface_weight: float = 0.1
@@ -60,6 +64,7 @@ class FitSettings:
     weight_drop: float = 8.0
     rings: int = 1
     min_volume_ratio: float = 0.1
+    lift_ratio: float = 0.2
     untangle_rings: int = 1
 
 
@@ -179,7 +184,8 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=No
     "residual_max" / "residual_rms" (distance of the embedded surface to the target, in
     units of the target's bounding-box diagonal), "relaxed_points" (surface points whose
     weight was lowered), "untangled" (tets still inverted after the last round, which
-    :func:`untangle` then repaired; "inverted" counts what even that left),
+    :func:`untangle` then repaired; "inverted" counts what even that left), "lifted" (tets
+    at a volume ratio in (0, ``lift_ratio``] after the last round, lifted with them),
     "repaired_tets" (indices of the tets whose shape the repair changed: their target
     shape is made up, not fitted, so the strain solve should not aim at it).
     """
@@ -278,10 +284,11 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=No
         weights[pts] /= cfg.weight_drop
     ratio = signed_volumes(X, tets) * sign / avol
     folded = int(np.sum(ratio <= 0))
+    low = ratio <= cfg.lift_ratio
     repaired = []
-    if folded:  # what lowering the weights could not unfold: untangle locally, surface aside
+    if np.any(low):  # what lowering the weights left folded or crushed: untangle, surface aside
         X_fit = X
-        X, _ = untangle(X, X0, tets, ratio <= 0, rings=cfg.untangle_rings)
+        X, _ = untangle(X, X0, tets, low, rings=cfg.untangle_rings, floor=cfg.lift_ratio)
         X[held] = X0[held]
         ratio = signed_volumes(X, tets) * sign / avol
         moved = np.any(X != X_fit, axis=1)
@@ -299,6 +306,7 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=No
         "residual_rms": float(np.sqrt(np.mean(res**2))) if n else 0.0,
         "relaxed_points": int(relaxed.sum()),
         "untangled": folded,
+        "lifted": int(np.sum(low)) - folded,
         "repaired_tets": repaired,
     }
     return X, info
@@ -310,7 +318,7 @@ ROUNDS = 4
 UPDATES = 10
 
 
-def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300):
+def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300, floor=0.0):
     """Move the vertices around the tets in ``bad`` until none of them is inverted.
 
     X : (p, 3) positions with some inverted tets; rest : (p, 3) the source tet
@@ -324,17 +332,19 @@ def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300):
         chi(J) = (J + sqrt(J^2 + eps^2)) / 2,
 
     J_e = det F_e relative to the source orientation (both terms are 1 for a rotation).
+    A tet counts as folded while J_e <= ``floor`` (0: inverted or flat; a positive floor
+    also lifts crushed tets, the barrier keeping every unfolded tet unfolded).
     For eps > 0 chi is positive whatever the sign of J, so the minimisation can pass
     through inverted states; each update sets eps = sqrt(1e-12 + 0.04 min(J_min, 0)^2)
     and minimises again (L-BFGS), so eps shrinks with the worst fold and the volume
     term becomes a barrier; once nothing is folded one more minimisation with the
     barrier on lifts the flattest tets. Every tet counts the same, however small:
     validity is a property of each tet. The least folded state reached is kept
-    (fewest tets with J <= 0 anywhere, then the least negative J), so the result is
-    never more folded than ``X``; tets folded on the way join ``bad``, and while any
-    stays folded the moving region grows round by round (0, 1, 3, 7 more rings with
-    the default ``rounds``). Returns (X (p, 3), number of tets (anywhere) still
-    with J <= 0).
+    (fewest tets with J <= 0 anywhere, then fewest with J <= floor, then the least
+    far below the floor), so the result is never more folded than ``X``; tets folded
+    on the way join ``bad``, and while any stays folded the moving region grows round
+    by round (0, 1, 3, 7 more rings with the default ``rounds``). Returns (X (p, 3),
+    number of tets (anywhere) still with J <= 0).
     """
     X = np.array(X, float)
     rest = np.asarray(rest, float)
@@ -347,10 +357,13 @@ def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300):
     def jacobians(Y):
         return det3(deformation_gradient(G, Y[tets])) * sign
 
-    best = (_folding(jacobians(X)), X.copy())  # the fewest folded tets, then the least folded
+    def folding(J):  # fewest inverted tets, then the worst tet the least far below the floor
+        return int(np.sum(J <= 0)), float(max(floor - J.min(), 0.0)), int(np.sum(J <= floor))
+
+    best = (folding(jacobians(X)), X.copy())
     for rnd in range(rounds):
-        target |= jacobians(X) <= 0  # and any tet folded on the way
-        if not np.any(jacobians(X)[target] <= 0):
+        target |= jacobians(X) <= floor  # and any tet folded on the way
+        if not np.any(jacobians(X)[target] <= floor):
             break
         grow = rings - 1 + (2 ** rnd - 1)
         region = _tet_neighbourhood(tets, target, p, rings=grow) if grow > 0 else target
@@ -362,16 +375,16 @@ def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300):
         barrier = False
         for _ in range(UPDATES):
             J_min = float(jacobians(X)[touched].min())
-            if J_min > 0 and barrier:
+            if J_min > floor and barrier:
                 break
-            barrier = J_min > 0
+            barrier = J_min > floor
             energy.eps = np.sqrt(1e-12 + 0.04 * min(J_min, 0.0) ** 2)
             res = minimize(energy, X[free].ravel(), jac=True, method="L-BFGS-B",
                            options={"maxiter": max_iter})
             if not np.isfinite(res.fun):
                 break
             X[free] = res.x.reshape(-1, 3)
-            best = min(best, (_folding(jacobians(X)), X.copy()), key=lambda b: b[0])
+            best = min(best, (folding(jacobians(X)), X.copy()), key=lambda b: b[0])
         X = best[1].copy()
     return X, int(np.sum(jacobians(X) <= 0))
 
@@ -392,11 +405,14 @@ class _distortion:
         F = deformation_gradient(self.Gt, Y[self.T])
         J = det3(F) * self.st
         root = np.sqrt(J * J + self.eps ** 2)
+        # (J + root) / 2, written for J < 0 without the cancellation that would round it to 0
         chi = 0.5 * (J + root)
+        neg = J < 0
+        chi[neg] = 0.5 * self.eps ** 2 / (root[neg] - J[neg])
         if np.any(chi <= 0):
             return np.inf, np.zeros_like(z)
-        dchi = 0.5 * (1.0 + J / root)
-        w = 1.0 / len(J)
+        dchi = chi / root
+        w = 1.0  # a sum: every tet counts the same, and the gradient keeps its scale
         scale = chi ** (-2.0 / 3.0)
         shape = np.einsum("eij,eij->e", F, F) * scale / 3.0
         volume = 0.5 * (J * J + 1.0) / chi
@@ -408,8 +424,3 @@ class _distortion:
             grad[:, c] = np.bincount(self.T.ravel(), gk[:, :, c].ravel(), len(Y))
         return w * float(np.sum(shape + volume)), grad[self.free].ravel()
 
-
-def _folding(J):
-    """How folded a mesh is, from its tets' volume ratios J (m,): (count of J <= 0, the
-    most negative J); smaller is better."""
-    return int(np.sum(J <= 0)), -float(min(J.min(), 0.0))

@@ -236,3 +236,48 @@ def test_untangling_distortion_gradient_matches_finite_differences(eps):
         h = 1e-6
         fd = (energy(z + h * d)[0] - energy(z - h * d)[0]) / (2 * h)
         assert fd == pytest.approx(grad @ d, rel=1e-5)
+
+
+def test_untangle_with_a_floor_lifts_crushed_tets_above_it():
+    """A band of a bar crushed to 5% of its volume (nothing inverted) comes out above the
+    floor of 0.2, and no tet is inverted on the way."""
+    from strain_morph.core.target_fit import untangle
+
+    P, X, T, _ = _crushed_band(0)
+    X[:, 0] = np.where(P[:, 0] < 0.3, P[:, 0], np.where(
+        P[:, 0] > 0.7, P[:, 0] - 0.4 * 0.95, 0.3 + (P[:, 0] - 0.3) * 0.05))  # no jitter
+    sign = np.sign(signed_volumes(P, T))
+    ratio = signed_volumes(X, T) * sign / np.abs(signed_volumes(P, T))
+    assert ratio.min() > 0 and np.sum(ratio <= 0.2) > 0
+    Y, left = untangle(X, P, T, ratio <= 0.2, floor=0.2)
+    after = signed_volumes(Y, T) * sign / np.abs(signed_volumes(P, T))
+    assert left == 0
+    assert after.min() > 0.2
+
+
+def test_fit_lifts_the_tets_a_tight_fit_crushes():
+    """A tight fit (surface weight 10) to a bar whose middle fifth is squashed to 5% of its
+    length crushes tets below a tenth of their volume; with the default lift ratio every
+    fitted tet keeps more than 0.2 of its volume, and the surface takes the difference."""
+    from strain_morph.core.embedding import embed_points
+    from strain_morph.core.meshes import orient_tets
+    from strain_morph.core.target_fit import FitSettings
+
+    P, T = box_tets((10, 4, 4), (1.0, 0.4, 0.4))
+    T = orient_tets(P, T)
+    surface = P[np.any((P < 1e-9) | (P > np.array([1.0, 0.4, 0.4]) - 1e-9), axis=1)]
+    ti, b = embed_points(surface, P, T)
+    x = surface[:, 0]
+    target = surface.copy()
+    target[:, 0] = np.where(x < 0.4, x, np.where(x > 0.6, x - 0.2 * 0.95, 0.4 + (x - 0.4) * 0.05))
+
+    def fit(lift):
+        X, info = fit_target(P, T, ti, b, target,
+                             settings=FitSettings(surface_weight=10.0, lift_ratio=lift))
+        return volume_ratios(P, X, T).min(), info
+
+    crushed, _ = fit(0.0)
+    lifted, info = fit(FitSettings().lift_ratio)
+    assert crushed < 0.15
+    assert lifted > FitSettings().lift_ratio
+    assert info["lifted"] > 0 and info["inverted"] == 0
