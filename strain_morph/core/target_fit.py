@@ -337,7 +337,7 @@ def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300, floor=
     For eps > 0 chi is positive whatever the sign of J, so the minimisation can pass
     through inverted states; each update sets eps = sqrt(1e-12 + 0.04 min(J_min, 0)^2)
     and minimises again (L-BFGS), so eps shrinks with the worst fold and the volume
-    term becomes a barrier; once nothing is folded one more minimisation with the
+    term becomes a barrier; once nothing is inverted one more minimisation with the
     barrier on lifts the flattest tets. Every tet counts the same, however small:
     validity is a property of each tet. The least folded state reached is kept
     (fewest tets with J <= 0 anywhere, then fewest with J <= floor, then the least
@@ -375,9 +375,9 @@ def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300, floor=
         barrier = False
         for _ in range(UPDATES):
             J_min = float(jacobians(X)[touched].min())
-            if J_min > floor and barrier:
-                break
-            barrier = J_min > floor
+            if J_min > 0 and barrier:
+                break  # with nothing inverted eps stays put: one minimisation is all it takes
+            barrier = J_min > 0
             energy.eps = np.sqrt(1e-12 + 0.04 * min(J_min, 0.0) ** 2)
             res = minimize(energy, X[free].ravel(), jac=True, method="L-BFGS-B",
                            options={"maxiter": max_iter})
