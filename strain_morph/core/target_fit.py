@@ -288,8 +288,8 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=No
     repaired = []
     if np.any(low):  # what lowering the weights left folded or crushed: untangle, surface aside
         X_fit = X
-        X, _ = untangle(X, X0, tets, low, rings=cfg.untangle_rings, floor=cfg.lift_ratio)
-        X[held] = X0[held]
+        X, _ = untangle(X, X0, tets, low, rings=cfg.untangle_rings, floor=cfg.lift_ratio,
+                        fixed=held)
         ratio = signed_volumes(X, tets) * sign / avol
         moved = np.any(X != X_fit, axis=1)
         repaired = np.flatnonzero(moved[tets].any(axis=1) | (ratio <= 0)).tolist()
@@ -318,13 +318,15 @@ ROUNDS = 4
 UPDATES = 10
 
 
-def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300, floor=0.0):
+def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300, floor=0.0,
+             fixed=None):
     """Move the vertices around the tets in ``bad`` until none of them is inverted.
 
     X : (p, 3) positions with some inverted tets; rest : (p, 3) the source tet
     vertices (the shape of each tet in ``rest`` is its ideal shape); tets : (m, 4);
-    bad : (m,) bool, the tets to repair. The vertices of the tets within
-    ``rings - 1`` vertex rings of ``bad`` move, all others stay. They minimise the
+    bad : (m,) bool, the tets to repair; fixed : (p,) bool or None, vertices that never move.
+    The other vertices of the tets within ``rings - 1`` vertex rings of ``bad`` move, all
+    others stay. They minimise the
     regularised distortion of the tets they touch of Garanzha et al. 2021
     ("Foldover-free maps in 50 lines of code"), the mean over those tets of ::
 
@@ -367,9 +369,13 @@ def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300, floor=
             break
         grow = rings - 1 + (2 ** rnd - 1)
         region = _tet_neighbourhood(tets, target, p, rings=grow) if grow > 0 else target
-        free = np.unique(tets[region])
         is_free = np.zeros(p, bool)
-        is_free[free] = True
+        is_free[tets[region]] = True
+        if fixed is not None:
+            is_free &= ~np.asarray(fixed, bool)
+        free = np.flatnonzero(is_free)
+        if len(free) == 0:
+            break
         touched = np.flatnonzero(is_free[tets].any(axis=1))
         energy = _distortion(X, free, tets[touched], G[touched], sign[touched])
         barrier = False

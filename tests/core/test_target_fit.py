@@ -281,3 +281,17 @@ def test_fit_lifts_the_tets_a_tight_fit_crushes():
     assert crushed < 0.15
     assert lifted > FitSettings().lift_ratio
     assert info["lifted"] > 0 and info["inverted"] == 0
+
+
+def test_untangle_never_moves_fixed_vertices():
+    """Vertices marked fixed (the fit's pinned ones: where the target is the source) stay
+    exactly where they are, and the fold is still repaired around them."""
+    from strain_morph.core.target_fit import untangle
+
+    P, X, T, folded = _crushed_band(0)
+    fixed = np.zeros(len(P), bool)
+    fixed[T[folded][0, 0]] = True  # one corner of a folded tet
+    fixed[P[:, 0] < 1e-9] = True   # and the bar's first face
+    Y, left = untangle(X, P, T, folded, fixed=fixed)
+    np.testing.assert_array_equal(Y[fixed], X[fixed])
+    assert left == 0
