@@ -9,7 +9,7 @@ separate vertices; each group becomes one point placed where it keeps the surfac
 
 import numpy as np
 
-from .meshes import vertex_normals
+from .meshes import unique_rows, vertex_normals
 
 __all__ = ["cluster_vertices", "merge_duplicate_faces"]
 
@@ -42,8 +42,7 @@ def cluster_vertices(points, faces, cell):
     sign = vn[np.arange(len(points)), axis] >= 0
     cells = np.floor((points - points.min(axis=0)) / cell).astype(np.int64)
     key = np.column_stack([cells, axis * 2 + sign])
-    _, inverse = np.unique(key, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
+    _, inverse = unique_rows(key, return_inverse=True)
     q = _cluster_positions(points, faces, fn, inverse, cell)
     g = inverse[faces]
     keep = (g[:, 0] != g[:, 1]) & (g[:, 1] != g[:, 2]) & (g[:, 0] != g[:, 2])
@@ -67,9 +66,7 @@ def merge_duplicate_faces(g):
     a, b, c = g[:, 0], g[:, 1], g[:, 2]
     inversions = (a > b).astype(int) + (a > c) + (b > c)
     sign = np.where(inversions % 2 == 0, 1, -1)
-    _, first, group = np.unique(np.sort(g, axis=1), axis=0, return_index=True,
-                                return_inverse=True)
-    group = group.ravel()
+    _, first, group = unique_rows(np.sort(g, axis=1), return_index=True, return_inverse=True)
     net = np.bincount(group, weights=sign, minlength=len(first))
     # a representative with the net orientation: the first face of that sign in the group
     order = np.lexsort((np.arange(len(g)), -sign * np.sign(net[group])))

@@ -17,7 +17,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from .embedding import barycentric, embed_points
-from .meshes import vertex_normals
+from .meshes import unique_rows, vertex_normals
 
 
 @dataclass(frozen=True)
@@ -84,13 +84,7 @@ def find_contacts(points, faces, edge, settings=None):
     cell = 0.5 * radius
     key = np.concatenate([np.floor((points - points.min(0)) / cell).astype(np.int64),
                           (normals > 0).astype(np.int64)], axis=1)
-    # one int64 per row (lexicographic, like unique(axis=0), which holds the GIL far longer)
-    dims = key.max(axis=0) + 1
-    if np.prod(dims.astype(float)) < 2.0**62:
-        _, cl = np.unique(np.ravel_multi_index(key.T, dims), return_inverse=True)
-    else:
-        _, cl = np.unique(key, axis=0, return_inverse=True)
-    cl = cl.ravel()
+    _, cl = unique_rows(key, return_inverse=True)
     nc = int(cl.max()) + 1
     cnt = np.bincount(cl, minlength=nc)
     centre = np.stack([np.bincount(cl, points[:, k], nc) for k in range(3)], axis=1) / cnt[:, None]

@@ -23,6 +23,7 @@ from scipy.spatial import cKDTree
 
 from .checks import check_cells
 from .errors import MorphError
+from .meshes import unique_rows
 from .strain import cofactor3, edge_matrix, inv3
 
 __all__ = ["embed_points", "apply_embedding", "barycentric"]
@@ -205,7 +206,7 @@ _LOCAL_FACES = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])
 def _boundary_faces(tets):
     """Faces used by exactly one tet: (b,) owning tet and (b,) local face number (0..3)."""
     faces = np.sort(tets[:, _LOCAL_FACES].reshape(-1, 3), axis=1)
-    _, inverse, counts = np.unique(faces, axis=0, return_inverse=True, return_counts=True)
+    _, inverse, counts = unique_rows(faces, return_inverse=True, return_counts=True)
     once = np.flatnonzero(counts[inverse.ravel()] == 1)
     return once // 4, once % 4
 

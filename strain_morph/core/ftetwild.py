@@ -3,8 +3,10 @@
 pytetwild holds Python's GIL for its whole call, so by default it runs in a child process (the same
 interpreter, the same ``sys.path``) that is polled: the caller stays responsive, ``progress`` is
 reported while waiting (the stage is read from fTetWild's console output) and ``cancel`` kills the
-child at once. Where no child process can be started, or it cannot import pytetwild, fTetWild runs
-in this process instead, with a warning (it then cannot be cancelled mid-way).
+child at once; the child runs ``CHILD_NICENESS`` below its caller (POSIX), so the caller's
+threads (a UI's main thread) come first. Where no child process can be started, or it cannot
+import pytetwild, fTetWild runs in this process instead, with a warning (it then cannot be
+cancelled mid-way).
 
 The callables shared by the functions here: ``report(fraction, message)`` shows progress,
 ``cancel`` is a ``threading.Event`` (or None), ``say(message)`` passes a warning to the caller.
@@ -28,14 +30,20 @@ from .errors import Cancelled, MorphError
 __all__ = ["run_ftetwild", "run_in_process", "run_child", "expected_seconds", "require_pytetwild"]
 
 _POLL_SECONDS = 0.05
+#: Niceness the fTetWild child adds to its own (POSIX): the caller's threads come first.
+CHILD_NICENESS = 5
 _PROGRESS_SECONDS = 0.25
 
 # Run by the child process: only numpy and pytetwild, no import of this package (which Blender
 # imports under a name like ``bl_ext.<repo>.strain_morph`` that a plain interpreter cannot import).
 _CHILD_CODE = r"""
-import json, sys
+import json, os, sys
 import numpy as np
 src, dst, params = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+try:  # below the caller (a UI's main thread): fTetWild's threads would take every core
+    os.nice(int(sys.argv[4]))
+except (AttributeError, OSError, IndexError, ValueError):
+    pass
 try:
     import pytetwild
 except ImportError as exc:
@@ -199,7 +207,8 @@ def run_child(points, faces, params, report, cancel, expected, say):
         with open(log, "wb") as logf, open(err, "wb") as errf:
             try:
                 proc = subprocess.Popen(
-                    [python, "-c", _CHILD_CODE, src, dst, json.dumps(child_params)],
+                    [python, "-c", _CHILD_CODE, src, dst, json.dumps(child_params),
+                     str(CHILD_NICENESS)],
                     stdin=subprocess.DEVNULL, stdout=logf, stderr=errf, env=env,
                     cwd=tmp)   # fTetWild drops debug files (__tracked_surface.stl) in its cwd
             except OSError as exc:

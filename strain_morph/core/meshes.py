@@ -84,6 +84,42 @@ def orient_tets(points, tets):
     return tets
 
 
+def unique_rows(rows, *, return_index=False, return_inverse=False, return_counts=False):
+    """``np.unique(rows, axis=0, ...)`` for integer rows (k, c), through one int64 key per row.
+
+    The rows, shifted to start at 0 per column, are numbered in mixed radix (lexicographic,
+    as ``unique(axis=0)`` orders them), so the answer is the same; ``unique(axis=0)`` sorts a
+    structured view instead, several times slower, and holds the GIL all that time. Falls
+    back to it when the key would not fit. Returns what ``np.unique`` returns for the same
+    flags (unique rows (u, c), then index (u,), inverse (k,), counts (u,) as asked).
+    """
+    rows = np.asarray(rows, np.int64)
+    if rows.ndim != 2 or len(rows) == 0:
+        return np.unique(rows, axis=0, return_index=return_index,
+                         return_inverse=return_inverse, return_counts=return_counts)
+    low = rows.min(axis=0)
+    dims = rows.max(axis=0) - low + 1
+    if np.prod(dims.astype(float)) >= 2.0 ** 62:
+        out = np.unique(rows, axis=0, return_index=return_index,
+                        return_inverse=return_inverse, return_counts=return_counts)
+        if return_inverse:  # the same flat (k,) inverse whatever numpy's version
+            out = list(out)
+            out[1 + return_index] = out[1 + return_index].ravel()
+            out = tuple(out)
+        return out
+    key = np.ravel_multi_index((rows - low).T, dims)
+    _, first, inverse, counts = np.unique(key, return_index=True, return_inverse=True,
+                                          return_counts=True)
+    out = [rows[first]]
+    if return_index:
+        out.append(first)
+    if return_inverse:
+        out.append(inverse.ravel())
+    if return_counts:
+        out.append(counts)
+    return out[0] if len(out) == 1 else tuple(out)
+
+
 def boundary_faces(tets):
     """Outward boundary triangles of a positively oriented tet mesh.
 
@@ -92,7 +128,7 @@ def boundary_faces(tets):
     """
     local = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
     F = np.asarray(tets)[:, local].reshape(-1, 3)
-    _, first, count = np.unique(np.sort(F, axis=1), axis=0, return_index=True, return_counts=True)
+    _, first, count = unique_rows(np.sort(F, axis=1), return_index=True, return_counts=True)
     return F[np.sort(first[count == 1])].astype(np.int64)
 
 
@@ -130,7 +166,7 @@ def face_pieces(tets):
     if m == 0:
         return 0, np.zeros(0, np.int64)
     tri = np.sort(tets[:, [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]].reshape(-1, 3), axis=1)
-    _, which = np.unique(tri, axis=0, return_inverse=True)
+    _, which = unique_rows(tri, return_inverse=True)
     incidence = coo_matrix((np.ones(4 * m), (np.repeat(np.arange(m), 4), which.ravel())),
                            shape=(m, int(which.max()) + 1)).tocsr()
     return connected_components(incidence @ incidence.T, directed=False)

@@ -1,7 +1,9 @@
 """meshes: vertex normals (area-weighted, and the mask of vertices that have one); the pieces
-of a tet mesh joined through triangles, and splitting it where pieces meet at a vertex or an edge."""
+of a tet mesh joined through triangles, and splitting it where pieces meet at a vertex or an edge;
+unique rows of an index array."""
 
 import numpy as np
+import pytest
 
 from strain_morph.core.meshes import (box_tets, boundary_faces, face_pieces, orient_tets,
                                      split_at_joints, vertex_normals)
@@ -75,3 +77,19 @@ def test_split_at_joints_leaves_a_face_connected_mesh_alone():
     points, tets = box_tets((2, 2, 2))
     q, t = split_at_joints(points, tets)
     assert q is points and t is tets
+
+
+@pytest.mark.parametrize("high", [5, 40, 2**40])
+def test_unique_rows_is_numpys_unique_along_rows(high):
+    """Same unique rows, first indices, inverse and counts as np.unique(axis=0), negative
+    entries included; rows too wide for one int64 key take numpy's own path."""
+    from strain_morph.core.meshes import unique_rows
+
+    rng = np.random.default_rng(3)
+    rows = rng.integers(-high, high, size=(500, 3))
+    rows[250:] = rows[:250][rng.permutation(250)]  # duplicates
+    want = np.unique(rows, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    got = unique_rows(rows, return_index=True, return_inverse=True, return_counts=True)
+    for w, g in zip(want, got):
+        np.testing.assert_array_equal(np.ravel(w) if w.ndim < 2 else w, g)
+    np.testing.assert_array_equal(unique_rows(rows), want[0])

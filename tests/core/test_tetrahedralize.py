@@ -292,6 +292,27 @@ def test_child_without_pytetwild_falls_back_in_process(cache, monkeypatch):
     assert len(tets) == 1
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="niceness is POSIX")
+def test_child_runs_below_the_callers_priority(cache, monkeypatch, tmp_path):
+    """fTetWild's child process runs CHILD_NICENESS below its caller, so a UI thread that
+    polls it keeps its core (a pytetwild stand-in on the child's path records its niceness)."""
+    import os
+
+    fake = tmp_path / "fake"
+    fake.mkdir()
+    seen = tmp_path / "niceness.txt"
+    (fake / "pytetwild.py").write_text(
+        "import os\nimport numpy as np\n"
+        "def tetrahedralize(v, f, **kw):\n"
+        f"    open({str(seen)!r}, 'w').write(str(os.nice(0)))\n"
+        "    return np.eye(4, 3), np.array([[0, 1, 2, 3]], np.int32)\n")
+    monkeypatch.syspath_prepend(str(fake))
+    v, f = icosphere(0)
+    pts, tets = tetrahedralize(v, f, cache_dir=cache)
+    assert len(tets) == 1
+    assert int(seen.read_text()) == min(os.nice(0) + F.CHILD_NICENESS, 19)
+
+
 def test_child_failure_is_a_morph_error_with_its_message(cache, monkeypatch):
     monkeypatch.setattr(F, "_CHILD_CODE", "import sys\nsys.exit('fTetWild exploded')\n")
     v, f = icosphere(0)
