@@ -326,9 +326,9 @@ def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300, floor=
     vertices (the shape of each tet in ``rest`` is its ideal shape); tets : (m, 4);
     bad : (m,) bool, the tets to repair; fixed : (p,) bool or None, vertices that never move.
     The other vertices of the tets within ``rings - 1`` vertex rings of ``bad`` move, all
-    others stay. They minimise the
-    regularised distortion of the tets they touch of Garanzha et al. 2021
-    ("Foldover-free maps in 50 lines of code"), the mean over those tets of ::
+    others stay. They minimise the regularised distortion of the tets they touch of
+    Garanzha et al. 2021 ("Foldover-free maps in 50 lines of code"), the sum over those
+    tets of ::
 
         |F_e|^2 / (3 chi(J_e)^(2/3))  +  (J_e^2 + 1) / (2 chi(J_e)),
         chi(J) = (J + sqrt(J^2 + eps^2)) / 2,
@@ -342,11 +342,11 @@ def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300, floor=
     term becomes a barrier; once nothing is inverted one more minimisation with the
     barrier on lifts the flattest tets. Every tet counts the same, however small:
     validity is a property of each tet. The least folded state reached is kept
-    (fewest tets with J <= 0 anywhere, then fewest with J <= floor, then the least
-    far below the floor), so the result is never more folded than ``X``; tets folded
-    on the way join ``bad``, and while any stays folded the moving region grows round
-    by round (0, 1, 3, 7 more rings with the default ``rounds``). Returns (X (p, 3),
-    number of tets (anywhere) still with J <= 0).
+    (fewest tets with J <= 0 anywhere, then the worst tet the least far below the
+    floor, then fewest at or below it), so the result is never more folded than
+    ``X``; tets folded on the way join ``bad``, and while any stays folded the moving
+    region grows round by round (0, 1, 3, 7 more rings with the default ``rounds``).
+    Returns (X (p, 3), number of tets (anywhere) still with J <= 0).
     """
     X = np.array(X, float)
     rest = np.asarray(rest, float)
@@ -377,7 +377,7 @@ def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300, floor=
         if len(free) == 0:
             break
         touched = np.flatnonzero(is_free[tets].any(axis=1))
-        energy = _distortion(X, free, tets[touched], G[touched], sign[touched])
+        energy = _Distortion(X, free, tets[touched], G[touched], sign[touched])
         barrier = False
         for _ in range(UPDATES):
             J_min = float(jacobians(X)[touched].min())
@@ -395,7 +395,7 @@ def untangle(X, rest, tets, bad, *, rings=1, rounds=ROUNDS, max_iter=300, floor=
     return X, int(np.sum(jacobians(X) <= 0))
 
 
-class _distortion:
+class _Distortion:
     """The regularised distortion of :func:`untangle` as a function of the free vertices'
     coordinates z (3 k,): (energy, gradient (3 k,)). X : (p, 3) the other vertices'
     positions; free : (k,) the free vertices; T : (t, 4) the tets they touch, Gt (t, 4, 3)
@@ -418,15 +418,14 @@ class _distortion:
         if np.any(chi <= 0):
             return np.inf, np.zeros_like(z)
         dchi = chi / root
-        w = 1.0  # a sum: every tet counts the same, and the gradient keeps its scale
         scale = chi ** (-2.0 / 3.0)
         shape = np.einsum("eij,eij->e", F, F) * scale / 3.0
         volume = 0.5 * (J * J + 1.0) / chi
         dJ = (J - (2.0 / 3.0 * shape + volume) * dchi) / chi
         dF = (2.0 / 3.0) * scale[:, None, None] * F + (dJ * self.st)[:, None, None] * cofactor3(F)
-        gk = np.einsum("eij,ekj->eki", w * dF, self.Gt)  # dE/dx_k = dE/dF g_k
+        gk = np.einsum("eij,ekj->eki", dF, self.Gt)  # dE/dx_k = dE/dF g_k
         grad = np.zeros(Y.shape)
         for c in range(3):
             grad[:, c] = np.bincount(self.T.ravel(), gk[:, :, c].ravel(), len(Y))
-        return w * float(np.sum(shape + volume)), grad[self.free].ravel()
+        return float(np.sum(shape + volume)), grad[self.free].ravel()
 

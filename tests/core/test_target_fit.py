@@ -183,7 +183,8 @@ def _crushed_band(seed):
     x = P[:, 0]
     X = P.copy()
     X[:, 0] = np.where(x < 0.3, x, np.where(x > 0.7, x - 0.4 * 0.95, 0.3 + (x - 0.3) * 0.05))
-    inside = (x > 0.3 + 1e-9) & (x < 0.7 - 1e-9) & np.all((P[:, 1:] > 1e-9) & (P[:, 1:] < 0.6 - 1e-9), axis=1)
+    inside = (x > 0.3 + 1e-9) & (x < 0.7 - 1e-9) & np.all(
+        (P[:, 1:] > 1e-9) & (P[:, 1:] < 0.6 - 1e-9), axis=1)
     X[inside, 0] += np.random.default_rng(seed).normal(0.0, 0.5 * 0.1 * 0.05, inside.sum())
     folded = signed_volumes(X, T) * np.sign(signed_volumes(P, T)) <= 0
     return P, X, T, folded
@@ -215,11 +216,11 @@ def test_untangle_unfolds_a_crushed_band():
 
 
 @pytest.mark.parametrize("eps", [0.3, 0.01])
-def test_untangling_distortion_gradient_matches_finite_differences(eps):
+def test_untangling_Distortion_gradient_matches_finite_differences(eps):
     """The gradient of untangle's regularised distortion (tangled and untangled tets alike)."""
     from strain_morph.core.meshes import orient_tets
     from strain_morph.core.strain import shape_gradients
-    from strain_morph.core.target_fit import _distortion
+    from strain_morph.core.target_fit import _Distortion
 
     P, T = box_tets((3, 3, 3), (1.0, 1.0, 1.0))
     T = orient_tets(P, T)
@@ -227,7 +228,7 @@ def test_untangling_distortion_gradient_matches_finite_differences(eps):
     X = P + rng.normal(0.0, 0.15, P.shape)  # some tets inverted
     assert np.any(signed_volumes(X, T) * np.sign(signed_volumes(P, T)) <= 0)
     free = np.arange(0, len(P), 2)
-    energy = _distortion(X, free, T, shape_gradients(P, T), np.sign(signed_volumes(P, T)))
+    energy = _Distortion(X, free, T, shape_gradients(P, T), np.sign(signed_volumes(P, T)))
     energy.eps = eps
     z = X[free].ravel()
     _, grad = energy(z)
