@@ -2,13 +2,40 @@
 
 Strains are in the axes of the source's canonical placement (5.1). The source
 strain is zero, so both rules are functions of the target strain and t only.
+
+A strain e is the Cauchy-Green tensor C = I + 2 E of some deformation only where C is
+positive definite (:func:`not_metric`). Eq. (4) keeps that between the source and the target
+(C(t) = (1 - t) I + t C1 is a convex combination). Eq. (20)-(22) with the shear interpolated
+linearly does not: the lengths grow slower than the squared lengths of eq. (4) while the
+shear grows as fast, and a tetrahedron stretched a few times and sheared has no volume at
+all part way (det C(t) < 0), which the solver then crushes it towards. The ``length`` rule
+here writes the shear as what it is, the lengths of two deformed canonical axes times the
+cosine of the angle between them (``g_ab = l_a l_b cos theta_ab``), and changes the lengths
+linearly (eq. 17) and the cosines linearly: C(t) = L(t) ((1 - t) I + t Gamma1) L(t), positive
+definite for every t in [0, 1]. Where the lengths do not change this is the paper's linear
+shear exactly.
 """
 
 import numpy as np
 
 from .errors import MorphError
+from .strain import VOIGT, det3, strain_to_tensor
 
 METHODS = ("linear", "length")
+
+#: The canonical axes a, b of each shear component g_ab (strain order of eq. 1).
+SHEAR_AXES = VOIGT[3:]
+
+
+def not_metric(strain):
+    """Which strains are no Cauchy-Green tensor of a deformation.
+
+    strain : (m, 6) in the order of eq. (1). Returns (m,) bool: True where C = I + 2 E is
+    not positive definite (a leading minor of C is not positive).
+    """
+    C = np.eye(3) + 2.0 * strain_to_tensor(strain)
+    m2 = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2
+    return (C[:, 0, 0] <= 0.0) | (m2 <= 0.0) | (det3(C) <= 0.0)
 
 
 def interpolate_strain(target_strain, t, method="linear"):
@@ -18,29 +45,47 @@ def interpolate_strain(target_strain, t, method="linear"):
     t : float; values outside [0, 1] extrapolate.
     method : "linear" (eq. 4: ``eps^t = t eps^1``) or "length" (eq. 20-22 for
     the three tension components, so lengths along the canonical axes change
-    linearly in t; shear stays linear).
+    linearly in t; the cosines of the angles between those axes change linearly, see the
+    module docstring).
     Returns (m, 6) float. Raises :class:`MorphError` where eq. (20)-(22) is
-    undefined (``1 + 2 eps <= 0``) or where extrapolation would shrink an axis
-    length to zero or below.
+    undefined (``1 + 2 eps <= 0``), where extrapolation would shrink an axis
+    length to zero or below, and where it leaves a strain that is no deformation's
+    (:func:`not_metric`).
     """
     e1 = np.asarray(target_strain, dtype=float)
     t = float(t)
-    if method == "linear":
-        return t * e1
-    if method != "length":
+    if method not in METHODS:
         raise MorphError(f"interpolation must be one of {METHODS}, not {method!r}")
-    out = t * e1
+    if method == "linear":
+        out = t * e1
+    else:
+        out = _length_rule(e1, t)
+    if not 0.0 <= t <= 1.0:  # within [0, 1] both rules keep a metric by construction
+        bad = not_metric(out)
+        if np.any(bad):
+            raise MorphError(
+                f"at t = {t:g} the extrapolated strain of tetrahedron {int(np.argmax(bad))} "
+                "is no deformation's (a stretch reaches zero); extrapolate less")
+    return out
+
+
+def _length_rule(e1, t):
     stretch_sq = 1.0 + 2.0 * e1[:, :3]
     if np.any(stretch_sq <= 0.0):
         bad = int(np.argwhere(stretch_sq <= 0.0)[0, 0])
         raise MorphError(
             f"length-preserving interpolation is undefined for tetrahedron {bad} "
             "(1 + 2 eps <= 0: it is flattened in the target); use linear interpolation")
-    length = t * np.sqrt(stretch_sq) + (1.0 - t)  # eq. (17): dS^t / dS^0
+    stretch = np.sqrt(stretch_sq)
+    length = t * stretch + (1.0 - t)  # eq. (17): dS^t / dS^0
     if np.any(length <= 0.0):
         bad = int(np.argwhere(length <= 0.0)[0, 0])
         raise MorphError(
             f"at t = {t:g} the length-preserving rule shrinks tetrahedron {bad} to zero length; "
             "extrapolate less or use linear interpolation")
+    a, b = SHEAR_AXES[:, 0], SHEAR_AXES[:, 1]
+    cosine = e1[:, 3:] / (stretch[:, a] * stretch[:, b])  # of the angle between axes a and b
+    out = np.empty_like(e1)
     out[:, :3] = 0.5 * (length**2 - 1.0)  # eq. (20)-(22)
+    out[:, 3:] = length[:, a] * length[:, b] * (t * cosine)
     return out

@@ -29,12 +29,12 @@ import numpy as np
 from . import surface as S
 from .checks import check_anchors, check_points
 from .errors import MorphError
-from .interpolation import METHODS
+from .interpolation import METHODS, SHEAR_AXES, not_metric
 from .map_back import SurfaceMapper
 from .pipeline import _check_input as _check_tets_input, _orient, morph_keys
 from .rigid_frame import axis_angle_matrix, x_rotation
 from .splines import KeySpline, RotationSpline
-from .strain import signed_volumes, strain_to_tensor
+from .strain import signed_volumes
 
 
 def check_keys(keys, key_times):
@@ -72,6 +72,10 @@ def _normalized(key_times, times):
     return (key_times - t0) / span, (times - t0) / span, (lambda s: t0 + s * span)
 
 
+#: Times from 0 to the requested ones at which the interpolated strains are checked.
+CHECKS = 257
+
+
 def _strain_model(spline, interpolation, times_s, to_time):
     """``strain_model`` for :func:`pipeline.morph_keys`: the key strains on ``spline``."""
 
@@ -84,14 +88,6 @@ def _strain_model(spline, interpolation, times_s, to_time):
     def model(strains):
         if interpolation == "linear":
             strain_at = spline.curve(strains)
-
-            def check(s, e):
-                C = np.eye(3) + 2.0 * strain_to_tensor(e)  # Cauchy-Green: positive definite
-                m1 = C[:, 0, 0]
-                m2 = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2
-                bad = (m1 <= 0) | (m2 <= 0) | (np.linalg.det(C) <= 0)
-                if np.any(bad):
-                    raise undefined(s, int(np.argmax(bad)), "a stretch reaches zero")
         else:
             sq = [1.0 + 2.0 * e[:, :3] for e in strains]
             for k, q in enumerate(sq):
@@ -100,8 +96,11 @@ def _strain_model(spline, interpolation, times_s, to_time):
                     raise MorphError(
                         f"length-preserving interpolation is undefined for tetrahedron {bad} "
                         f"(1 + 2 eps <= 0: it is flattened in key {k}); use linear interpolation")
-            lengths = spline.curve([np.ones_like(sq[0])] + [np.sqrt(q) for q in sq[1:]])
-            shears = spline.curve([e[:, 3:] for e in strains])
+            stretches = [np.ones_like(sq[0])] + [np.sqrt(q) for q in sq[1:]]
+            lengths = spline.curve(stretches)
+            a, b = SHEAR_AXES[:, 0], SHEAR_AXES[:, 1]
+            # the cosines of the angles between the deformed canonical axes (interpolation.py)
+            cosines = spline.curve([e[:, 3:] / (q[:, a] * q[:, b]) for e, q in zip(strains, stretches)])
 
             def strain_at(s):
                 length = lengths(s)
@@ -110,14 +109,16 @@ def _strain_model(spline, interpolation, times_s, to_time):
                                     "a stretch along a canonical axis reaches zero")
                 out = np.empty((len(length), 6))
                 out[:, :3] = 0.5 * (length**2 - 1.0)  # eq. (20)-(22)
-                out[:, 3:] = shears(s)
+                out[:, 3:] = length[:, a] * length[:, b] * cosines(s)
                 return out
 
-            def check(s, e):
-                pass
-
-        for s in np.unique(times_s):  # fail before solving
-            check(s, strain_at(s))
+        # fail before solving: the march passes every time from 0 to the requested ones, and
+        # a spline through metrics may leave them in between
+        reach = (min(0.0, float(np.min(times_s))), max(0.0, float(np.max(times_s))))
+        for s in np.concatenate([np.unique(times_s), np.linspace(*reach, CHECKS)]):
+            bad = not_metric(strain_at(s))
+            if np.any(bad):
+                raise undefined(s, int(np.argmax(bad)), "a stretch reaches zero")
         return strain_at
 
     return model

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from strain_morph.core import MorphError
-from strain_morph.core.interpolation import interpolate_strain
+from strain_morph.core.interpolation import interpolate_strain, not_metric
+from strain_morph.core.strain import strain_of, strain_to_tensor
 
 
 def test_linear_is_eq4():
@@ -14,15 +15,74 @@ def test_linear_is_eq4():
 @pytest.mark.parametrize("s", [3.0, 0.4])
 def test_length_rule_changes_axis_length_linearly(s):
     # uniform stretch by s along canonical x: eps_x = (s^2 - 1) / 2
-    e1 = np.array([[0.5 * (s**2 - 1), 0, 0, 0.1, 0.2, 0.3]])
+    e1 = np.array([[0.5 * (s**2 - 1), 0, 0, 0.02, 0.04, 0.06]])
     for t in (0.0, 0.3, 0.5, 1.0, 1.2):
         length = np.sqrt(1 + 2 * interpolate_strain(e1, t, "length")[0, 0])
         assert abs(length - (1 + t * (s - 1))) < 1e-12  # eq. (17): linear in t
+        if 1 + t * (s**2 - 1) <= 0:  # eq. (4) extrapolated shrinks x to nothing first
+            with pytest.raises(MorphError, match="extrapolate less"):
+                interpolate_strain(e1, t, "linear")
+            continue
         lin_sq = 1 + 2 * interpolate_strain(e1, t, "linear")[0, 0]
         assert abs(lin_sq - (1 + t * (s**2 - 1))) < 1e-12  # closed form of eq. (4): squared length
     mid_lin = np.sqrt(1 + 2 * interpolate_strain(e1, 0.5, "linear")[0, 0])
     assert abs(mid_lin - (1 + s) / 2) > 0.05  # linear strain does not change length linearly
-    np.testing.assert_allclose(interpolate_strain(e1, 0.5, "length")[0, 3:], 0.5 * e1[0, 3:])
+    np.testing.assert_allclose(interpolate_strain(e1, 1.0, "length"), e1, rtol=1e-12)
+
+
+def axes_of(F):
+    """Lengths (3,) of the deformed canonical axes F e_a and the cosines of their angles
+    (yz, zx, xy)."""
+    length = np.linalg.norm(F, axis=0)
+    unit = F / length
+    return length, np.array([unit[:, 1] @ unit[:, 2], unit[:, 2] @ unit[:, 0], unit[:, 0] @ unit[:, 1]])
+
+
+def test_length_rule_changes_lengths_and_the_cosines_of_the_axes_angles_linearly():
+    F = np.array([[3.0, 2.5, 0.2], [0.4, 2.0, -0.3], [0.1, 0.5, 1.5]])  # stretched and sheared
+    e1 = strain_of(F[None])
+    l1, c1 = axes_of(F)
+    for t in (0.0, 0.2, 0.35, 0.5, 0.8, 1.0):
+        C = np.eye(3) + 2 * strain_to_tensor(interpolate_strain(e1, t, "length"))[0]
+        lt = np.sqrt(np.diag(C))
+        np.testing.assert_allclose(lt, 1 + t * (l1 - 1), rtol=1e-12)
+        ct = np.array([C[1, 2], C[2, 0], C[0, 1]]) / lt[[1, 2, 0]] / lt[[2, 0, 1]]
+        np.testing.assert_allclose(ct, t * c1, atol=1e-12)
+
+
+def test_length_rule_without_stretch_is_the_papers_linear_shear():
+    e1 = np.array([[0.0, 0.0, 0.0, 0.3, -0.2, 0.4]])
+    for t in (0.25, 0.5, 0.9):
+        np.testing.assert_allclose(interpolate_strain(e1, t, "length"), t * e1, atol=1e-15)
+
+
+def test_length_rule_keeps_a_deformation_where_linear_shear_would_not():
+    # both axes stretched 4x, 18 degrees apart: eq. (20)-(22) with linear shear part way is a
+    # "tensor" whose xy entry exceeds the product of the axis lengths (no deformation has it)
+    F = np.array([[4.0, 4 * np.cos(0.1 * np.pi), 0], [0, 4 * np.sin(0.1 * np.pi), 0], [0, 0, 1]])
+    e1 = strain_of(F[None])
+    ts = np.linspace(0, 1, 101)
+    papers = []
+    for t in ts:
+        e = interpolate_strain(e1, t, "length")
+        assert not not_metric(e)[0]
+        paper = e.copy()
+        paper[:, 3:] = t * e1[:, 3:]
+        papers.append(not_metric(paper)[0])
+    assert any(papers)
+
+
+def test_not_metric_closed_forms():
+    assert not not_metric(strain_of(np.array([np.diag([2.0, 0.5, 1.0])])))[0]
+    assert not_metric(np.array([[-0.5, 0, 0, 0, 0, 0]]))[0]  # zero length along x
+    assert not_metric(np.array([[0, 0, 0, 0, 0, 1.0]]))[0]  # x and y axes of length 1, dot 1
+
+
+def test_extrapolation_that_leaves_the_deformations_is_a_morph_error():
+    e1 = np.array([[0.5 * (0.25 - 1), 0, 0, 0, 0, 0]])  # x halved: C_xx(t) = 1 - 0.75 t
+    interpolate_strain(e1, 1.2, "linear")
+    with pytest.raises(MorphError, match="extrapolate less"):
+        interpolate_strain(e1, 1.5, "linear")
 
 
 def test_length_rule_undefined_is_a_morph_error():
@@ -32,3 +92,23 @@ def test_length_rule_undefined_is_a_morph_error():
         interpolate_strain(np.array([[0.5 * (0.25 - 1), 0, 0, 0, 0, 0]]), 3.0, "length")
     with pytest.raises(MorphError, match="interpolation"):
         interpolate_strain(np.zeros((1, 6)), 0.5, "cubic")
+
+
+def test_a_block_stretched_and_sheared_follows_the_length_rule_exactly():
+    # a homogeneous target: every interpolated field is one deformation's, W = 0 is reached
+    # and the frames' distances are the closed form sqrt(d^T C(t) d)
+    from strain_morph.core import morph_tets
+    from strain_morph.core.meshes import box_tets
+
+    F = np.array([[4.0, 4 * np.cos(0.1 * np.pi), 0], [0, 4 * np.sin(0.1 * np.pi), 0], [0, 0, 1]])
+    P, T = box_tets((2, 1, 1), (2.0, 1.0, 1.0))
+    times = np.linspace(0, 1, 9)
+    corner = lambda *x: int(np.flatnonzero(np.all(np.isclose(P, x), axis=1))[0])  # noqa: E731
+    anchors = (corner(0, 0, 0), corner(2, 0, 0), corner(0, 1, 0))  # canonical axes = world axes
+    r = morph_tets(P, T, P @ F.T, times, interpolation="length", anchors=anchors)
+    assert r.warnings == [] and all(s["converged"] for s in r.stats)
+    d = P[:, None] - P[None]
+    for t, X in zip(times, r.frames):
+        C = np.eye(3) + 2 * strain_to_tensor(interpolate_strain(strain_of(F[None]), t, "length"))[0]
+        got = np.linalg.norm(X[:, None] - X[None], axis=2)
+        np.testing.assert_allclose(got, np.sqrt(np.einsum("ija,ab,ijb->ij", d, C, d)), atol=1e-5)  # the stop rule

@@ -295,3 +295,17 @@ def test_surface_two_keys_are_morph_surface_and_three_keys_exact(cache):
     with pytest.raises(MorphError, match="key 2 has"):
         core.morph_sequence([P, Q, Q[:-1]], F, [0.0, 0.5, 1.0], [0.5], resolution=RES,
                             cache_dir=cache)
+
+
+def test_length_rule_through_two_keys_is_the_two_shape_morph_of_a_stretched_sheared_block():
+    # both axes stretched 4x, 18 degrees apart: linear shear would leave the deformations
+    # part way (interpolation.py); through the keys the cosines of the axes' angles are splined
+    F = np.array([[4.0, 4 * np.cos(0.1 * np.pi), 0], [0, 4 * np.sin(0.1 * np.pi), 0], [0, 0, 1]])
+    P, T = box_tets((2, 1, 1), (2.0, 1.0, 1.0))
+    anchors = (corner(P, 0, 0, 0), corner(P, 2, 0, 0), corner(P, 0, 1, 0))
+    times = np.linspace(0, 1, 9)
+    seq = morph_tets_sequence(P, T, [P, P @ F.T], [0.0, 1.0], times, interpolation="length",
+                              anchors=anchors)
+    two = morph_tets(P, T, P @ F.T, times, interpolation="length", anchors=anchors)
+    assert seq.warnings == [] and all(s["converged"] for s in seq.stats)
+    np.testing.assert_allclose(seq.frames, two.frames, atol=1e-5)
