@@ -31,7 +31,8 @@ from .strain import det3
 #: ``grid_step`` (this by default; a preview takes a coarser one).
 MAX_STEP = 1.0 / 24
 #: Smallest sub-step, as a fraction of the grid step, before a frame is accepted unconverged
-#: (with a warning): at most three halvings, which bounds the time a hard frame can take.
+#: (with a warning): at most three halvings, so a grid step costs at most 1 / MIN_FRACTION
+#: sub-steps.
 MIN_FRACTION = 1.0 / 8
 #: A frame between two grid points is their Hermite interpolation when the path is smooth
 #: there: when the interpolation error estimated from the miss of the Hermite extrapolation
@@ -319,7 +320,9 @@ def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warning
 
     history : list of (time, positions) already solved on this march, oldest
     first; the predictor extrapolates from its last three entries, and
-    sub-step solutions are appended to it. first : a better start for a full
+    sub-step solutions are appended to it. A sub-step whose solve fails is halved (down
+    to ``MIN_FRACTION`` of the grid step), and the one after a sub-step that converged is
+    twice as long, so a hard stretch of the path costs about one failed solve per sub-step. first : a better start for a full
     step to t1 (the path tangents' prediction); with it, the stats also carry
     "rate", dX/dt at t1 (:meth:`StrainSolver.tangent`). longest : the longest sub-step
     (``solver.grid_step`` by default). Returns (X, stats dict).
@@ -329,10 +332,9 @@ def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warning
     rate = None
     t, X = history[-1]
     longest = solver.grid_step if longest is None else max(longest, solver.grid_step)
+    size = longest  # the sub-step: halved where a solve fails, doubled after one converges
     while t != t1:
-        h = t1 - t
-        if abs(h) > longest:
-            h = np.sign(h) * longest
+        h = np.sign(t1 - t) * min(size, abs(t1 - t))
         while True:
             tn = t1 if abs(t1 - t - h) < 1e-12 else t + h
             target = strain_at(tn)
@@ -353,6 +355,7 @@ def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warning
                 break
             h *= 0.5
             solver.reset_preconditioner()
+        size = min(2.0 * abs(h), longest)
         if not info.converged:
             ok = False
         if first is not None and tn == t1:

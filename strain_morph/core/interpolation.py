@@ -4,7 +4,7 @@ Strains are in the axes of the source's canonical placement (5.1). The source
 strain is zero, so both rules are functions of the target strain and t only.
 
 A strain e is the Cauchy-Green tensor C = I + 2 E of some deformation only where C is
-positive definite (:func:`not_metric`). Eq. (4) keeps that between the source and the target
+positive definite (``strain.not_metric``). Eq. (4) keeps that between the source and the target
 (C(t) = (1 - t) I + t C1 is a convex combination). Eq. (20)-(22) with the shear interpolated
 linearly does not: the lengths grow slower than the squared lengths of eq. (4) while the
 shear grows as fast, and a tetrahedron stretched a few times and sheared has no volume at
@@ -19,23 +19,12 @@ shear exactly.
 import numpy as np
 
 from .errors import MorphError
-from .strain import VOIGT, det3, strain_to_tensor
+from .strain import VOIGT, not_metric
 
 METHODS = ("linear", "length")
 
 #: The canonical axes a, b of each shear component g_ab (strain order of eq. 1).
 SHEAR_AXES = VOIGT[3:]
-
-
-def not_metric(strain):
-    """Which strains are no Cauchy-Green tensor of a deformation.
-
-    strain : (m, 6) in the order of eq. (1). Returns (m,) bool: True where C = I + 2 E is
-    not positive definite (a leading minor of C is not positive).
-    """
-    C = np.eye(3) + 2.0 * strain_to_tensor(strain)
-    m2 = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2
-    return (C[:, 0, 0] <= 0.0) | (m2 <= 0.0) | (det3(C) <= 0.0)
 
 
 def interpolate_strain(target_strain, t, method="linear"):
@@ -50,7 +39,7 @@ def interpolate_strain(target_strain, t, method="linear"):
     Returns (m, 6) float. Raises :class:`MorphError` where eq. (20)-(22) is
     undefined (``1 + 2 eps <= 0``), where extrapolation would shrink an axis
     length to zero or below, and where it leaves a strain that is no deformation's
-    (:func:`not_metric`).
+    (``strain.not_metric``).
     """
     e1 = np.asarray(target_strain, dtype=float)
     t = float(t)

@@ -29,12 +29,12 @@ import numpy as np
 from . import surface as S
 from .checks import check_anchors, check_points
 from .errors import MorphError
-from .interpolation import METHODS, SHEAR_AXES, not_metric
+from .interpolation import METHODS, SHEAR_AXES
 from .map_back import SurfaceMapper
 from .pipeline import _check_input as _check_tets_input, _orient, morph_keys
 from .rigid_frame import axis_angle_matrix, x_rotation
 from .splines import KeySpline, RotationSpline
-from .strain import signed_volumes
+from .strain import not_metric, signed_volumes
 
 
 def check_keys(keys, key_times):

@@ -64,12 +64,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .block_pattern import BlockPattern
-from .errors import Cancelled
+from .errors import Cancelled, MorphError
 from .linear_solve import LinearSolver
 from .strain import (
     deformation_gradient,
     det3,
     inv3,
+    not_metric,
     psd_part,
     shape_gradients,
     signed_volumes,
@@ -310,8 +311,16 @@ class StrainSolver:
 
         X0 : (n, 3) start (warm start; must have no inverted element), with the
         fixed coordinates already at their values. Returns (X (n, 3), SolveInfo).
-        Raises :class:`Cancelled` when ``cancel`` is set (checked every iteration).
+        Raises :class:`Cancelled` when ``cancel`` is set (checked every iteration), and
+        :class:`MorphError` when the volume term is on and a target strain is no
+        deformation's (``strain.not_metric``: it has no volume ratio J*, and the term would
+        drive its tetrahedron flat).
         """
+        if self.volume_weight:
+            bad = not_metric(target)
+            if np.any(bad):
+                raise MorphError(f"the strain asked of tetrahedron {int(np.argmax(bad))} is no "
+                                 "deformation's (det(I + 2 eps) <= 0)")
         X = np.array(X0, float)
         F, r, W = self.energy_terms(X, target)
         scale = 0.5 * float(self.vol @ np.einsum("ec,ec->e", target, target)) + 1e-30

@@ -189,6 +189,17 @@ def strain_to_tensor(v):
     return voigt_to_tensor(w)
 
 
+def not_metric(strain):
+    """Which strains are no Cauchy-Green tensor of a deformation.
+
+    strain : (m, 6) in the order of eq. (1). Returns (m,) bool: True where C = I + 2 E is
+    not positive definite (a leading minor of C is not positive).
+    """
+    C = np.eye(3) + 2.0 * strain_to_tensor(strain)
+    m2 = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2
+    return (C[:, 0, 0] <= 0.0) | (m2 <= 0.0) | (det3(C) <= 0.0)
+
+
 def strain_jacobian(F, G, out=None):
     """The strain matrix B of eq. (8): d eps_c / d x'_{k,i} for every element.
 

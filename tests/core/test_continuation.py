@@ -172,3 +172,42 @@ def test_a_coarser_grid_solves_its_own_points_with_fewer_iterations():
     assert work(coarse) < work(fine)
     with pytest.raises(ValueError, match="grid_step"):
         morph_tets(P, T, target, times, solver_options={"grid_step": 0.0})
+
+
+class _ReachSolver:
+    """A stand-in for the strain solver whose solve converges only within ``reach`` of the
+    last time it converged at (the target is the time itself); counts its solves."""
+
+    grid_step = 1.0 / 24
+
+    def __init__(self, reach):
+        self.reach, self.at, self.solves = reach, 0.0, 0
+
+    def solve(self, target, guess, cancel=None):
+        self.solves += 1
+        converged = abs(target - self.at) <= self.reach + 1e-12
+        if converged:
+            self.at = target
+        info = type("Info", (), dict(converged=converged, iterations=1, energy=0.0,
+                                     min_volume_ratio=1.0))
+        return np.full((2, 3), target), info
+
+    def volume_ratios(self, X):
+        return np.ones(1)
+
+    def reset_preconditioner(self):
+        pass
+
+
+def test_a_hard_stretch_costs_about_one_failed_solve_per_sub_step():
+    # the path can be followed only in eighths of the grid step: the first sub-step halves
+    # three times (one solve from the last solution, then a prediction and the last solution
+    # for each later halving); after that each sub-step tries twice the last one (fails, from
+    # the prediction and from the last solution) and then the last one (converges), but the
+    # last, which is all that is left
+    solver = _ReachSolver(_ReachSolver.grid_step / 8)
+    place, keep_branch = (lambda t, X: X), (lambda X, t: X)
+    X, info = continuation._advance(solver, lambda t: t, [(0.0, np.zeros((2, 3)))],
+                                    solver.grid_step, place, keep_branch, None, [])
+    assert info["converged"] and info["substeps"] == 8 and X[0, 0] == solver.grid_step
+    assert solver.solves == 4 + 6 * 3 + 1

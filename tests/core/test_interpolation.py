@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from strain_morph.core import MorphError
-from strain_morph.core.interpolation import interpolate_strain, not_metric
-from strain_morph.core.strain import strain_of, strain_to_tensor
+from strain_morph.core.interpolation import interpolate_strain
+from strain_morph.core.strain import not_metric, strain_of, strain_to_tensor
 
 
 def test_linear_is_eq4():
@@ -70,12 +70,6 @@ def test_length_rule_keeps_a_deformation_where_linear_shear_would_not():
         paper[:, 3:] = t * e1[:, 3:]
         papers.append(not_metric(paper)[0])
     assert any(papers)
-
-
-def test_not_metric_closed_forms():
-    assert not not_metric(strain_of(np.array([np.diag([2.0, 0.5, 1.0])])))[0]
-    assert not_metric(np.array([[-0.5, 0, 0, 0, 0, 0]]))[0]  # zero length along x
-    assert not_metric(np.array([[0, 0, 0, 0, 0, 1.0]]))[0]  # x and y axes of length 1, dot 1
 
 
 def test_extrapolation_that_leaves_the_deformations_is_a_morph_error():

@@ -5,7 +5,7 @@ the convergence tests."""
 import numpy as np
 import pytest
 
-from strain_morph.core import Cancelled
+from strain_morph.core import Cancelled, MorphError
 from strain_morph.core.linear_solve import factor_cost
 from strain_morph.core.meshes import box_tets, twist
 from strain_morph.core.meshes import orient_tets
@@ -163,6 +163,16 @@ def test_line_search_never_inverts_and_reports_volume_ratio():
     ratios = s.volume_ratios(X)
     assert ratios.min() > 0
     assert info.min_volume_ratio == pytest.approx(ratios.min())
+
+
+def test_a_strain_no_deformation_has_is_refused_not_crushed():
+    P, T = bar()
+    target = np.zeros((len(T), 6))
+    target[3, 3:] = (0.1, 0.9, 0.9)  # unit axes at angles no three vectors have
+    with pytest.raises(MorphError, match="tetrahedron 3 is no deformation's"):
+        StrainSolver(P, T, GAUGE).solve(target, P)
+    X, info = StrainSolver(P, T, GAUGE, volume_weight=0.0).solve(target, P)  # eq. (5) alone
+    assert StrainSolver(P, T, GAUGE).volume_ratios(X).min() > 0
 
 
 def test_cancel_is_checked_every_iteration():

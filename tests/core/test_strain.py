@@ -6,6 +6,7 @@ from strain_morph.core.meshes import box_tets
 from strain_morph.core.strain import (
     deformation_gradient,
     green_strain,
+    not_metric,
     shape_gradients,
     strain_jacobian,
     strain_of,
@@ -110,3 +111,15 @@ def test_polar_rotation_is_the_nearest_rotation_whatever_the_determinant():
     unique = np.flatnonzero(np.abs(sv[:, 1] + s * sv[:, 2]) > 1e-6 * sv[:, 0])  # not singular
     np.testing.assert_allclose(R[unique], (U @ Vt)[unique], atol=1e-9)
     assert polar_rotation(M[0]).shape == (3, 3)  # one matrix, or any stack
+
+
+def test_not_metric_closed_forms():
+    rng = np.random.default_rng(3)
+    F = rng.normal(size=(50, 3, 3))
+    F[np.linalg.det(F) < 0] *= -1
+    assert not np.any(not_metric(strain_of(F)))  # every deformation's strain is a metric
+    assert not_metric(np.array([[-0.5, 0, 0, 0, 0, 0]]))[0]  # zero length along x
+    assert not_metric(np.array([[0, 0, 0, 0, 0, 1.0]]))[0]  # x and y axes of length 1, dot 1
+    # unit axes, x at 26 degrees from y and from z, y and z almost perpendicular: no such
+    # three vectors exist (only the determinant says so)
+    assert not_metric(np.array([[0, 0, 0, 0.1, 0.9, 0.9]]))[0]
