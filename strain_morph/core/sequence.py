@@ -80,10 +80,13 @@ def _strain_model(spline, interpolation, times_s, to_time):
     """``strain_model`` for :func:`pipeline.morph_keys`: the key strains on ``spline``."""
 
     def undefined(s, tet, why):
-        hint = " or use length-preserving interpolation (its stretches vanish later)" \
-            if interpolation == "linear" else ""
+        hints = ["request times closer to the keys"]
+        if not spline.monotone and 0.0 <= s <= 1.0:  # between the keys: the curve overshoots
+            hints.append("use tangents without overshoot (Through Keys: No Overshoot)")
+        if interpolation == "linear":
+            hints.append("use length-preserving interpolation (its stretches vanish later)")
         return MorphError(f"at t = {to_time(s):.4g} the interpolated strain of tetrahedron {tet} "
-                          f"is undefined ({why}); request times closer to the keys{hint}")
+                          f"is undefined ({why}); {', or '.join(hints)}")
 
     def model(strains):
         if interpolation == "linear":

@@ -18,6 +18,7 @@ result.
 
 import json
 from concurrent.futures import ThreadPoolExecutor
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -170,16 +171,15 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
         progress=stage("tet"), cancel=cancel, in_process=in_process, mesher=mesher)
     _check_cancel(cancel)
 
-    key_tets, fits = [tet_points], []
+    fitted = _fit_keys(keys, tet_input, moved, tet_points, tets, cache=cache, settings=settings,
+                       clock=clock, progress=stage("fit"), cancel=cancel)
+    tet_index, bary = fitted[-1][:2]
+    key_tets = [tet_points] + [f[2] for f in fitted]
+    fits = [f[3] for f in fitted]
     keep = np.ones(len(tets), bool)
-    for k, X in enumerate(keys[1:]):
-        tet_index, bary, X_tets, fit = fit_stage(
-            source, X, tet_input, moved, tet_points, tets, cache=cache, settings=settings,
-            clock=clock, progress=stage("fit", k, K - 1), cancel=cancel)
-        key_tets.append(X_tets)
-        fits.append(fit)
+    for X_tets in key_tets[1:]:
         keep &= signed_volumes(X_tets, tets) * np.sign(signed_volumes(tet_points, tets)) > 0
-        _check_cancel(cancel)
+    _check_cancel(cancel)
     if not np.all(keep):
         # last resort: the few tets even untangling could not unfold are left out of the
         # solve (their vertices still move with the rest of the mesh)
@@ -293,18 +293,75 @@ def source_tet_mesh(source, faces, resolution, *, cache, warnings, settings=_DEF
     return tet_input, moved, tet_points, tets
 
 
+def _fit_keys(keys, tet_input, moved, tet_points, tets, *, cache, settings, clock, progress,
+              cancel):
+    """:func:`fit_stage` for every key after the source: [(tet_index, bary, target_tets, fit
+    figures)], one per key. The keys are fitted independently, on several threads where the
+    process may use several cores (the same results as one after the other); their progress is
+    reported as one, the mean of the keys' fractions. ``clock`` gets the stages' wall time: with
+    several keys on threads all of it as "fit" ("embed" 0), else the sums over the keys."""
+    count = len(keys) - 1
+    done, lock = [0.0] * count, threading.Lock()
+    embedding = _Embedding(keys[0], tet_input, moved, tet_points, tets)  # the same for every key
+
+    def fit(k, own_clock):
+        def part(f, msg):
+            with lock:
+                done[k] = min(max(float(f), 0.0), 1.0)
+                total = sum(done) / count
+            progress(total, msg)
+
+        out = fit_stage(keys[0], keys[k + 1], tet_input, moved, tet_points, tets, cache=cache,
+                        settings=settings, clock=own_clock, cancel=cancel, embedding=embedding,
+                        progress=None if progress is None else part)
+        _check_cancel(cancel)
+        return out
+
+    if count == 1:
+        return [fit(0, clock)]
+    if parallel.workers() > 1:
+        out = parallel_map(lambda k: fit(k, _Clock()), count)
+        clock.lap("fit")
+        clock.record({"embed": 0.0})
+        return out
+    out, clocks = [], []
+    for k in range(count):
+        clocks.append(_Clock())
+        out.append(fit(k, clocks[-1]))
+    clock.record({name: sum(c.laps.get(name, 0.0) for c in clocks) for name in ("embed", "fit")})
+    return out
+
+
+class _Embedding:
+    """The source (n, 3) in the tet mesh, (tet_index (n,), bary (n, 4)): computed at the first
+    call (on any thread; the others wait for it), the same arrays at every later one."""
+
+    def __init__(self, source, tet_input, moved, tet_points, tets):
+        self._inputs, self._value, self._lock = (source, tet_input, moved, tet_points, tets), None, \
+            threading.Lock()
+
+    def __call__(self):
+        with self._lock:
+            if self._value is None:
+                source, tet_input, moved, tet_points, tets = self._inputs
+                tet_index, bary = embed_points(source, tet_points, tets)
+                if np.any(moved):
+                    tet_index[moved], bary[moved] = embed_contacts(source[moved], tet_input[moved],
+                                                                   tet_points, tets)
+                self._value = tet_index, bary
+            return self._value[0].copy(), self._value[1].copy()
+
+
 def fit_stage(source, target, tet_input, moved, tet_points, tets, *, cache, settings=_DEFAULTS,
-              clock, progress=None, cancel=None):
+              clock, progress=None, cancel=None, embedding=None):
     """The embed and fit stages (cached together): the source in the tet mesh and the tet mesh
-    fitted to ``target`` (n, 3). The other inputs are :func:`source_tet_mesh`'s.
+    fitted to ``target`` (n, 3). The other inputs are :func:`source_tet_mesh`'s; embedding : an
+    :class:`_Embedding` of them shared by several keys' fits (None: one of its own).
     Returns (tet_index (n,), bary (n, 4), target_tets (p, 3), fit figures dict)."""
     key = cache.key("fit", VERSION, settings, source, target, tet_input, tet_points, tets)
     hit = cache.load(key, ("tet_index", "bary", "target_tets", "info"))
     if hit is None:
-        tet_index, bary = embed_points(source, tet_points, tets)
-        if np.any(moved):
-            tet_index[moved], bary[moved] = embed_contacts(source[moved], tet_input[moved],
-                                                           tet_points, tets)
+        tet_index, bary = (embedding or _Embedding(source, tet_input, moved, tet_points, tets))()
         clock.lap("embed")
         _check_cancel(cancel)
         target_tets, fit = fit_target(tet_points, tets, tet_index, bary, target,
@@ -354,6 +411,11 @@ class _Clock:
         now = time.perf_counter()
         self.laps[name] = now - self._t
         self._t = now
+
+    def record(self, laps):
+        """Take stage times measured elsewhere (name -> seconds); the next lap starts now."""
+        self.laps.update(laps)
+        self._t = time.perf_counter()
 
 
 def _faces(f, n, name="faces"):

@@ -234,6 +234,18 @@ def test_extrapolation_where_a_stretch_vanishes_is_refused_naming_the_time():
     assert np.abs(dist(r.frames[0]) - dist(expected)).max() < 1e-4
 
 
+def test_a_curve_that_overshoots_out_of_the_deformations_is_refused_before_solving():
+    # x squashed to 0.2 at t = 0.5 and 0.1 at 1: the smooth curve of eps_x passes -1/2 (no
+    # length) between the keys; refused naming a time there even when only the keys are asked
+    P, T = box_tets((4, 2, 2), (4.0, 1.0, 1.0))
+    keys = [P, P * [0.2, 1.0, 1.0], P * [0.1, 1.0, 1.0]]
+    for times in ([0.75], [1.0]):
+        with pytest.raises(MorphError, match=r"at t = 0\.[5-9]\d* .*No Overshoot"):
+            morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], times)
+    r = morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], [0.75, 1.0], tangents="monotone")
+    assert r.warnings == [] and all(s["converged"] for s in r.stats)
+
+
 def _bad_sequences():
     P, T = box_tets((2, 1, 1))
     Q = P * 1.1
@@ -295,6 +307,24 @@ def test_surface_two_keys_are_morph_surface_and_three_keys_exact(cache):
     with pytest.raises(MorphError, match="key 2 has"):
         core.morph_sequence([P, Q, Q[:-1]], F, [0.0, 0.5, 1.0], [0.5], resolution=RES,
                             cache_dir=cache)
+
+
+def test_keys_fitted_on_threads_give_what_one_after_the_other_gives(tmp_path, monkeypatch):
+    from strain_morph.core import parallel
+
+    P, F = ellipsoid()
+    keys = [P, bent(P, np.pi / 4), bent(P, np.pi / 2), bent(P, 3 * np.pi / 4)]
+    runs = {}
+    for threads in (1, 3):
+        monkeypatch.setattr(parallel, "workers", lambda threads=threads: threads)
+        for f in tmp_path.glob("fit-*"):  # the same tet mesh, the fits made afresh
+            f.unlink()
+        seen = []
+        runs[threads] = core.morph_sequence(keys, F, [0.0, 0.3, 0.6, 1.0], [0.5], resolution=RES,
+                                            cache_dir=tmp_path, progress=lambda f, m: seen.append(f))
+        assert seen == sorted(seen)  # the keys' progress reported as one, never backwards
+    one, many = runs[1], runs[3]
+    assert np.array_equal(one.frames, many.frames) and one.fit == many.fit
 
 
 def test_length_rule_through_two_keys_is_the_two_shape_morph_of_a_stretched_sheared_block():
