@@ -72,17 +72,25 @@ def _normalized(key_times, times):
     return (key_times - t0) / span, (times - t0) / span, (lambda s: t0 + s * span)
 
 
-#: Times from 0 to the requested ones at which the interpolated strains are checked.
+#: Times between the first and the last key, and from 0 to the requested ones, at which the
+#: interpolated strains are checked.
 CHECKS = 257
 
 
 def _strain_model(spline, interpolation, times_s, to_time):
-    """``strain_model`` for :func:`pipeline.morph_keys`: the key strains on ``spline``."""
+    """``strain_model`` for :func:`pipeline.morph_keys`: the key strains on ``spline``.
+
+    A tet whose curve leaves the strains a deformation can have anywhere between the first and
+    the last key (a smooth curve that overshoots, near a key where a stretch is close to zero)
+    follows the curve with zero tangents at the interior keys instead
+    (:meth:`splines.KeyCurve.ease_at_keys`): a convex combination of two key metrics on every
+    segment, a metric by construction. Which tets do depends on the keys alone, never on the
+    requested times. Requested times beyond the keys whose strains are no deformation's are
+    refused before solving.
+    """
 
     def undefined(s, tet, why):
         hints = ["request times closer to the keys"]
-        if not spline.monotone and 0.0 <= s <= 1.0:  # between the keys: the curve overshoots
-            hints.append("use tangents without overshoot (Through Keys: No Overshoot)")
         if interpolation == "linear":
             hints.append("use length-preserving interpolation (its stretches vanish later)")
         return MorphError(f"at t = {to_time(s):.4g} the interpolated strain of tetrahedron {tet} "
@@ -90,7 +98,11 @@ def _strain_model(spline, interpolation, times_s, to_time):
 
     def model(strains):
         if interpolation == "linear":
-            strain_at = spline.curve(strains)
+            curves = [spline.curve(strains)]
+
+            def strains_at(s):
+                e = curves[0](s)
+                return e, not_metric(e)
         else:
             sq = [1.0 + 2.0 * e[:, :3] for e in strains]
             for k, q in enumerate(sq):
@@ -100,28 +112,36 @@ def _strain_model(spline, interpolation, times_s, to_time):
                         f"length-preserving interpolation is undefined for tetrahedron {bad} "
                         f"(1 + 2 eps <= 0: it is flattened in key {k}); use linear interpolation")
             stretches = [np.ones_like(sq[0])] + [np.sqrt(q) for q in sq[1:]]
-            lengths = spline.curve(stretches)
             a, b = SHEAR_AXES[:, 0], SHEAR_AXES[:, 1]
-            # the cosines of the angles between the deformed canonical axes (interpolation.py)
-            cosines = spline.curve([e[:, 3:] / (q[:, a] * q[:, b]) for e, q in zip(strains, stretches)])
+            # the lengths of the deformed canonical axes and the cosines of their angles
+            # (interpolation.py)
+            curves = [spline.curve(stretches),
+                      spline.curve([e[:, 3:] / (q[:, a] * q[:, b]) for e, q in zip(strains, stretches)])]
 
-            def strain_at(s):
-                length = lengths(s)
-                if np.any(length <= 0.0):
-                    raise undefined(s, int(np.argwhere(length <= 0.0)[0, 0]),
-                                    "a stretch along a canonical axis reaches zero")
+            def strains_at(s):
+                length = curves[0](s)
                 out = np.empty((len(length), 6))
                 out[:, :3] = 0.5 * (length**2 - 1.0)  # eq. (20)-(22)
-                out[:, 3:] = length[:, a] * length[:, b] * cosines(s)
-                return out
+                out[:, 3:] = length[:, a] * length[:, b] * curves[1](s)
+                return out, np.any(length <= 0.0, axis=1) | not_metric(out)
 
-        # fail before solving: the march passes every time from 0 to the requested ones, and
-        # a spline through metrics may leave them in between
-        reach = (min(0.0, float(np.min(times_s))), max(0.0, float(np.max(times_s))))
-        for s in np.concatenate([np.unique(times_s), np.linspace(*reach, CHECKS)]):
-            bad = not_metric(strain_at(s))
+        between = np.zeros(len(strains[0]), bool)
+        for s in np.linspace(0.0, 1.0, CHECKS):
+            between |= strains_at(s)[1]
+        if np.any(between):
+            for curve in curves:
+                curve.ease_at_keys(between)
+
+        def strain_at(s):
+            e, bad = strains_at(s)
             if np.any(bad):
                 raise undefined(s, int(np.argmax(bad)), "a stretch reaches zero")
+            return e
+
+        # fail before solving: the march passes every time from 0 to the requested ones
+        reach = (min(0.0, float(np.min(times_s))), max(0.0, float(np.max(times_s))))
+        for s in np.concatenate([np.unique(times_s), np.linspace(*reach, CHECKS)]):
+            strain_at(s)
         return strain_at
 
     return model

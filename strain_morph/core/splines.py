@@ -83,6 +83,16 @@ class KeyCurve:
         self.start = tangents[:-1] - self.chords  # Hermite corrections of each segment
         self.end = tangents[1:] - self.chords      # (exactly zero with two keys)
 
+    def ease_at_keys(self, rows):
+        """Zero tangents at the interior keys for ``rows`` ((r,) bool or indices along the
+        values' first axis after the keys'): on every segment those rows are then a convex
+        combination of their two key values (the chords at the end keys keep it one), so they
+        never leave the convex hull of their keys. The other rows keep their curve."""
+        if len(self.values) < 3:
+            return
+        self.start[1:, rows] = -self.chords[1:, rows]
+        self.end[:-1, rows] = -self.chords[:-1, rows]
+
     def __call__(self, t):
         k, u = self.spline.segment(float(t))
         out = (1.0 - u) * self.values[k] + u * self.values[k + 1]

@@ -234,16 +234,38 @@ def test_extrapolation_where_a_stretch_vanishes_is_refused_naming_the_time():
     assert np.abs(dist(r.frames[0]) - dist(expected)).max() < 1e-4
 
 
-def test_a_curve_that_overshoots_out_of_the_deformations_is_refused_before_solving():
+def test_a_tet_whose_curve_would_overshoot_out_of_the_deformations_eases_into_its_keys():
     # x squashed to 0.2 at t = 0.5 and 0.1 at 1: the smooth curve of eps_x passes -1/2 (no
-    # length) between the keys; refused naming a time there even when only the keys are asked
+    # length) after t = 0.5; with a zero tangent at that key and the chord at the last, half way
+    # the Hermite weights of the keys are (1 - u)(1 + u(1 - u)) = 0.625 and 0.375
     P, T = box_tets((4, 2, 2), (4.0, 1.0, 1.0))
     keys = [P, P * [0.2, 1.0, 1.0], P * [0.1, 1.0, 1.0]]
-    for times in ([0.75], [1.0]):
-        with pytest.raises(MorphError, match=r"at t = 0\.[5-9]\d* .*No Overshoot"):
-            morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], times)
-    r = morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], [0.75, 1.0], tangents="monotone")
+    anchors = (corner(P, 0, 0, 0), corner(P, 4, 0, 0), corner(P, 0, 1, 0))
+    r = morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], [0.5, 0.75, 1.0], anchors=anchors)
     assert r.warnings == [] and all(s["converged"] for s in r.stats)
+    eps = 0.5 * (np.array([0.2, 0.1]) ** 2 - 1)
+    assert np.ptp(r.frames[1][:, 0]) == pytest.approx(4 * np.sqrt(1 + 2 * (eps @ [0.625, 0.375])),
+                                                      rel=1e-5)
+    only = morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], [0.5], anchors=anchors)
+    assert np.array_equal(only.frames[0], r.frames[0])  # the easing does not depend on the times
+
+
+def test_easing_at_the_keys_keeps_each_segment_between_its_keys():
+    spline = KeySpline([0.0, 0.3, 0.5, 1.0])
+    values = np.random.default_rng(2).normal(size=(4, 2))
+    smooth = spline.curve(values)
+    eased = spline.curve(values)
+    eased.ease_at_keys(np.array([True, False]))
+    for k in range(3):
+        t0, t1 = spline.times[k], spline.times[k + 1]
+        for u in np.linspace(0, 1, 11):
+            t = t0 + u * (t1 - t0)
+            v = eased(t)
+            lo, hi = np.minimum(values[k], values[k + 1]), np.maximum(values[k], values[k + 1])
+            assert lo[0] - 1e-12 <= v[0] <= hi[0] + 1e-12  # the eased row stays between
+            assert v[1] == smooth(t)[1]  # the other row keeps its curve
+    for t in spline.times[1:-1]:  # and stops at the interior keys
+        assert abs(eased(t + 1e-6)[0] - eased(t - 1e-6)[0]) < 1e-9
 
 
 def _bad_sequences():
