@@ -12,12 +12,7 @@ over frames and vertices, divided by the bounding-box diagonal; 1e-4 is the boun
 The cached call runs once more on one thread: the speed-up from the cores (surface frames are
 mapped back on other threads while the solve goes on; the same frames).
 
-With --keys N: the target fits of the three-key camel sequence camel-01 -> camel-02 ->
-camel-05 (``core.morph_sequence``, one tet mesh, the two fits made afresh each run), N times
-on one thread and on all, alternating: the seconds of each, their medians and whether the
-frames are the same.
-
-Usage: python bench/bench_surface.py [--frames 30] [--resolution R] [--pair cat] [--keys N]
+Usage: python bench/bench_surface.py [--frames 30] [--resolution R] [--pair cat]
 """
 
 import argparse
@@ -53,12 +48,7 @@ def main(argv=None):
     ap.add_argument("--save", default=None,
                     help="save the tet mesh, fitted target and tet anchors here (.npz) to "
                          "reproduce the solve with core.morph_tets")
-    ap.add_argument("--keys", type=int, default=0, metavar="N",
-                    help="time the fits of a three-key camel sequence N times on 1 and on all "
-                         "threads instead")
     a = ap.parse_args(argv)
-    if a.keys:
-        return key_fits(a.keys, a.resolution)
     pair = read_pair(*PAIRS[a.pair])
     if pair is None:
         return
@@ -124,41 +114,6 @@ def main(argv=None):
               f"{100 * r.fit['residual_rms']:.3f}%; solve: {sum(its)} Newton iterations")
         for w in r.warnings:
             print("warning:", w)
-
-
-def key_fits(repeat, resolution=None):
-    """The fits of camel-01 -> camel-02 -> camel-05 on one thread and on all, ``repeat`` times."""
-    first, second = read_pair("camel/camel-01.off", "camel/camel-02.off") or (None,) * 3, \
-        read_pair("camel/camel-01.off", "camel/camel-05.off")
-    if second is None:
-        return
-    keys, faces = [first[0], first[1], second[1]], first[2]
-    threads = parallel.workers()
-    seconds, frames = {1: [], threads: []}, {}
-    with tempfile.TemporaryDirectory() as cache:
-        core.morph_sequence(keys, faces, [0.0, 0.5, 1.0], [0.5], resolution=resolution,
-                            cache_dir=cache)  # the tet mesh, once
-        print(f"camel-01 -> camel-02 -> camel-05: {len(faces)} faces; the two key fits, "
-              f"1 and {threads} threads, {repeat} times alternating")
-        for _ in range(repeat):
-            for n in (1, threads):
-                parallel.workers = lambda n=n: n
-                for f in Path(cache).glob("fit-*"):
-                    f.unlink()
-                t0 = time.perf_counter()
-                r = core.morph_sequence(keys, faces, [0.0, 0.5, 1.0], [0.25, 0.5, 0.75],
-                                        resolution=resolution, cache_dir=cache)
-                total = time.perf_counter() - t0
-                fits = r.timings["embed"] + r.timings["fit"]
-                seconds[n].append(fits)
-                frames[n] = r.frames
-                print(f"  {n} thread{'s' if n > 1 else ' '}: fits {fits:5.2f} s (call {total:5.2f} s)",
-                      flush=True)
-        parallel.workers = lambda: threads
-    median = {n: float(np.median(v)) for n, v in seconds.items()}
-    print(f"median: 1 thread {median[1]:.2f} s, {threads} threads {median[threads]:.2f} s "
-          f"(x{median[1] / median[threads]:.2f}); same frames: "
-          f"{np.array_equal(frames[1], frames[threads])}")
 
 
 if __name__ == "__main__":

@@ -183,12 +183,12 @@ class StrainSolver:
         return bool(self.linear.direct)
 
     # -- one vectorised pass over all elements ---------------------------------
-    def _volume_residual(self, F, r):
-        """log det F - log J* (m,) and the rows d log det F / dx_k = G F^-1, (m, 4, 3); J* from
-        the target strain eps* = eps(F) - r (r the strain residual)."""
+    def _volume_residual(self, F, r, rows=True):
+        """log det F - log J* (m,) and the rows d log det F / dx_k = G F^-1, (m, 4, 3) (None
+        without ``rows``); J* from the target strain eps* = eps(F) - r (r the strain residual)."""
         det_c = det3(np.eye(3) + 2.0 * strain_to_tensor(strain_of(F) - r))  # det C*
         rb = np.log(np.maximum(det3(F), 1e-300)) - 0.5 * np.log(np.maximum(det_c, 1e-300))
-        return rb, self.G @ inv3(F)
+        return rb, self.G @ inv3(F) if rows else None
 
     def energy_terms(self, X, target):
         """F (m,3,3), residual r = eps(X) - eps* (m,6) and W for positions X (n,3)."""
@@ -196,7 +196,7 @@ class StrainSolver:
         r = strain_of(F) - target
         W = 0.5 * float(self.vol @ np.einsum("ec,ec->e", r, r))
         if self.volume_weight:
-            rb, _ = self._volume_residual(F, r)
+            rb, _ = self._volume_residual(F, r, rows=False)
             W += 0.5 * self.volume_weight * float(self.vol @ (rb * rb))
         return F, r, W
 

@@ -18,7 +18,6 @@ result.
 
 import json
 from concurrent.futures import ThreadPoolExecutor
-import threading
 import time
 from dataclasses import dataclass, field
 
@@ -295,61 +294,42 @@ def source_tet_mesh(source, faces, resolution, *, cache, warnings, settings=_DEF
 
 def _fit_keys(keys, tet_input, moved, tet_points, tets, *, cache, settings, clock, progress,
               cancel):
-    """:func:`fit_stage` for every key after the source: [(tet_index, bary, target_tets, fit
-    figures)], one per key. The keys are fitted independently, on several threads where the
-    process may use several cores (the same results as one after the other); their progress is
-    reported as one, the mean of the keys' fractions. ``clock`` gets the stages' wall time: with
-    several keys on threads all of it as "fit" ("embed" 0), else the sums over the keys."""
+    """:func:`fit_stage` for every key after the source, one after the other, with one
+    embedding of the source for all: [(tet_index, bary, target_tets, fit figures)], one per key.
+    Their progress is reported as one; ``clock`` gets the sums over the keys. (Not on threads:
+    a fit is many small numpy steps that hold the interpreter's lock, see docs/performance.md.)"""
     count = len(keys) - 1
-    done, lock = [0.0] * count, threading.Lock()
     embedding = _Embedding(keys[0], tet_input, moved, tet_points, tets)  # the same for every key
-
-    def fit(k, own_clock):
-        def part(f, msg):
-            with lock:
-                done[k] = min(max(float(f), 0.0), 1.0)
-                total = sum(done) / count
-            progress(total, msg)
-
-        out = fit_stage(keys[0], keys[k + 1], tet_input, moved, tet_points, tets, cache=cache,
-                        settings=settings, clock=own_clock, cancel=cancel, embedding=embedding,
-                        progress=None if progress is None else part)
-        _check_cancel(cancel)
-        return out
-
-    if count == 1:
-        return [fit(0, clock)]
-    if parallel.workers() > 1:
-        out = parallel_map(lambda k: fit(k, _Clock()), count)
-        clock.lap("fit")
-        clock.record({"embed": 0.0})
-        return out
     out, clocks = [], []
     for k in range(count):
-        clocks.append(_Clock())
-        out.append(fit(k, clocks[-1]))
-    clock.record({name: sum(c.laps.get(name, 0.0) for c in clocks) for name in ("embed", "fit")})
+        part = None if progress is None else (
+            lambda f, msg, k=k: progress((k + min(max(float(f), 0.0), 1.0)) / count, msg))
+        clocks.append(_Clock() if count > 1 else clock)
+        out.append(fit_stage(keys[0], keys[k + 1], tet_input, moved, tet_points, tets,
+                             cache=cache, settings=settings, clock=clocks[-1], progress=part,
+                             cancel=cancel, embedding=embedding))
+        _check_cancel(cancel)
+    if count > 1:
+        clock.record({name: sum(c.laps.get(name, 0.0) for c in clocks) for name in ("embed", "fit")})
     return out
 
 
 class _Embedding:
     """The source (n, 3) in the tet mesh, (tet_index (n,), bary (n, 4)): computed at the first
-    call (on any thread; the others wait for it), the same arrays at every later one."""
+    call, copies of the same arrays at every later one."""
 
     def __init__(self, source, tet_input, moved, tet_points, tets):
-        self._inputs, self._value, self._lock = (source, tet_input, moved, tet_points, tets), None, \
-            threading.Lock()
+        self._inputs, self._value = (source, tet_input, moved, tet_points, tets), None
 
     def __call__(self):
-        with self._lock:
-            if self._value is None:
-                source, tet_input, moved, tet_points, tets = self._inputs
-                tet_index, bary = embed_points(source, tet_points, tets)
-                if np.any(moved):
-                    tet_index[moved], bary[moved] = embed_contacts(source[moved], tet_input[moved],
-                                                                   tet_points, tets)
-                self._value = tet_index, bary
-            return self._value[0].copy(), self._value[1].copy()
+        if self._value is None:
+            source, tet_input, moved, tet_points, tets = self._inputs
+            tet_index, bary = embed_points(source, tet_points, tets)
+            if np.any(moved):
+                tet_index[moved], bary[moved] = embed_contacts(source[moved], tet_input[moved],
+                                                               tet_points, tets)
+            self._value = tet_index, bary
+        return self._value[0].copy(), self._value[1].copy()
 
 
 def fit_stage(source, target, tet_input, moved, tet_points, tets, *, cache, settings=_DEFAULTS,

@@ -331,22 +331,21 @@ def test_surface_two_keys_are_morph_surface_and_three_keys_exact(cache):
                             cache_dir=cache)
 
 
-def test_keys_fitted_on_threads_give_what_one_after_the_other_gives(tmp_path, monkeypatch):
-    from strain_morph.core import parallel
+def test_the_keys_fits_embed_the_source_once_and_report_progress_as_one(tmp_path, monkeypatch):
+    from strain_morph.core import surface
 
+    calls = []
+    embed = surface.embed_points
+    monkeypatch.setattr(surface, "embed_points", lambda *a: calls.append(1) or embed(*a))
     P, F = ellipsoid()
     keys = [P, bent(P, np.pi / 4), bent(P, np.pi / 2), bent(P, 3 * np.pi / 4)]
-    runs = {}
-    for threads in (1, 3):
-        monkeypatch.setattr(parallel, "workers", lambda threads=threads: threads)
-        for f in tmp_path.glob("fit-*"):  # the same tet mesh, the fits made afresh
-            f.unlink()
-        seen = []
-        runs[threads] = core.morph_sequence(keys, F, [0.0, 0.3, 0.6, 1.0], [0.5], resolution=RES,
-                                            cache_dir=tmp_path, progress=lambda f, m: seen.append(f))
-        assert seen == sorted(seen)  # the keys' progress reported as one, never backwards
-    one, many = runs[1], runs[3]
-    assert np.array_equal(one.frames, many.frames) and one.fit == many.fit
+    seen = []
+    r = core.morph_sequence(keys, F, [0.0, 0.3, 0.6, 1.0], [0.5], resolution=RES,
+                            cache_dir=tmp_path, progress=lambda f, m: seen.append((f, m)))
+    assert len(calls) == 1 and len(r.fit) == 3
+    fits = [f for f, m in seen if "fit" in m]
+    assert len(fits) > 3 and fits == sorted(fits)  # one progress through the keys' fits
+    assert r.timings["fit"] > 0 and r.timings["embed"] > 0
 
 
 def test_length_rule_through_two_keys_is_the_two_shape_morph_of_a_stretched_sheared_block():
