@@ -170,11 +170,11 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
         progress=stage("tet"), cancel=cancel, in_process=in_process, mesher=mesher)
     _check_cancel(cancel)
 
-    fitted = _fit_keys(keys, tet_input, moved, tet_points, tets, cache=cache, settings=settings,
-                       clock=clock, progress=stage("fit"), cancel=cancel)
-    tet_index, bary = fitted[-1][:2]
-    key_tets = [tet_points] + [f[2] for f in fitted]
-    fits = [f[3] for f in fitted]
+    key_fits = _fit_keys(keys, tet_input, moved, tet_points, tets, cache=cache,
+                         settings=settings, clock=clock, progress=stage("fit"), cancel=cancel)
+    tet_index, bary = key_fits[-1][:2]
+    key_tets = [tet_points] + [f[2] for f in key_fits]
+    fits = [f[3] for f in key_fits]
     keep = np.ones(len(tets), bool)
     for X_tets in key_tets[1:]:
         keep &= signed_volumes(X_tets, tets) * np.sign(signed_volumes(tet_points, tets)) > 0
@@ -341,7 +341,9 @@ def fit_stage(source, target, tet_input, moved, tet_points, tets, *, cache, sett
     key = cache.key("fit", VERSION, settings, source, target, tet_input, tet_points, tets)
     hit = cache.load(key, ("tet_index", "bary", "target_tets", "info"))
     if hit is None:
-        tet_index, bary = (embedding or _Embedding(source, tet_input, moved, tet_points, tets))()
+        if embedding is None:
+            embedding = _Embedding(source, tet_input, moved, tet_points, tets)
+        tet_index, bary = embedding()
         clock.lap("embed")
         _check_cancel(cancel)
         target_tets, fit = fit_target(tet_points, tets, tet_index, bary, target,
