@@ -7,8 +7,9 @@ A strain e is the Cauchy-Green tensor C = I + 2 E of some deformation only where
 positive definite (``strain.not_metric``). Eq. (4) keeps that between the source and the target
 (C(t) = (1 - t) I + t C1 is a convex combination). Eq. (20)-(22) with the shear interpolated
 linearly does not: the lengths grow slower than the squared lengths of eq. (4) while the
-shear grows as fast, and a tetrahedron stretched a few times and sheared has no volume at
-all part way (det C(t) < 0), which the solver then crushes it towards. The ``length`` rule
+shear grows as fast, and a tetrahedron stretched a few times and sheared gets a strain part
+way that no deformation has (det C(t) < 0, no volume for the solver's volume term to aim at:
+it would crush the tetrahedron, so the solver refuses such a target). The ``length`` rule
 here writes the shear as what it is, the lengths of two deformed canonical axes times the
 cosine of the angle between them (``g_ab = l_a l_b cos theta_ab``), and changes the lengths
 linearly (eq. 17) and the cosines linearly: C(t) = L(t) ((1 - t) I + t Gamma1) L(t), positive
