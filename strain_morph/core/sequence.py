@@ -72,8 +72,8 @@ def _normalized(key_times, times):
     return (key_times - t0) / span, (times - t0) / span, (lambda s: t0 + s * span)
 
 
-#: Times between the first and the last key, and from 0 to the requested ones, at which the
-#: interpolated strains are checked.
+#: Times between the first and the last key, and beyond them up to the requested ones, at which
+#: the interpolated strains are checked.
 CHECKS = 257
 
 
@@ -138,9 +138,11 @@ def _strain_model(spline, interpolation, times_s, to_time):
                 raise undefined(s, int(np.argmax(bad)), "a stretch reaches zero")
             return e
 
-        # fail before solving: the march passes every time from 0 to the requested ones
-        reach = (min(0.0, float(np.min(times_s))), max(0.0, float(np.max(times_s))))
-        for s in np.concatenate([np.unique(times_s), np.linspace(*reach, CHECKS)]):
+        # fail before solving: the march passes every time from 0 to the requested ones, and
+        # beyond the keys the curves are their end chords carried on
+        beyond = [np.linspace(min(float(np.min(times_s)), 0.0), 0.0, CHECKS),
+                  np.linspace(1.0, max(float(np.max(times_s)), 1.0), CHECKS)]
+        for s in np.concatenate([np.unique(times_s)] + [b for b in beyond if np.ptp(b) > 0]):
             strain_at(s)
         return strain_at
 
