@@ -24,6 +24,8 @@ never depends on which other times were asked for. With two keys the splines are
 is ``morph_tets``'s (``morph_surface``'s) for ``key_times = (0, 1)``.
 """
 
+from math import comb
+
 import numpy as np
 
 from . import surface as S
@@ -34,7 +36,7 @@ from .map_back import SurfaceMapper
 from .pipeline import _check_input as _check_tets_input, _orient, morph_keys
 from .rigid_frame import axis_angle_matrix, x_rotation
 from .splines import KeySpline, RotationSpline
-from .strain import not_metric, signed_volumes
+from .strain import det3, not_metric, signed_volumes, strain_to_tensor
 
 
 def check_keys(keys, key_times):
@@ -72,21 +74,40 @@ def _normalized(key_times, times):
     return (key_times - t0) / span, (times - t0) / span, (lambda s: t0 + s * span)
 
 
-#: Times between the first and the last key, and beyond them up to the requested ones, at which
-#: the interpolated strains are checked.
-CHECKS = 257
+#: Halvings of a segment before a curve not yet proven to stay a metric's is eased.
+HALVINGS = 4
+#: Bernstein coefficients of a polynomial of degree <= 9 on [0, 1] from its values at j / 9:
+#: every leading minor of a cubic strain curve's C(u) is one.
+_NODES = np.linspace(0.0, 1.0, 10)
+_TO_BERNSTEIN = np.linalg.inv(np.array([[comb(9, i) * u**i * (1.0 - u) ** (9 - i) for i in range(10)]
+                                        for u in _NODES]))
+
+
+def _stays_positive(values_at, t0, t1, rows, halvings=HALVINGS):
+    """(r,) bool: proven that every column of ``values_at(t)[rows]`` ((m, c) polynomials of
+    degree <= 9 in t) stays positive on [t0, t1]: its Bernstein coefficients there, or on the
+    halves of the interval (at most ``halvings`` deep), are all positive."""
+    values = np.stack([values_at(t0 + u * (t1 - t0))[rows] for u in _NODES])  # (10, r, c)
+    proven = np.all(np.einsum("ij,jrc->irc", _TO_BERNSTEIN, values) > 0.0, axis=(0, 2))
+    if halvings and not np.all(proven):
+        rest, mid = rows[~proven], 0.5 * (t0 + t1)
+        proven[~proven] = (_stays_positive(values_at, t0, mid, rest, halvings - 1)
+                           & _stays_positive(values_at, mid, t1, rest, halvings - 1))
+    return proven
 
 
 def _strain_model(spline, interpolation, times_s, to_time):
     """``strain_model`` for :func:`pipeline.morph_keys`: the key strains on ``spline``.
 
-    A tet whose curve leaves the strains a deformation can have anywhere between the first and
-    the last key (a smooth curve that overshoots, near a key where a stretch is close to zero)
-    follows the curve with zero tangents at the interior keys instead
-    (:meth:`splines.KeyCurve.ease_at_keys`): a convex combination of two key metrics on every
-    segment, a metric by construction. Which tets do depends on the keys alone, never on the
-    requested times. Requested times beyond the keys whose strains are no deformation's are
-    refused before solving.
+    A smooth curve through key metrics can overshoot out of them (near a key where a stretch is
+    close to zero). Every tet keeps its smooth curve where that is proven to stay a metric
+    between the first and the last key (the leading minors of C, polynomials of degree 9 on each
+    segment, have positive Bernstein coefficients: :func:`_stays_positive`); the others follow
+    the curve with zero tangents at the interior keys (:meth:`splines.KeyCurve.ease_at_keys`), a
+    convex combination of two key metrics on every segment. So every curve is a metric's by
+    construction, and which tets ease depends on the keys alone, never on the requested times.
+    Beyond the keys the curves are their end chords carried on (C linear in t, whose metrics
+    form an interval): requested times there whose strains are no deformation's are refused.
     """
 
     def undefined(s, tet, why):
@@ -103,6 +124,11 @@ def _strain_model(spline, interpolation, times_s, to_time):
             def strains_at(s):
                 e = curves[0](s)
                 return e, not_metric(e)
+
+            def minors_at(s):  # the leading minors of C = I + 2 E
+                C = np.eye(3) + 2.0 * strain_to_tensor(curves[0](s))
+                return np.stack([C[:, 0, 0], C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2, det3(C)],
+                                axis=1)
         else:
             sq = [1.0 + 2.0 * e[:, :3] for e in strains]
             for k, q in enumerate(sq):
@@ -125,12 +151,18 @@ def _strain_model(spline, interpolation, times_s, to_time):
                 out[:, 3:] = length[:, a] * length[:, b] * curves[1](s)
                 return out, np.any(length <= 0.0, axis=1) | not_metric(out)
 
-        between = np.zeros(len(strains[0]), bool)
-        for s in np.linspace(0.0, 1.0, CHECKS):
-            between |= strains_at(s)[1]
-        if np.any(between):
+            def minors_at(s):  # the lengths and the leading minors of the cosines' matrix
+                c = curves[1](s)  # (yz, zx, xy)
+                det = 1.0 + 2.0 * c[:, 0] * c[:, 1] * c[:, 2] - np.sum(c * c, axis=1)
+                return np.column_stack([curves[0](s), 1.0 - c[:, 2] ** 2, det])
+
+        rows = np.arange(len(strains[0]))
+        proven = np.ones(len(rows), bool)
+        for t0, t1 in zip(spline.times[:-1], spline.times[1:]):
+            proven &= _stays_positive(minors_at, t0, t1, rows)
+        if not np.all(proven):
             for curve in curves:
-                curve.ease_at_keys(between)
+                curve.ease_at_keys(~proven)
 
         def strain_at(s):
             e, bad = strains_at(s)
@@ -138,11 +170,9 @@ def _strain_model(spline, interpolation, times_s, to_time):
                 raise undefined(s, int(np.argmax(bad)), "a stretch reaches zero")
             return e
 
-        # fail before solving: the march passes every time from 0 to the requested ones, and
-        # beyond the keys the curves are their end chords carried on
-        beyond = [np.linspace(min(float(np.min(times_s)), 0.0), 0.0, CHECKS),
-                  np.linspace(1.0, max(float(np.max(times_s)), 1.0), CHECKS)]
-        for s in np.concatenate([np.unique(times_s)] + [b for b in beyond if np.ptp(b) > 0]):
+        # fail before solving: the march passes every time from 0 to the requested ones; beyond
+        # the keys a strain is a metric's on an interval, so the farthest requested times decide
+        for s in np.unique(times_s):
             strain_at(s)
         return strain_at
 

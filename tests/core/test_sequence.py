@@ -268,6 +268,23 @@ def test_easing_at_the_keys_keeps_each_segment_between_its_keys():
         assert abs(eased(t + 1e-6)[0] - eased(t - 1e-6)[0]) < 1e-9
 
 
+def test_positivity_on_an_interval_is_proven_only_where_it_holds():
+    from strain_morph.core.sequence import _stays_positive
+
+    # columns: positive, positive but close to 0 at u = 0.5, negative on a sliver 2e-3 wide
+    # (narrower than any sampling would see), a degree-9 polynomial positive throughout
+    def values(t):
+        u = np.full(1, t)
+        return np.column_stack([1 + u, (u - 0.5) ** 2 + 1e-4, (u - 0.3) ** 2 - 1e-6,
+                                1.5 + np.prod([u - r for r in np.linspace(0, 1, 9)], axis=0)])
+
+    rows = np.zeros(1, int)
+    for columns, expected in (([0], True), ([1], True), ([2], False), ([3], True),
+                              ([0, 1, 3], True), ([0, 2], False)):
+        got = _stays_positive(lambda t: values(t)[:, columns], 0.0, 1.0, rows)
+        assert got.tolist() == [expected], columns
+
+
 def _bad_sequences():
     P, T = box_tets((2, 1, 1))
     Q = P * 1.1
