@@ -322,7 +322,8 @@ def _advance(solver, strain_at, history, t1, place, keep_branch, cancel, warning
     first; the predictor extrapolates from its last three entries, and
     sub-step solutions are appended to it. A sub-step whose solve fails is halved (down
     to ``MIN_FRACTION`` of the grid step), and the one after a sub-step that converged is
-    twice as long, so a hard stretch of the path costs about one failed solve per sub-step. first : a better start for a full
+    twice as long, so a hard stretch of the path costs about one failed solve per sub-step.
+    first : a better start for a full
     step to t1 (the path tangents' prediction); with it, the stats also carry
     "rate", dX/dt at t1 (:meth:`StrainSolver.tangent`). longest : the longest sub-step
     (``solver.grid_step`` by default). Returns (X, stats dict).

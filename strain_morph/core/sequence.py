@@ -36,7 +36,7 @@ from .map_back import SurfaceMapper
 from .pipeline import _check_input as _check_tets_input, _orient, morph_keys
 from .rigid_frame import axis_angle_matrix, x_rotation
 from .splines import KeySpline, RotationSpline
-from .strain import det3, not_metric, signed_volumes, strain_to_tensor
+from .strain import leading_minors, not_metric, signed_volumes
 
 
 def check_keys(keys, key_times):
@@ -125,10 +125,8 @@ def _strain_model(spline, interpolation, times_s, to_time):
                 e = curves[0](s)
                 return e, not_metric(e)
 
-            def minors_at(s):  # the leading minors of C = I + 2 E
-                C = np.eye(3) + 2.0 * strain_to_tensor(curves[0](s))
-                return np.stack([C[:, 0, 0], C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2, det3(C)],
-                                axis=1)
+            def minors_at(s):
+                return leading_minors(curves[0](s))
         else:
             sq = [1.0 + 2.0 * e[:, :3] for e in strains]
             for k, q in enumerate(sq):

@@ -189,15 +189,19 @@ def strain_to_tensor(v):
     return voigt_to_tensor(w)
 
 
+def leading_minors(strain):
+    """The leading principal minors of C = I + 2 E, (m, 3); strain : (m, 6) as in eq. (1)."""
+    C = np.eye(3) + 2.0 * strain_to_tensor(strain)
+    return np.stack([C[:, 0, 0], C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2, det3(C)], axis=1)
+
+
 def not_metric(strain):
     """Which strains are no Cauchy-Green tensor of a deformation.
 
     strain : (m, 6) in the order of eq. (1). Returns (m,) bool: True where C = I + 2 E is
-    not positive definite (a leading minor of C is not positive).
+    not positive definite (a leading minor of C is not positive, Sylvester).
     """
-    C = np.eye(3) + 2.0 * strain_to_tensor(strain)
-    m2 = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2
-    return (C[:, 0, 0] <= 0.0) | (m2 <= 0.0) | (det3(C) <= 0.0)
+    return np.any(leading_minors(strain) <= 0.0, axis=1)
 
 
 def strain_jacobian(F, G, out=None):
