@@ -16,8 +16,9 @@ residual estimate drift, and a step it accepts can be off by 0.4% along the soft
 slight sideways bend of a twisted rod), which is what decides where a frame ends up.
 
 The matrices of one mesh share one sparsity pattern, so the fill-reducing ordering is chosen
-at the first factorization only: minimum degree on K + K^T, or for large systems geometric
-nested dissection (``nested_dissection``, from the rest positions) where that fills less;
+at the first factorization only: minimum degree on K + K^T, or, for large systems whose LU is
+too costly to repeat, geometric nested dissection (``nested_dissection``, from the rest
+positions) where that fills less;
 later ones factor the matrix permuted by it, which saves SuperLU a quarter of its time.
 """
 
@@ -68,7 +69,12 @@ class OrderedLU:
         ``Kc[order][:, order]`` is factored); returns (the factors that fill least, their
         reusable ordering)."""
         lu = cls._splu(Kc, "MMD_AT_PLUS_A")
-        best = cls(lu), cls._ordering(Kc, np.argsort(lu.perm_c))
+        return cls.fills_least(Kc, (cls(lu), cls._ordering(Kc, np.argsort(lu.perm_c))), orders)
+
+    @classmethod
+    def fills_least(cls, Kc, best, orders):
+        """(factors, ordering) of Kc that fill least: ``best`` (a pair from :meth:`first`) or
+        Kc factored with one of ``orders``."""
         for order in orders:
             ordering = cls._ordering(Kc, np.asarray(order, np.int64))
             candidate = cls.ordered(Kc, ordering)
@@ -120,6 +126,7 @@ class LinearSolver:
         self.direct_ratio = float(direct_ratio)
         self._direct = None  # decided at the first factorization of a large system
         self._ordering = None  # the fill-reducing ordering, from the first factorization
+        self._first_cost = None  # its factor_cost
         self.lu = None
         self._lu_dtype = self._F_ref_inv = self._lu_of = None
         self.factorizations = 0
@@ -128,11 +135,19 @@ class LinearSolver:
         # K is symmetric, so its CSR arrays are also its CSC arrays
         Kc = sp.csc_matrix((K.data.astype(dtype), K.indices, K.indptr), shape=K.shape)
         if self._ordering is None:
-            orders = ()
-            if self.points is not None and K.shape[0] > self.reuse_min_size:
+            self.lu, self._ordering = OrderedLU.first(Kc)
+            large = K.shape[0] > self.reuse_min_size
+            self._first_cost = factor_cost(self.lu) if large else None
+            if large and self.points is not None and self._first_cost > self.direct_ratio:
+                # an LU too costly to repeat every iteration (a thick mesh): nested
+                # dissection may fill less than minimum degree there (on thin animals it
+                # fills twice as much, and is not tried)
                 vertices = nested_dissection(self.points, self.tets)
-                orders = ((3 * vertices[:, None] + np.arange(3)).ravel(),)
-            self.lu, self._ordering = OrderedLU.first(Kc, orders)
+                order = (3 * vertices[:, None] + np.arange(3)).ravel()
+                best = OrderedLU.fills_least(Kc, (self.lu, self._ordering), (order,))
+                if best[0] is not self.lu:
+                    self.lu, self._ordering = best
+                    self._first_cost = factor_cost(self.lu)
         else:
             self.lu = OrderedLU.ordered(Kc, self._ordering)
         self._lu_dtype, self._lu_of = dtype, K
@@ -164,7 +179,7 @@ class LinearSolver:
             return self.lu.solve(rhs), 0
         if self._direct is None:
             self._factor(K, F, self.factor_dtype)
-            self._direct = factor_cost(self.lu) <= self.direct_ratio
+            self._direct = self._first_cost <= self.direct_ratio
             if self._direct:
                 return self.solve(K, rhs, F)
         total = 0

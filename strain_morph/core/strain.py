@@ -26,12 +26,26 @@ def det3(A):
             + A[:, 0, 2] * (A[:, 1, 0] * A[:, 2, 1] - A[:, 1, 1] * A[:, 2, 0]))
 
 
-def _cofactor_entries(a, b, c, d, e, f, g, h, i):
-    """The nine entries of the cofactor matrix of [[a, b, c], [d, e, f], [g, h, i]], row by
-    row, for arrays of entries of any (equal) shape."""
-    return (e * i - f * h, f * g - d * i, d * h - e * g,
-            c * h - b * i, a * i - c * g, b * g - a * h,
-            b * f - c * e, c * d - a * f, a * e - b * d)
+#: The cofactor entries of a 3x3 matrix with entries (a, ..., i) = 0, ..., 8 row by row: entry k
+#: is ``v[p] * v[q] - v[r] * v[s]`` for the k-th (p, q, r, s).
+_COFACTOR_TERMS = ((4, 8, 5, 7), (5, 6, 3, 8), (3, 7, 4, 6),
+                   (2, 7, 1, 8), (0, 8, 2, 6), (1, 6, 0, 7),
+                   (1, 5, 2, 4), (2, 3, 0, 5), (0, 4, 1, 3))
+
+
+def _cofactor_entries(*v):
+    """The nine entries of the cofactor matrix of [[a, b, c], [d, e, f], [g, h, i]] (the nine
+    arguments, arrays of any equal shape), row by row."""
+    return tuple(v[p] * v[q] - v[r] * v[s] for p, q, r, s in _COFACTOR_TERMS)
+
+
+def _cofactor_rows(X, C, tmp):
+    """:func:`_cofactor_entries` of the rows of X (9, k) into C (9, k): the same products in
+    the same order, written into C and one (k,) buffer ``tmp`` instead of fresh arrays."""
+    for k, (p, q, r, s) in enumerate(_COFACTOR_TERMS):
+        np.multiply(X[p], X[q], out=C[k])
+        np.multiply(X[r], X[s], out=tmp)
+        C[k] -= tmp
 
 
 def cross3(u, v):
@@ -77,24 +91,38 @@ def polar_rotation(A):
     A = A.reshape(-1, 3, 3)
     R = np.empty_like(A)
     scale = np.abs(A).max(axis=(1, 2))
-    ok = det3(A) > 1e-6 * scale**3
+    ok = np.flatnonzero(det3(A) > 1e-6 * scale**3)
     # entries as 9 contiguous rows (9, k): each step of the iteration is then a few
-    # elementwise passes, several times faster than on the strided (k, 3, 3) layout
-    X = (A[ok] / scale[ok, None, None]).reshape(-1, 9).T.copy()
-    change = np.zeros(X.shape[1])
-    C = np.empty_like(X)
+    # elementwise passes into buffers reused from step to step, several times faster than on
+    # the strided (k, 3, 3) layout or with fresh arrays (large temporaries cost page faults)
+    X = A.reshape(-1, 9)[ok].T.copy()
+    X /= scale[ok]
+    Y, C = np.empty_like(X), np.empty_like(X)
+    det, g, h, tmp = (np.empty(len(ok)) for _ in range(4))
+    change = np.zeros(len(ok))
     for _ in range(12):
-        C[:] = _cofactor_entries(*X)
-        det = X[0] * C[0] + X[1] * C[1] + X[2] * C[2]
-        g = 1.0 / np.cbrt(np.abs(det))
-        X_next = (0.5 * g) * X + (0.5 / (g * det)) * C
-        change = np.abs(X_next - X).max(axis=0)
-        X = X_next
+        _cofactor_rows(X, C, tmp)
+        np.multiply(X[0], C[0], out=det)
+        det += np.multiply(X[1], C[1], out=tmp)
+        det += np.multiply(X[2], C[2], out=tmp)
+        np.abs(det, out=g)
+        np.cbrt(g, out=g)
+        np.divide(1.0, g, out=g)
+        np.multiply(g, det, out=h)
+        np.divide(0.5, h, out=h)            # 0.5 / (g det)
+        g *= 0.5                            # 0.5 g
+        np.multiply(X, g, out=Y)
+        np.multiply(C, h, out=C)
+        Y += C
+        np.subtract(Y, X, out=C)
+        np.abs(C, out=C)
+        C.max(axis=0, out=change)
+        X, Y = Y, X
         if np.all(change < 1e-12):
             break
     X = X.T.reshape(-1, 3, 3)
     done = np.zeros(len(A), bool)
-    done[np.flatnonzero(ok)[change < 1e-10]] = True
+    done[ok[change < 1e-10]] = True
     R[done] = X[change < 1e-10]
     if not np.all(done):
         U, _, Vt = np.linalg.svd(A[~done])

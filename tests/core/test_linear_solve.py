@@ -42,3 +42,37 @@ def test_factors_reuse_the_first_ordering():
     b = rng.normal(size=n)
     np.testing.assert_allclose(K @ again.solve(b), b, atol=1e-12)
     np.testing.assert_allclose(again.solve(b), fresh.solve(b), atol=1e-12)
+
+
+def _block_system(shape):
+    """A box's 3x3-block SPD matrix (a vertex Laplacian times I3 plus I), its tets and points."""
+    from strain_morph.core.meshes import box_tets
+    P, T = box_tets(shape, (shape[0] / 6.0, 1.0, 1.0))
+    n = len(P)
+    rows, cols = np.repeat(T, 4, axis=1).ravel(), np.tile(T, (1, 4)).ravel()
+    A = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    L = sp.diags(np.asarray(A.sum(axis=1)).ravel() + 1.0) - A
+    return sp.kron(L, sp.eye(3)).tocsr(), P, T
+
+
+@pytest.mark.parametrize("direct_ratio, tried", [(100.0, False), (0.5, True)])
+def test_nested_dissection_only_where_the_lu_is_costly(monkeypatch, direct_ratio, tried):
+    """A thin bar's minimum-degree LU is cheap: it is factored afresh every time and nested
+    dissection is not computed; where the LU costs more solves than ``direct_ratio`` it is
+    tried (and the ordering that fills least kept). Either way the system is solved."""
+    from strain_morph.core import linear_solve
+    from strain_morph.core.linear_solve import LinearSolver
+    K, P, T = _block_system((40, 6, 6))
+    assert K.shape[0] > 3000
+    calls = []
+    real = linear_solve.nested_dissection
+    monkeypatch.setattr(linear_solve, "nested_dissection",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    solver = LinearSolver(T, np.ones(len(T)), len(P), np.zeros(0, np.int64), reuse=True,
+                          krylov_max=40, krylov_rtol=1e-3, gmres_rtol=1e-10,
+                          factor_dtype=np.float32, krylov_restarts=2, refresh=20,
+                          direct_ratio=direct_ratio, points=P)
+    b = np.random.default_rng(0).normal(size=K.shape[0])
+    x, _ = solver.solve(K, b, np.broadcast_to(np.eye(3), (len(T), 3, 3)).copy())
+    assert bool(calls) == tried and solver.direct == (not tried)
+    np.testing.assert_allclose(K @ x, b, atol=1e-6 * np.linalg.norm(b))
