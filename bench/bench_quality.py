@@ -198,17 +198,17 @@ FIGURES = [
 ]
 
 
-def fresh_run(src, dst, faces, times, resolution, interpolation):
+def fresh_run(src, dst, faces, times, resolution, interpolation, volume="linear"):
     """One morph_surface call on a new tet mesh, and the same morph measured on the tet mesh."""
     with tempfile.TemporaryDirectory(prefix="bench-quality-") as cache:
         t0 = time.time()
         r = core.morph_surface(src, dst, faces, times, resolution=resolution,
-                               interpolation=interpolation, cache_dir=cache)
+                               interpolation=interpolation, volume=volume, cache_dir=cache)
         seconds = time.time() - t0
     P, T, Q = r.tet_mesh
     ok = signed_volumes(Q, T) * np.sign(signed_volumes(P, T)) > 0  # none inverted in the target
     tets = orient_tets(P, T[ok])
-    rt = core.morph_tets(P, tets, Q, times, interpolation=interpolation)
+    rt = core.morph_tets(P, tets, Q, times, interpolation=interpolation, volume=volume)
     # what morph_surface leaves out of its solve: tets inverted in the fitted target, and
     # those the fit repaired unless leaving them out would cut the mesh
     repaired = np.zeros(len(T), bool)
@@ -232,15 +232,16 @@ def fresh_run(src, dst, faces, times, resolution, interpolation):
     )
 
 
-def fresh(label, n, frames_n, resolution, interpolation):
+def fresh(label, n, frames_n, resolution, interpolation, volume="linear"):
     src, dst, faces, _ = load_pair(label)
     times = np.linspace(0.0, 1.0, frames_n)
     res = "default" if resolution is None else f"{resolution:g}"
-    print(f"\n{label}, resolution {res}, {interpolation} interpolation, {frames_n} frames, "
-          f"{n} fresh tet meshes ({len(src)} vertices, {len(faces)} faces)", flush=True)
+    print(f"\n{label}, resolution {res}, {interpolation} interpolation, volume {volume}, "
+          f"{frames_n} frames, {n} fresh tet meshes ({len(src)} vertices, {len(faces)} faces)",
+          flush=True)
     runs = []
     for i in range(n):
-        f = fresh_run(src, dst, faces, times, resolution, interpolation)
+        f = fresh_run(src, dst, faces, times, resolution, interpolation, volume)
         runs.append(f)
         print(f"  run {i + 1}: {f['tet_points']} tet vertices, {f['tets']} tets; surface "
               f"{f['volume']:.2f}% / {f['wobble']:.4f}, tet mesh {f['tet_volume']:.2f}% / "
@@ -277,6 +278,8 @@ def main(argv=None):
                     help=f"pairs to measure, of {', '.join(PAIRS)} (default all)")
     ap.add_argument("--interpolation", choices=["linear", "length"], default="linear",
                     help="strain interpolation of the --fresh runs (default linear)")
+    ap.add_argument("--volume", choices=["linear", "strain"], default="linear",
+                    help="what the --fresh runs' volume term aims at (default linear)")
     a = ap.parse_args(argv)
     if a.fresh is not None and a.fresh < 1:
         ap.error("--fresh takes a positive number of runs")
@@ -291,7 +294,7 @@ def main(argv=None):
             if a.fresh is None:
                 compare(label, a.frames, res)
             else:
-                fresh(label, a.fresh, a.frames, res, a.interpolation)
+                fresh(label, a.fresh, a.frames, res, a.interpolation, a.volume)
 
 
 if __name__ == "__main__":

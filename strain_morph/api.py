@@ -65,9 +65,9 @@ def _scene_start(obj):
 
 
 def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame_start=None,
-         frames=30, anchors=None, interpolation="LINEAR", rigid="SLERP", space="LOCAL",
-         resolution=None, use_evaluated=True, preview=False, progress=None, targets=None,
-         key_frames=None, overshoot=1.0, tangents="SMOOTH"):
+         frames=30, anchors=None, interpolation="LINEAR", rigid="SLERP", volume="LINEAR",
+         space="LOCAL", resolution=None, use_evaluated=True, preview=False, progress=None,
+         targets=None, key_frames=None, overshoot=1.0, tangents="SMOOTH"):
     """Morph ``source`` into ``target`` (or into its shape key ``target_key``) and bake it.
 
     source : the mesh object that morphs; its Basis is the start. target : a mesh
@@ -81,7 +81,9 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
     ``frame_start + frames - 1``. frames : int >= 2, the number of baked frames
     including the source (first) and the target (last). anchors : (a, b, c) vertex
     indices of the reference points A, B, C, or None for the automatic choice.
-    interpolation : "LINEAR" | "LENGTH"; rigid : "SLERP" | "PAPER"; space :
+    interpolation : "LINEAR" | "LENGTH"; rigid : "SLERP" | "PAPER"; volume : "LINEAR" (each
+    tetrahedron's volume changes at a constant rate, so nothing swells part way) | "STRAIN"
+    (the volume the interpolated strain implies, as in the paper); space :
     "LOCAL" | "WORLD" (case does not matter); resolution : solver mesh edges
     along the bounding-box diagonal, None for the default (20). progress : optional
     callable(fraction, message); by default progress lines go to stdout.
@@ -118,14 +120,15 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
 
         inputs = gather_sequence(source, targets or [], key_frames or [], name=name,
                                  frame_start=frame_start, anchors=anchors,
-                                 interpolation=interpolation, rigid=rigid, space=space,
-                                 resolution=resolution, use_evaluated=use_evaluated,
+                                 interpolation=interpolation, rigid=rigid, volume=volume,
+                                 space=space, resolution=resolution,
+                                 use_evaluated=use_evaluated,
                                  overshoot=overshoot, tangents=tangents)
     else:
         inputs = _job.gather(source, target, target_key=target_key, name=name,
                              frame_start=frame_start, frames=frames, anchors=anchors,
-                             interpolation=interpolation, rigid=rigid, space=space,
-                             resolution=resolution, use_evaluated=use_evaluated,
+                             interpolation=interpolation, rigid=rigid, volume=volume,
+                             space=space, resolution=resolution, use_evaluated=use_evaluated,
                              preview=preview)
     _bake.check_name(source, inputs.name)
     if _job.job_for(source) is not None:

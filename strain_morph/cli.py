@@ -98,6 +98,12 @@ def build_parser():
                         "interpolated: 'slerp' rotates along the shortest path (quaternion "
                         "slerp), 'paper' interpolates axis, angles and translation as the "
                         "paper's eq. 9-12 (default: slerp)")
+    p.add_argument("--volume", choices=("linear", "strain"), default="linear",
+                   help="what each tetrahedron's volume does in between: 'linear' changes it at "
+                        "a constant rate from SOURCE to TARGET, so the morph does not swell part "
+                        "way; 'strain' takes the volume the interpolated strain implies (the "
+                        "paper's shapes), where bending or curling parts swell part way "
+                        "(default: linear)")
     p.add_argument("--anchors", type=int, nargs=3, metavar=("A", "B", "C"), default=None,
                    help="three SOURCE vertex indices (0-based) that fix the position and "
                         "orientation of the in-between frames; default: the least-squares "
@@ -218,7 +224,7 @@ def run(args, stderr=None):
     times = np.linspace(key_times[0], end, args.frames)
     bar = None if args.quiet else ProgressBar(stderr)
     options = dict(anchors=tuple(args.anchors) if args.anchors else None,
-                   interpolation=args.interpolation, rigid=args.rigid,
+                   interpolation=args.interpolation, rigid=args.rigid, volume=args.volume,
                    resolution=args.resolution, progress=bar)
     try:
         if len(keys) == 2:

@@ -88,14 +88,17 @@ def test_options_are_passed_through(pair, tmp_path, fake_morph, capsys):
     s, t, *_ = pair
     code, _, err = run_main([s, t, "--frames", 2, "--out", tmp_path / "x.pc2",
                              "--interpolation", "length", "--rigid", "paper",
+                             "--volume", "strain",
                              "--anchors", 0, 3, 5, "--resolution", 12.5, "-q"], capsys)
     assert code == 0, err
     call = fake_morph[0]
     assert call["interpolation"] == "length" and call["rigid"] == "paper"
+    assert call["volume"] == "strain"
     assert call["anchors"] == (0, 3, 5) and call["resolution"] == 12.5
     code, *_ = run_main([s, t, "--out", tmp_path / "y.pc2", "-q"], capsys)
     call = fake_morph[1]
     assert call["interpolation"] == "linear" and call["rigid"] == "slerp"
+    assert call["volume"] == "linear"
     assert call["anchors"] is None and call["resolution"] is None
     assert len(call["times"]) == 31
 
@@ -122,9 +125,9 @@ def test_help_explains_every_option(capsys):
         cli.main(["--help"])
     assert exc.value.code == 0
     text = capsys.readouterr().out
-    for opt in ("--frames", "--out", "--format", "--interpolation", "--rigid", "--anchors",
-                "--resolution", "--quiet", "SOURCE", "TARGET", ".pc2", "Mesh Cache",
-                "linear", "length", "slerp", "paper", "STRAIN_MORPH_CACHE"):
+    for opt in ("--frames", "--out", "--format", "--interpolation", "--rigid", "--volume",
+                "--anchors", "--resolution", "--quiet", "SOURCE", "TARGET", ".pc2", "Mesh Cache",
+                "linear", "length", "slerp", "paper", "strain", "STRAIN_MORPH_CACHE"):
         assert opt in text, opt
 
 
@@ -133,6 +136,7 @@ def test_help_explains_every_option(capsys):
     ["a.obj", "b.obj"],                                   # no --out
     ["a.obj", "b.obj", "--out", "x.pc2", "--frames", "many"],
     ["a.obj", "b.obj", "--out", "x.pc2", "--interpolation", "cubic"],
+    ["a.obj", "b.obj", "--out", "x.pc2", "--volume", "swell"],
     ["a.obj", "b.obj", "--out", "x.pc2", "--anchors", "1", "2"],
     ["a.obj", "b.obj", "--out", "x.pc2", "--format", "fbx"],
 ])
@@ -286,6 +290,7 @@ def test_three_meshes_with_key_times_make_one_sequence(pair, tmp_path, fake_sequ
     assert len(call["keys"]) == 3 and call["key_times"].tolist() == [0.0, 0.3, 1.0]
     np.testing.assert_allclose(call["times"], np.linspace(0, 1, 11))
     assert call["interpolation"] == "length" and call["tangents"] == "smooth"
+    assert call["volume"] == "linear"
     frames = read_pc2(tmp_path / "abc.pc2")
     assert frames.shape == (11, len(src), 3)
     np.testing.assert_allclose(frames[-1], tgt, atol=1e-6)

@@ -86,6 +86,7 @@ class MorphInputs:
     slider: np.ndarray | None = None
     slider_keys: list | None = None
     tangents: str = "smooth"
+    volume: str = "linear"
 
     def morph(self, progress=None, cancel=None):
         """Run the engine on these inputs: ``core.morph_surface``, or ``core.morph_sequence``
@@ -99,7 +100,7 @@ class MorphInputs:
 
     def solve_kwargs(self):
         kwargs = dict(anchors=self.anchors, interpolation=self.interpolation, rigid=self.rigid,
-                      resolution=self.resolution)
+                      volume=self.volume, resolution=self.resolution)
         if self.cache_dir:
             kwargs["cache_dir"] = self.cache_dir
         if self.solver_options:
@@ -147,8 +148,8 @@ def _check_anchors(anchors, src, tgt):
 
 
 def gather(source, target, *, target_key=None, name="Morph", frame_start=1, frames=30,
-           anchors=None, interpolation="LINEAR", rigid="SLERP", space="LOCAL", resolution=None,
-           use_evaluated=True, preview=False):
+           anchors=None, interpolation="LINEAR", rigid="SLERP", volume="LINEAR", space="LOCAL",
+           resolution=None, use_evaluated=True, preview=False):
     """Validate the pair and copy the morph's inputs out of Blender.
 
     The source is read from its Basis; the target as seen (evaluated through the
@@ -156,9 +157,9 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
     is False, which reads its raw mesh. ``target_key`` names a shape key of the
     source to morph into instead of a target object (``target`` is then ignored).
     name : the bake's name; anchors : (a, b, c) vertex indices or None (automatic);
-    interpolation 'LINEAR' | 'LENGTH'; rigid 'SLERP' | 'PAPER'; space 'LOCAL' |
-    'WORLD'; resolution : solver mesh edges along the bounding-box diagonal, 0 or
-    None for the engine's default. Raises :class:`core.MorphError` with a message
+    interpolation 'LINEAR' | 'LENGTH'; rigid 'SLERP' | 'PAPER'; volume 'LINEAR' | 'STRAIN';
+    space 'LOCAL' | 'WORLD'; resolution : solver mesh edges along the bounding-box diagonal,
+    0 or None for the engine's default. Raises :class:`core.MorphError` with a message
     for the user; reads only, never writes. Non-fatal findings (non-uniform scale
     in Local space) are in ``MorphInputs.warnings``.
 
@@ -189,6 +190,7 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
         raise core.MorphError(f"Frames must be at least 2 (the source and the target), not {frames}")
     interpolation = _check_choice(interpolation, ("LINEAR", "LENGTH"), "Interpolation")
     rigid = _check_choice(rigid, ("SLERP", "PAPER"), "Rigid motion")
+    volume = _check_choice(volume, ("LINEAR", "STRAIN"), "Volume")
     space = _check_choice(space, ("LOCAL", "WORLD"), "Space")
     key = source.data.shape_keys
     if key is not None and not key.use_relative:
@@ -232,14 +234,15 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
     settings = dict(target=target_name, target_key=target_key or "", name=name,
                     frames=full_frames, frame_start=int(frame_start),
                     anchors=anchors or (-1, -1, -1), interpolation=interpolation, rigid=rigid,
-                    space=space, resolution=int(round(full_res)) if full_res else None,
+                    volume=volume, space=space,
+                    resolution=int(round(full_res)) if full_res else None,
                     use_evaluated=bool(use_evaluated))
     return MorphInputs(
         source_name=source.name, source_uid=source.session_uid, target_name=target_name,
         source=src, target=tgt, faces=triangles(source.data),
         times=np.linspace(0.0, 1.0, frames), anchors=anchors,
-        interpolation=interpolation.lower(), rigid=rigid.lower(), resolution=res,
-        frame_start=int(frame_start), to_local=to_local, settings=settings,
+        interpolation=interpolation.lower(), rigid=rigid.lower(), volume=volume.lower(),
+        resolution=res, frame_start=int(frame_start), to_local=to_local, settings=settings,
         name=preview_name(name) if preview else name, preview=bool(preview),
         mesher=PREVIEW_MESHER if preview else "ftetwild",
         solver_options=solver_options, timeline_frames=timeline_frames,
@@ -273,5 +276,5 @@ def gather_for_anchors(source, target=None, *, target_key=None, resolution=None,
     return MorphInputs(
         source_name=source.name, source_uid=source.session_uid, target_name=source.name,
         source=src, target=src, faces=triangles(source.data), times=np.zeros(1), anchors=None,
-        interpolation="linear", rigid="slerp", resolution=res, frame_start=0, to_local=None,
-        settings={}, cache_dir=_cache_dir())
+        interpolation="linear", rigid="slerp", volume="linear", resolution=res, frame_start=0,
+        to_local=None, settings={}, cache_dir=_cache_dir())

@@ -14,8 +14,8 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, IntVectorProperty
 
 from .. import core
 from . import bake, job as job_runner, modal
-from .properties import (INTERPOLATION_ITEMS, RIGID_ITEMS, SPACE_ITEMS, effective_frame_start,
-                         get_anchors)
+from .properties import (INTERPOLATION_ITEMS, RIGID_ITEMS, SPACE_ITEMS, VOLUME_ITEMS,
+                         effective_frame_start, get_anchors)
 from .selection import context_problem, context_source, context_target, poll_fail, tag_redraw
 
 
@@ -152,6 +152,9 @@ class BakeOptions:
     rigid: EnumProperty(
         name="Rigid Motion", options={'SKIP_SAVE'}, items=RIGID_ITEMS, default="SLERP",
         description="How the overall rotation and translation are blended over time")
+    volume: EnumProperty(
+        name="Volume", options={'SKIP_SAVE'}, items=VOLUME_ITEMS, default="LINEAR",
+        description="How the volume of each part of the shape changes over time")
     space: EnumProperty(
         name="Space", options={'SKIP_SAVE'}, items=SPACE_ITEMS, default="LOCAL",
         description="Which coordinates are morphed")
@@ -187,7 +190,8 @@ class BakeOptions:
         """The solve options as keywords of ``gather``."""
         return dict(name=self._value(props, "name"),
                     interpolation=self._value(props, "interpolation"),
-                    rigid=self._value(props, "rigid"), space=self._value(props, "space"),
+                    rigid=self._value(props, "rigid"), volume=self._value(props, "volume"),
+                    space=self._value(props, "space"),
                     resolution=self._value(props, "resolution"),
                     use_evaluated=self._value(props, "use_evaluated"))
 

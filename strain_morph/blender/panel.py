@@ -212,6 +212,7 @@ class STRAINMORPH_PT_settings(_Sub, bpy.types.Panel):
         col = layout.column()
         col.prop(props, "interpolation")
         col.prop(props, "rigid")
+        col.prop(props, "volume")
         col.prop(props, "space")
         col.prop(props, "resolution")
         col.prop(props, "use_evaluated")

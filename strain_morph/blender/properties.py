@@ -32,6 +32,14 @@ RIGID_ITEMS = [
     ("PAPER", "Axis and Twist",
      "Blend the rotation's axis, angle and twist linearly in time"),
 ]
+VOLUME_ITEMS = [
+    ("LINEAR", "Linear",
+     "Change each part's volume at a steady rate from the source to the target, so that "
+     "nothing swells part way"),
+    ("STRAIN", "From Strain",
+     "Take the volume the blended strain gives, as in the paper; bending or curling parts "
+     "swell part way"),
+]
 TANGENT_ITEMS = [
     ("SMOOTH", "Smooth",
      "Keep the speed through each key (the slope of the curve through it and its neighbours); "
@@ -141,6 +149,9 @@ class StrainMorphSettings(bpy.types.PropertyGroup):
     rigid: EnumProperty(
         name="Rigid Motion", items=RIGID_ITEMS, default="SLERP",
         description="How the overall rotation and translation are blended over time")
+    volume: EnumProperty(
+        name="Volume", items=VOLUME_ITEMS, default="LINEAR",
+        description="How the volume of each part of the shape changes over time")
     space: EnumProperty(
         name="Space", items=SPACE_ITEMS, default="LOCAL",
         description="Which coordinates are morphed: each mesh's own, or with object transforms")

@@ -163,6 +163,7 @@ def store_settings(obj, inputs, created, used_anchors=None):
     props.frame_start = s["frame_start"]
     props.interpolation = s["interpolation"]
     props.rigid = s["rigid"]
+    props.volume = s.get("volume", "LINEAR")
     props.space = s["space"]
     if s["resolution"]:
         props.resolution = s["resolution"]
@@ -184,4 +185,5 @@ def summary(inputs, created, used_anchors=None):
         into = ", ".join(s["sequence"])
     return (f"'{inputs.name}': {len(created)} keys on frames {inputs.frame_start}-{last} into "
             f"{into} ({s['interpolation'].lower()}, {s['rigid'].lower()}, "
-            f"{s['space'].lower()}, anchors {anchors})")
+            f"{s.get('volume', 'LINEAR').lower()} volume, {s['space'].lower()}, "
+            f"anchors {anchors})")

@@ -15,14 +15,24 @@ cosine of the angle between them (``g_ab = l_a l_b cos theta_ab``), and changes 
 linearly (eq. 17) and the cosines linearly: C(t) = L(t) ((1 - t) I + t Gamma1) L(t), positive
 definite for every t in [0, 1]. Where the lengths do not change this is the paper's linear
 shear exactly.
+
+The solver's target (``interpolate_target``) adds every tet's volume ratio, interpolated
+linearly: J(t) = (1 - t) + t J1, J1 = sqrt(det(I + 2 eps1)) the target's (for any deformation
+of a tet, det F). Neither strain rule changes volumes at a constant rate (eq. 4 gives
+J(t) = sqrt(det((1 - t) I + t C1)), concave in t: a bent or curled part swells part way), and
+the volume term of the solver aims at this J(t): the volume the tets enclose then follows
+(1 - t) V(0) + t V(1) as closely as the strains allow.
 """
 
 import numpy as np
 
 from .errors import MorphError
-from .strain import VOIGT, not_metric
+from .strain import VOIGT, not_metric, volume_ratio
 
 METHODS = ("linear", "length")
+#: What the solver's volume term aims at: every tet's volume ratio interpolated linearly
+#: (``interpolate_target``), or the one the interpolated strain implies (the paper's shapes).
+VOLUMES = ("linear", "strain")
 
 #: The canonical axes a, b of each shear component g_ab (strain order of eq. 1).
 SHEAR_AXES = VOIGT[3:]
@@ -56,6 +66,31 @@ def interpolate_strain(target_strain, t, method="linear"):
             raise MorphError(
                 f"at t = {t:g} the extrapolated strain of tetrahedron {int(np.argmax(bad))} "
                 "is no deformation's (a stretch reaches zero); extrapolate less")
+    return out
+
+
+def check_volume(volume):
+    """MorphError unless ``volume`` is one of :data:`VOLUMES`."""
+    if volume not in VOLUMES:
+        raise MorphError(f"volume must be one of {VOLUMES}, not {volume!r}")
+
+
+def interpolate_target(target_strain, t, method="linear", volume=None):
+    """The solver's target at time t: (m, 7), the interpolated strain (:func:`interpolate_strain`)
+    and every tet's volume ratio (1 - t) + t J1 (module docstring).
+
+    target_strain : (m, 6) eps^1; volume : (m,) J1, the target's volume ratios (None: computed,
+    ``strain.volume_ratio``); t, method : as :func:`interpolate_strain`. Raises
+    :class:`MorphError` as that does, and where extrapolation takes a volume ratio to zero.
+    """
+    out = np.empty((len(target_strain), 7))
+    out[:, :6] = interpolate_strain(target_strain, t, method)
+    J1 = volume_ratio(target_strain) if volume is None else np.asarray(volume, float)
+    out[:, 6] = (1.0 - float(t)) + float(t) * J1
+    bad = ~(out[:, 6] > 0.0)
+    if np.any(bad):
+        raise MorphError(f"at t = {float(t):g} the extrapolated volume of tetrahedron "
+                         f"{int(np.argmax(bad))} reaches zero; extrapolate less")
     return out
 
 

@@ -7,11 +7,15 @@ target``, is first carried in a local frame of each vertex: M_i(t), the barycent
 frame field continuous across tet faces; the vertex gets ``t M_i(t) M_i(1)^-1 r_i``, zero at
 t = 0 and exactly the target at t = 1. That surface places the gradient-domain layer
 (``surface_layer``), which gives the surface its own interpolation of what the volume
-does not carry, with the volume's rotations and the volume's enclosed volume.
+does not carry, with the volume's rotations. Its enclosed volume is the volume the tets carry
+(that of the embedded surface, moved by each tet's affine map: exactly its share of the tets'
+volumes) plus the residual's, ``t (V(target) - V(embedded fitted target))``: not the volume of
+the rigidly carried residual, which shrinks where the residual curls (a linear blend).
 
 Through several keys (``SurfaceMapper``) each key's residual and residual rotations and
 stretches are measured at that key and interpolated on the sequence's C1 spline in time
-(``splines.KeySpline``); the straight line ``t`` above is that spline for two keys.
+(``splines.KeySpline``), and so is each key's residual volume; the straight line ``t`` above
+is that spline for two keys.
 """
 
 import numpy as np
@@ -19,7 +23,7 @@ import scipy.sparse as sp
 
 from .embedding import apply_embedding
 from .pipeline import identical_vertices
-from .surface_layer import SurfaceLayer
+from .surface_layer import SurfaceLayer, enclosed_volume
 from .strain import det3, polar_rotation, vertex_rotations
 
 
@@ -113,9 +117,12 @@ class SurfaceMapper:
         self.field = field
 
         local, omega, stretch = [np.zeros((len(source), 3))], [np.zeros((len(faces), 3))], [np.eye(3)]
+        volume = [np.zeros(1)]  # the residual's share of the enclosed volume at each key
         layer = None
         for Vk, X, Xt in zip(V, keys[1:], key_tets[1:]):
-            residual = X - apply_embedding(tet_index, bary, tets, Xt)
+            embedded = apply_embedding(tet_index, bary, tets, Xt)
+            residual = X - embedded
+            volume.append(np.array([enclosed_volume(X, faces) - enclosed_volume(embedded, faces)]))
             local.append(np.linalg.solve(field.vertices(Vk), residual[:, :, None])[:, :, 0])
             if layer is None:
                 if still:  # what is identical in every key stays where it is
@@ -131,8 +138,9 @@ class SurfaceMapper:
                 w, s = layer.residual(X, field.face_rotations(Vk))
                 omega.append(w)
                 stretch.append(s)
-        self.layer = layer
-        self.local, self.omega, self.stretch = (spline.curve(v) for v in (local, omega, stretch))
+        self.layer, self.faces = layer, faces
+        self.local, self.omega, self.stretch, self.residual_volume = (
+            spline.curve(v) for v in (local, omega, stretch, volume))
 
     def map(self, i, tet_frame):
         """Surface frame i from the solved tet-vertex positions ``tet_frame`` (p, 3) at times[i];
@@ -141,9 +149,11 @@ class SurfaceMapper:
         tet_index, bary = self.embedding
         x = apply_embedding(tet_index, bary, self.tets, tet_frame)
         if t != self.spline.times[0]:
+            volume = enclosed_volume(x, self.faces) + float(self.residual_volume(t)[0])
             Vt = vertex_rotations(self.tet_points, self.tets, tet_frame)
             x += np.einsum("nij,nj->ni", self.field.vertices(Vt), self.local(t))
-            x = self.layer.solve(self.field.face_rotations(Vt), x, self.omega(t), self.stretch(t))
+            x = self.layer.solve(self.field.face_rotations(Vt), x, self.omega(t), self.stretch(t),
+                                 volume)
         self.frames[i] = x
 
     def finish(self):

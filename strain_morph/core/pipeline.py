@@ -6,7 +6,8 @@
    its canonical frames in source and target (5.1), and its own gauge for the
    solve (three corners of one well-shaped tet, ``gauge``);
 3. compute the target strain in the source's canonical axes (eq. 1-3);
-4. interpolate the strain (eq. 4 or 20-22) and solve for the positions, placed by
+4. interpolate the strain (eq. 4 or 20-22) and every tet's volume ratio (linearly, the
+   target of the solver's volume term) and solve for the positions, placed by
    the gauge (eq. 5-8), marching from t = 0 over a grid of times set by the path, warm started
    (sub-stepping where a step fails); each grid point also gets the path's tangent
    dX/dt, and the next one starts from the cubic Hermite extrapolation of the last
@@ -32,12 +33,12 @@ from .checks import check_anchors, check_cells, check_points, check_times
 from .continuation import march
 from .errors import MorphError
 from .gauge import solve_gauge
-from .interpolation import METHODS, interpolate_strain
+from .interpolation import METHODS, check_volume, interpolate_strain, interpolate_target
 from .meshes import face_pieces, orient_tets
 from .region_frame import principal_axes, reference_region, region_frame
 from .rigid_frame import canonical_frame, check_reference_points, interpolated_motion, to_canonical
 from .solver import StrainSolver
-from .strain import green_strain, signed_volumes
+from .strain import green_strain, signed_volumes, volume_ratio
 
 #: C this close (in sine of the angle at A) to the line AB gets a warning.
 LINE_SINE = 0.01
@@ -150,8 +151,8 @@ def _piece_region(rest, tets, on_piece, weights):
 
 
 def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear",
-               rigid="slerp", progress=None, cancel=None, solver_options=None, on_frame=None,
-               frame_weights=None):
+               rigid="slerp", volume="linear", progress=None, cancel=None, solver_options=None,
+               on_frame=None, frame_weights=None):
     """Morph a tet mesh from ``rest`` to ``target`` by strain-field interpolation.
 
     rest, target : (n, 3) float, the same mesh in source and target shape;
@@ -166,6 +167,11 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
     frame_weights : (n,) float >= 0, that region's weights instead (with ``anchors=None``);
     interpolation : "linear" (eq. 4) or "length" (eq. 20-22);
     rigid : "slerp" (default) or "paper" (eq. 9-12);
+    volume : "linear" (default: every tet's volume ratio changes at a constant rate, the target
+    of the solver's volume term, ``interpolation.interpolate_target``; what the tets enclose
+    then follows the linear blend of the two volumes as closely as the strains allow) or
+    "strain" (the volume ratio the interpolated strain implies: the paper's shapes exactly
+    where the strains are those of a deformation; bent parts swell part way);
     progress : callable(fraction, message), called at least once per frame;
     on_frame : callable(i, frame) with frame i (n, 3) as soon as it is final (in the order the
     continuation reaches them), or None;
@@ -181,15 +187,24 @@ def morph_tets(rest, tets, target, times, *, anchors=None, interpolation="linear
         raise MorphError(f"interpolation must be one of {METHODS}, not {interpolation!r}")
     if rigid not in ("slerp", "paper"):
         raise MorphError(f"rigid must be 'slerp' or 'paper', not {rigid!r}")
+    check_volume(volume)
     if anchors is not None:
         anchors = check_anchors(anchors, len(rest))
     tets = _orient(rest, target, tets)
 
     def strain_model(strains):
         strain1 = strains[1]
-        interpolate_strain(strain1, times.max(), interpolation)  # fail early on undefined extrapolation
-        interpolate_strain(strain1, times.min(), interpolation)
-        return lambda t: interpolate_strain(strain1, t, interpolation)
+        if volume == "strain":
+            def target_at(t):
+                return interpolate_strain(strain1, t, interpolation)
+        else:
+            J1 = volume_ratio(strain1)
+
+            def target_at(t):
+                return interpolate_target(strain1, t, interpolation, J1)
+        for t in (times.max(), times.min()):  # fail early on undefined extrapolation
+            target_at(t)
+        return target_at
 
     def blend_model(values):
         return lambda t: (1 - t) * values[0] + t * values[1]
@@ -219,7 +234,9 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
     The interpolation is plugged in:
 
     - ``strain_model(strains)`` with the K (m, 6) key strains in the source's canonical axes
-      (the first exactly zero) returns ``strain_at(t) -> (m, 6)``;
+      (the first exactly zero) returns ``strain_at(t) -> (m, 7)``, the solver's target: the
+      strain and the volume ratio (``interpolation.interpolate_target``; or (m, 6), the strain
+      alone, whose own volume ratio the solver then aims at);
     - ``blend_model(values)`` with K per-key arrays returns ``at(t)``, their interpolation
       (vertices in no tet ride on it);
     - ``motion_model(frames)`` with one piece's K canonical frames returns

@@ -31,12 +31,12 @@ import numpy as np
 from . import surface as S
 from .checks import check_anchors, check_points
 from .errors import MorphError
-from .interpolation import METHODS, SHEAR_AXES
+from .interpolation import METHODS, SHEAR_AXES, check_volume
 from .map_back import SurfaceMapper
 from .pipeline import _check_input as _check_tets_input, _orient, morph_keys
 from .rigid_frame import axis_angle_matrix, x_rotation
 from .splines import KeySpline, RotationSpline
-from .strain import leading_minors, not_metric, signed_volumes
+from .strain import leading_minors, not_metric, signed_volumes, volume_ratio
 
 
 def check_keys(keys, key_times):
@@ -96,13 +96,17 @@ def _stays_positive(values_at, t0, t1, rows, halvings=HALVINGS):
     return proven
 
 
-def _strain_model(spline, interpolation, times_s, to_time):
+def _strain_model(spline, interpolation, times_s, to_time, volume="linear"):
     """``strain_model`` for :func:`pipeline.morph_keys`: the key strains on ``spline``.
 
+    With ``volume="linear"`` each tet's volume ratio, the target of the solver's volume term,
+    follows the same spline (``interpolation.interpolate_target``: linear between two keys;
+    with "strain" the solver takes the strain's own).
     A smooth curve through key metrics can overshoot out of them (near a key where a stretch is
-    close to zero). Every tet keeps its smooth curve where that is proven to stay a metric
-    between the first and the last key (the leading minors of C, polynomials of degree 9 on each
-    segment, have positive Bernstein coefficients: :func:`_stays_positive`); the others follow
+    close to zero). Every tet keeps its smooth curves where they are proven to stay a metric
+    and a positive volume ratio between the first and the last key (the leading minors of C,
+    polynomials of degree 9 on each segment, and the volume ratio, a cubic, have positive
+    Bernstein coefficients: :func:`_stays_positive`); the others follow
     the curve with zero tangents at the interior keys (:meth:`splines.KeyCurve.ease_at_keys`), a
     convex combination of two key metrics on every segment. So every curve is a metric's by
     construction, and which tets ease depends on the keys alone, never on the requested times.
@@ -154,10 +158,20 @@ def _strain_model(spline, interpolation, times_s, to_time):
                 det = 1.0 + 2.0 * c[:, 0] * c[:, 1] * c[:, 2] - np.sum(c * c, axis=1)
                 return np.column_stack([curves[0](s), 1.0 - c[:, 2] ** 2, det])
 
+        # every tet's volume ratio on the same spline (interpolation.interpolate_target)
+        ratio = spline.curve([volume_ratio(e) for e in strains])
+        if volume == "linear":
+            curves.append(ratio)
+
+        def positive_at(s):
+            if volume != "linear":
+                return minors_at(s)
+            return np.column_stack([minors_at(s), ratio(s)])
+
         rows = np.arange(len(strains[0]))
         proven = np.ones(len(rows), bool)
         for t0, t1 in zip(spline.times[:-1], spline.times[1:]):
-            proven &= _stays_positive(minors_at, t0, t1, rows)
+            proven &= _stays_positive(positive_at, t0, t1, rows)
         if not np.all(proven):
             for curve in curves:
                 curve.ease_at_keys(~proven)
@@ -166,7 +180,12 @@ def _strain_model(spline, interpolation, times_s, to_time):
             e, bad = strains_at(s)
             if np.any(bad):
                 raise undefined(s, int(np.argmax(bad)), "a stretch reaches zero")
-            return e
+            if volume != "linear":
+                return e
+            J = ratio(s)
+            if np.any(J <= 0.0):
+                raise undefined(s, int(np.argmax(J <= 0.0)), "its volume reaches zero")
+            return np.column_stack([e, J])
 
         # fail before solving: the march passes every time from 0 to the requested ones; beyond
         # the keys a strain is a metric's on an interval, so the farthest requested times decide
@@ -211,7 +230,8 @@ def _motion_model(spline, rigid):
 TANGENTS = ("smooth", "monotone")
 
 
-def _check_options(interpolation, rigid, tangents="smooth"):
+def _check_options(interpolation, rigid, tangents="smooth", volume="linear"):
+    check_volume(volume)
     if tangents not in TANGENTS:
         raise MorphError(f"tangents must be one of {TANGENTS}, not {tangents!r}")
     if interpolation not in METHODS:
@@ -221,7 +241,8 @@ def _check_options(interpolation, rigid, tangents="smooth"):
 
 
 def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
-                        interpolation="linear", rigid="slerp", tangents="smooth", progress=None,
+                        interpolation="linear", rigid="slerp", tangents="smooth",
+                        volume="linear", progress=None,
                         cancel=None, solver_options=None, on_frame=None, frame_weights=None):
     """Morph a tet mesh through K keys by strain-field interpolation, C1 in time.
 
@@ -230,7 +251,8 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
     keys : (K, n, 3) or K (n, 3) arrays, K >= 2, the first the source;
     key_times : (K,) strictly increasing; times : (k,) sorted, also outside the key times
     (extrapolation along the end tangents);
-    anchors, interpolation, rigid, progress, cancel, solver_options, on_frame, frame_weights :
+    anchors, interpolation, rigid, volume, progress, cancel, solver_options, on_frame,
+    frame_weights :
     as ``morph_tets`` (automatic frames: the vertices identical in every key, else all);
     tangents : "smooth" (default: the parabola's slope at a key, zero where a quantity turns
     back there) or "monotone" (also limited so that nothing overshoots its keys between them;
@@ -246,7 +268,7 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
         if rest.shape != keys[0].shape or not np.array_equal(rest, keys[0]):
             raise MorphError("rest must be the first key (the source)")
     rest = keys[0]
-    _check_options(interpolation, rigid, tangents)
+    _check_options(interpolation, rigid, tangents, volume)
     rest, tets, _, times = _check_tets_input(rest, tets, keys[1], times)
     if anchors is not None:
         anchors = check_anchors(anchors, len(rest))
@@ -263,7 +285,7 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
     if len(keys) == 2:
         names[1] = "target"
     r = morph_keys(rest, tets, keys, key_s, times_s, anchors=anchors,
-                   strain_model=_strain_model(spline, interpolation, times_s, to_time),
+                   strain_model=_strain_model(spline, interpolation, times_s, to_time, volume),
                    blend_model=spline.curve, motion_model=_motion_model(spline, rigid),
                    progress=progress,
                    cancel=cancel, solver_options=solver_options, names=names, on_frame=on_frame,
@@ -275,7 +297,8 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
 
 
 def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation="linear",
-                   rigid="slerp", tangents="smooth", resolution=None, progress=None, cancel=None,
+                   rigid="slerp", tangents="smooth", volume="linear", resolution=None,
+                   progress=None, cancel=None,
                    in_process=False, cache_dir=None, solver_options=None):
     """Morph a triangle surface through K keys (the same surface in K shapes), C1 in time.
 
@@ -298,11 +321,12 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
     for k, X in enumerate(keys[1:], 1):  # faces, areas and times, as for a pair
         _, _, faces_k, times_k = S._check_input(source, X, faces, times)
     faces, times = faces_k, times_k
-    _check_options(interpolation, rigid, tangents)
+    _check_options(interpolation, rigid, tangents, volume)
 
     def solve(tets, key_tets, tet_anchors, frame_weights, progress, on_frame):
         return morph_tets_sequence(None, tets, key_tets, key_times, times, anchors=tet_anchors,
                                    interpolation=interpolation, rigid=rigid, tangents=tangents,
+                                   volume=volume,
                                    progress=progress, cancel=cancel,
                                    solver_options=solver_options, on_frame=on_frame,
                                    frame_weights=frame_weights)

@@ -7,9 +7,12 @@ Minimise, over the free vertex coordinates X of a tet mesh,
 whose gradient is eq. (7), ``phi = sum_e V_e B_e^T (eps(X)_e - eps*_e)``, with B
 the strain matrix of eq. (8), plus a volume term
 
-    beta/2 sum_e V_e (log det F_e - log J*_e)^2,     J* = sqrt(det(I + 2 eps*))
+    beta/2 sum_e V_e (log det F_e - log J*_e)^2
 
-(the volume ratio the interpolated strain asks for). W alone has no barrier: where
+with J*_e the volume ratio asked of the tet: given with the target (its seventh column: the
+morphs interpolate every tet's volume ratio linearly between the keys, so that the volume
+the tets enclose changes at a constant rate), else that of the strain, sqrt(det(I + 2 eps*)).
+W alone has no barrier: where
 the interpolated strains are incompatible it can trade crushing a few tets flat for
 fitting the rest (seen on surface morphs of curling animals, half-way). The log
 makes a crushed tet infinitely expensive; beta = 1 (``volume_weight``) weighs a
@@ -39,9 +42,9 @@ tetrahedron inverts (det F > 0 everywhere) and W decreases (Armijo).
 Convergence: the Newton decrement ``-phi . dX`` (twice the decrease of W the
 quadratic model predicts) is compared with
 
-    tol = ftol * E + wtol * W,     E = 1/2 sum_e V_e |eps*_e|^2
+    tol = ftol * E + wtol * W,     E = 1/2 sum_e V_e (|eps*_e|^2 + beta (log J*_e)^2)
 
-(ftol = 1e-10 of the energy scale of the interpolated strain field; wtol, a
+(ftol = 1e-10 of the energy scale of the target, W's value at the rest shape; wtol, a
 fraction of the energy still left, which is not zero where the interpolated
 strains are incompatible, is 0 by default: stopping on it moved frames by about
 1e-3 of the diagonal on surface morphs, ten times what a converged frame may
@@ -76,8 +79,8 @@ from .strain import (
     signed_volumes,
     strain_jacobian,
     strain_of,
-    strain_to_tensor,
     voigt_to_tensor,
+    volume_ratio,
 )
 
 
@@ -183,52 +186,58 @@ class StrainSolver:
         return bool(self.linear.direct)
 
     # -- one vectorised pass over all elements ---------------------------------
-    def _volume_residual(self, F, r, rows=True):
-        """log det F - log J* (m,) and the rows d log det F / dx_k = G F^-1, (m, 4, 3) (None
-        without ``rows``); J* from the target strain eps* = eps(F) - r (r the strain residual)."""
-        det_c = det3(np.eye(3) + 2.0 * strain_to_tensor(strain_of(F) - r))  # det C*
-        rb = np.log(np.maximum(det3(F), 1e-300)) - 0.5 * np.log(np.maximum(det_c, 1e-300))
-        return rb, self.G @ inv3(F) if rows else None
+    @staticmethod
+    def residual(F, target):
+        """The residual (m, 7) of W at the deformation gradients F (m, 3, 3): the strain
+        residual eps(F) - eps* (six columns) and the volume residual log det F - log J*.
+
+        target : (m, 7), the strain eps* and the volume ratio J* > 0, or (m, 6), the strain
+        alone (J* then that of the strain, ``strain.volume_ratio``)."""
+        target = np.asarray(target, float)
+        r = np.empty((len(F), 7))
+        r[:, :6] = strain_of(F) - target[:, :6]
+        J = target[:, 6] if target.shape[1] == 7 else volume_ratio(target)
+        r[:, 6] = np.log(np.maximum(det3(F), 1e-300)) - np.log(np.maximum(J, 1e-300))
+        return r
 
     def energy_terms(self, X, target):
-        """F (m,3,3), residual r = eps(X) - eps* (m,6) and W for positions X (n,3)."""
+        """F (m,3,3), the residual r (m,7) of :meth:`residual` and W for positions X (n,3)."""
         F = deformation_gradient(self.G, X[self.tets])
-        r = strain_of(F) - target
-        W = 0.5 * float(self.vol @ np.einsum("ec,ec->e", r, r))
+        r = self.residual(F, target)
+        W = 0.5 * float(self.vol @ np.einsum("ec,ec->e", r[:, :6], r[:, :6]))
         if self.volume_weight:
-            rb, _ = self._volume_residual(F, r, rows=False)
-            W += 0.5 * self.volume_weight * float(self.vol @ (rb * rb))
+            W += 0.5 * self.volume_weight * float(self.vol @ (r[:, 6] * r[:, 6]))
         return F, r, W
 
     def volume_ratios(self, X):
         """det F of every element: deformed over rest volume, (m,)."""
         return det3(deformation_gradient(self.G, X[self.tets]))
 
-    def _gradient(self, F, GS, r, volume=None):
+    def _gradient(self, F, GS, r, GFi=None):
         grad = (GS @ np.swapaxes(F, 1, 2)) * self.vol[:, None, None]  # eq. (7): V_e F S g_k
-        if self.volume_weight:  # beta V_e (log J - log J*) F^-T g_k
-            rb, GFi = self._volume_residual(F, r) if volume is None else volume
-            grad += (self.volume_weight * self.vol * rb)[:, None, None] * GFi
+        if self.volume_weight:  # beta V_e (log J - log J*) F^-T g_k, rows G F^-1
+            GFi = self.G @ inv3(F) if GFi is None else GFi
+            grad += (self.volume_weight * self.vol * r[:, 6])[:, None, None] * GFi
         phi = np.bincount(self.dof.ravel(), grad.ravel(), 3 * len(self.rest))
         phi[self.fixed] = 0.0
         return phi
 
     def gradient(self, F, r):
-        """Gradient phi (3n,) of W, eq. (7), zero at the fixed dofs."""
-        return self._gradient(F, self.G @ voigt_to_tensor(r), r)
+        """Gradient phi (3n,) of W, eq. (7), zero at the fixed dofs; r from :meth:`residual`."""
+        return self._gradient(F, self.G @ voigt_to_tensor(r[:, :6]), r)
 
     def linearize(self, F, r, mode="newton"):
         """Gradient phi (3n,) of eq. (7) and the matrix of one Newton-type step (CSR, 3n x 3n).
 
-        mode : "newton" (exact Hessian of W), "projected" (geometric term
-        projected to be positive semi-definite) or "gauss-newton". Fixed dofs
-        get identity rows and columns and a zero gradient.
+        r : the residual (:meth:`residual`); mode : "newton" (exact Hessian of W),
+        "projected" (geometric term projected to be positive semi-definite) or
+        "gauss-newton". Fixed dofs get identity rows and columns and a zero gradient.
         """
         m = len(self.tets)
-        S = voigt_to_tensor(r)  # residual as a stress-like tensor
+        S = voigt_to_tensor(r[:, :6])  # strain residual as a stress-like tensor
         GS = self.G @ S
-        volume = self._volume_residual(F, r) if self.volume_weight else None
-        phi = self._gradient(F, GS, r, volume)
+        GFi = self.G @ inv3(F) if self.volume_weight else None  # d log det F / dx_k
+        phi = self._gradient(F, GS, r, GFi)
         if self._work is None:  # reused buffers: fresh 100 MB arrays cost page faults every call
             self._work = (np.empty((6, 4, 3, m)), np.empty((m, 6, 12)), np.empty((m, 12, 12)),
                           np.empty((m, 12, 12)))
@@ -237,7 +246,7 @@ class StrainSolver:
         B[...] = np.moveaxis(Bs.reshape(6, 12, m), -1, 0)  # (m, 6, 12), contiguous for matmul
         np.matmul(np.swapaxes(B, 1, 2), B, out=Ke)  # Gauss-Newton part (m, 12, 12)
         if self.volume_weight:  # beta V_e [b b^T + (log J - log J*) d2 log J], b = G F^-1
-            rb, GFi = volume
+            rb = r[:, 6]
             b = GFi.reshape(m, 12)
             np.multiply(b[:, :, None], b[:, None, :], out=tmp)  # b b^T
             if mode == "newton":  # d2 log J / dx_ka dx_lb = -(G F^-1)_la (G F^-1)_kb: b b^T, a <-> b
@@ -273,7 +282,8 @@ class StrainSolver:
 
         Differentiating phi(X(t), t) = 0: K dX/dt = -d phi/dt, with K the Hessian at X and
         d phi/dt = (phi(X; target1) - phi(X; target0)) / dt (exact for W alone, whose
-        gradient is linear in the target; a difference quotient with the volume term).
+        gradient is linear in the target; a difference quotient with the volume term). The
+        targets are (m, 7) or (m, 6) as in :meth:`residual`.
         X : positions; None for the result of the last :meth:`solve`, whose last matrix is
         reused. Fixed dofs get a zero rate.
         """
@@ -282,8 +292,8 @@ class StrainSolver:
         else:
             F, r, _ = self.energy_terms(np.asarray(X, float), target0)
             K = self.linearize(F, r, self.modes[0])[1]
-        eps = strain_of(F)
-        rhs = (self.gradient(F, eps - target0) - self.gradient(F, eps - target1)) / dt
+        rhs = (self.gradient(F, self.residual(F, target0))
+               - self.gradient(F, self.residual(F, target1))) / dt
         if not np.any(rhs):
             return np.zeros((len(self.rest), 3))
         lin = self.linear
@@ -307,23 +317,30 @@ class StrainSolver:
 
     # -- Newton iterations ------------------------------------------------------
     def solve(self, target, X0, *, cancel=None):
-        """Positions minimising W for the strain field ``target`` (m, 6).
+        """Positions minimising W for the target ``target``: (m, 7) strains and volume ratios,
+        or (m, 6) strains (:meth:`residual`).
 
         X0 : (n, 3) start (warm start; must have no inverted element), with the
         fixed coordinates already at their values. Returns (X (n, 3), SolveInfo).
         Raises :class:`Cancelled` when ``cancel`` is set (checked every iteration), and
-        :class:`MorphError` when the volume term is on and a target strain is no
-        deformation's (``strain.not_metric``: it has no volume ratio J*, and the term would
-        drive its tetrahedron flat).
+        :class:`MorphError` when the volume term is on and a tet is asked no positive volume
+        ratio, or (without one given) a strain that is no deformation's (``strain.not_metric``:
+        it has no volume ratio J*, and the term would drive its tetrahedron flat).
         """
+        target = np.asarray(target, float)
         if self.volume_weight:
-            bad = not_metric(target)
+            if target.shape[1] == 7:
+                bad = ~(target[:, 6] > 0.0)
+                what = "volume ratio asked of tetrahedron {} is not positive"
+            else:
+                bad, what = not_metric(target), ("strain asked of tetrahedron {} is no "
+                                                 "deformation's (det(I + 2 eps) <= 0)")
             if np.any(bad):
-                raise MorphError(f"the strain asked of tetrahedron {int(np.argmax(bad))} is no "
-                                 "deformation's (det(I + 2 eps) <= 0)")
+                raise MorphError("the " + what.format(int(np.argmax(bad))))
         X = np.array(X0, float)
         F, r, W = self.energy_terms(X, target)
-        scale = 0.5 * float(self.vol @ np.einsum("ec,ec->e", target, target)) + 1e-30
+        # the energy scale: W at the rest shape (F = I), strain and volume parts
+        scale = self.energy_terms(self.rest, target)[2] + 1e-30
         f0 = self._factored_before = self.factorizations
         krylov_total = 0
         converged = False

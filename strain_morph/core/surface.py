@@ -28,6 +28,7 @@ from .contacts import ContactSettings, embed_contacts, separate_contacts
 from .embedding import embed_points
 from .checks import check_anchors, check_cells, check_points, check_times
 from .errors import Cancelled, MorphError
+from .interpolation import check_volume
 from . import parallel
 from .map_back import SurfaceMapper
 from .parallel import parallel_map
@@ -80,8 +81,8 @@ _DEFAULTS = SurfaceSettings()
 
 
 def morph_surface(source, target, faces, times, *, anchors=None, interpolation="linear",
-                  rigid="slerp", resolution=None, progress=None, cancel=None, in_process=False,
-                  cache_dir=None, solver_options=None, mesher="ftetwild"):
+                  rigid="slerp", volume="linear", resolution=None, progress=None, cancel=None,
+                  in_process=False, cache_dir=None, solver_options=None, mesher="ftetwild"):
     """Morph a triangle surface from ``source`` to ``target`` through a tet mesh.
 
     source, target : (n, 3) float, the same surface (shared ``faces``) in two shapes;
@@ -93,7 +94,9 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     line (what is still stays still), else of all of it (``region_frame``);
     ``result.anchors`` then holds three vertices on the part that deforms least, a start for
     setting A, B, C by hand;
-    interpolation : "linear" | "length"; rigid : "slerp" | "paper" (see ``morph_tets``);
+    interpolation : "linear" | "length"; rigid : "slerp" | "paper"; volume : "linear" |
+    "strain" (see ``morph_tets``; the surface's enclosed volume is the tets' plus the share of
+    what they do not follow, ``map_back``);
     resolution : tet edges along the bounding-box diagonal (default 20);
     progress(fraction, message) covers every stage;
     cancel : threading.Event, honoured in every stage (raises Cancelled);
@@ -109,10 +112,12 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     float64; frames at t = 0 and t = 1 are the inputs.
     """
     source, target, faces, times = _check_input(source, target, faces, times)
+    check_volume(volume)
 
     def solve(tets, key_tets, tet_anchors, frame_weights, progress, on_frame):
         return morph_tets(key_tets[0], tets, key_tets[1], times, anchors=tet_anchors,
-                          interpolation=interpolation, rigid=rigid, progress=progress,
+                          interpolation=interpolation, rigid=rigid, volume=volume,
+                          progress=progress,
                           cancel=cancel, solver_options=solver_options, on_frame=on_frame,
                           frame_weights=frame_weights)
 

@@ -25,9 +25,10 @@ solve's surface ``p(t)``::
 
 (A_f triangle areas, a_i vertex areas, s the size of the shape: the second term only
 fixes the placement and the shape's coarsest modes; everything finer comes from the
-gradients, whose rotations are the volume's). The enclosed volume is the volume solve's
-own, ``V(x(t)) = V(p(t))`` (one Lagrange multiplier, one Newton step on the cubic constraint):
-the layer adds surface detail and leaves the volume to the physics.
+gradients, whose rotations are the volume's). The enclosed volume is given by the caller
+(one Lagrange multiplier, one Newton step on the cubic constraint): the volume the tets
+carry plus the residual's share (``map_back``), or without one the volume of ``p(t)``; the
+layer adds surface detail and leaves the volume to the physics.
 Vertices ``held`` keep given positions (what is still: with automatic frames, the vertices
 identical in every key, where they are) or the volume's answer, x_i = p_i(t).
 One sparse factorization serves every frame. At t = 0 all D_f are the identity and
@@ -130,10 +131,11 @@ class SurfaceLayer:
         eye = np.eye(3)
         return self.solve(rotation_t, prior, t * self.omega, (1.0 - t) * eye + t * self.stretch)
 
-    def solve(self, rotation_t, prior, omega_t, stretch_t):
+    def solve(self, rotation_t, prior, omega_t, stretch_t, volume=None):
         """Surface (n, 3) with the triangle deformations ``rotation_t exp(omega_t) stretch_t``
         (the residual rotation vectors (f, 3) and stretches (f, 3, 3) interpolated to the
-        frame's time by the caller), placed by ``prior`` (n, 3)."""
+        frame's time by the caller), placed by ``prior`` (n, 3), enclosing ``volume`` (a
+        float; None: the volume ``prior`` encloses)."""
         D = rotation_t @ Rotation.from_rotvec(omega_t).as_matrix() @ stretch_t
         grad = self.grad0 @ np.swapaxes(D, 1, 2)  # [f, d, c] = sum_e grad0[f, d, e] D[f, c, e]
         rhs = self.GtA @ grad.reshape(-1, 3) + self.mass[:, None] * prior
@@ -149,7 +151,9 @@ class SurfaceLayer:
         # min energy subject to V(x) = V(prior): one Newton step x += lam K^-1 grad V leaves
         # a relative volume error of about the square of the gap (a gap of 1% -> 1e-4 of it)
         g = volume_gradient(x, self.faces, self._corners)
-        gap = enclosed_volume(prior, self.faces) - float(np.vdot(x, g)) / 3.0  # x . grad V = 3 V
+        if volume is None:
+            volume = enclosed_volume(prior, self.faces)
+        gap = float(volume) - float(np.vdot(x, g)) / 3.0  # x . grad V = 3 V
         step = self._lu.solve(g[free])
         curv = float(np.einsum("ij,ij->", g[free], step))
         if curv > 0:

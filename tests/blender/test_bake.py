@@ -105,12 +105,15 @@ def test_the_slider_shows_the_blend_of_the_two_neighbouring_frames(pair, helpers
 def test_settings_and_record_are_stored_on_the_object(pair, helpers):
     src, tgt = pair
     inputs = gather(src, tgt, frames=4, frame_start=3, anchors=(0, 5, 9),
-                    interpolation="LENGTH", rigid="PAPER", space="WORLD", resolution=500)
+                    interpolation="LENGTH", rigid="PAPER", volume="STRAIN", space="WORLD",
+                    resolution=500)
+    assert inputs.volume == "strain" and inputs.solve_kwargs()["volume"] == "strain"
     bake.write_bake(src, inputs, helpers.known_frames(inputs))
     p = src.strain_morph
     assert (get_anchors(p), p.frames, p.frame_start) == ((0, 5, 9), 4, 3)
     assert src.strain_morph_target is None  # the Target field is left to the user
     assert (p.interpolation, p.rigid, p.space, p.resolution) == ("LENGTH", "PAPER", "WORLD", 500)
+    assert p.volume == "STRAIN" and "strain volume" in p.bake_info
     (rec,) = p.bakes
     assert rec.name == "Morph" and [k.name for k in rec.keys] == \
         ["Morph 0001", "Morph 0002", "Morph 0003", "Morph 0004"]
@@ -118,6 +121,37 @@ def test_settings_and_record_are_stored_on_the_object(pair, helpers):
     assert "4 keys on frames 3-6" in p.bake_info and "'Target'" in p.bake_info
     assert rec.info == p.bake_info
     assert bake.bakes(src) == ["Morph"]
+
+
+def test_settings_without_a_volume_read_as_linear(pair, helpers):
+    src, tgt = pair
+    src.strain_morph.volume = "STRAIN"
+    inputs = gather(src, tgt, frames=3)
+    del inputs.settings["volume"]          # settings recorded before there was a volume option
+    bake.write_bake(src, inputs, helpers.known_frames(inputs))
+    p = src.strain_morph
+    assert p.volume == "LINEAR" and "linear volume" in p.bake_info
+
+
+def test_the_volume_is_saved_with_the_file_and_older_files_read_as_linear(pair, helpers,
+                                                                          tmp_path):
+    src, tgt = pair
+    inputs = gather(src, tgt, frames=3, volume="strain")
+    bake.write_bake(src, inputs, helpers.known_frames(inputs))
+    path = str(tmp_path / "baked.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    src = bpy.data.objects["Source"]
+    assert src.strain_morph.volume == "STRAIN"
+    assert "strain volume" in src.strain_morph.bakes["Morph"].info
+    # a file saved before the option existed has no stored value
+    del src.strain_morph["volume"]
+    older = str(tmp_path / "older.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=older)
+    bpy.ops.wm.open_mainfile(filepath=older)
+    src = bpy.data.objects["Source"]
+    assert src.strain_morph.volume == "LINEAR"
+    assert not src.strain_morph.is_property_set("volume")
 
 
 def _user_keys(src, helpers):

@@ -185,17 +185,21 @@ def test_operator_falls_back_to_panel_settings(pair, helpers, monkeypatch):
     src, tgt = pair
     p = src.strain_morph
     p.frames, p.frame_start, p.interpolation, p.rigid, p.resolution = 3, 7, "LENGTH", "PAPER", 300
+    p.volume = "STRAIN"
     set_anchors(p, (0, 9, 20))
     p.name = "Grow"
     bpy.ops.strain_morph.bake()
     assert fake.calls[-1] == dict(anchors=(0, 9, 20), interpolation="length", rigid="paper",
-                                  resolution=300, thread="MainThread")
+                                  volume="strain", resolution=300, thread="MainThread")
     assert bake.bakes(src) == ["Grow"] and len(bake.key_names(src, "Grow")) == 3
     # explicit operator arguments win, and are stored for the next bake
     bpy.ops.strain_morph.bake(frames=2, anchors=(1, 2, 30), interpolation="LINEAR")
     assert fake.calls[-1]["anchors"] == (1, 2, 30) and fake.calls[-1]["rigid"] == "paper"
     assert (p.frames, get_anchors(p), p.interpolation) == (2, (1, 2, 30), "LINEAR")
     assert bake.bakes(src) == ["Grow"] and len(bake.key_names(src, "Grow")) == 2
+    assert fake.calls[-1]["volume"] == "strain" and p.volume == "STRAIN"
+    bpy.ops.strain_morph.bake(volume="LINEAR")
+    assert fake.calls[-1]["volume"] == "linear" and p.volume == "LINEAR"
 
 
 def test_start_frame_is_the_scenes_until_set(pair, helpers, monkeypatch):

@@ -178,3 +178,21 @@ def test_a_preview_over_a_full_bake_holds_it_at_the_source(pair, helpers, solves
     assert api.bakes(src) == ["Morph"]
     np.testing.assert_allclose(helpers.evaluated_positions(src, 4),
                                helpers.positions(tgt.data), atol=1e-5)
+
+
+def test_the_volume_option_reaches_the_solver_and_changes_the_in_between_frames(pair, solves):
+    src, tgt = pair
+    middle = {}
+    for volume in ("LINEAR", "STRAIN"):
+        keys = api.bake(src, tgt, name=volume.title(), frames=5, volume=volume, preview=True,
+                        progress=lambda f, m: None)
+        assert solves[-1]["volume"] == volume.lower()
+        co = np.empty(len(src.data.vertices) * 3, np.float32)
+        keys[PREVIEW // 2].data.foreach_get("co", co)
+        middle[volume] = co.reshape(-1, 3)
+        info = src.strain_morph.bakes[f"{volume.title()} Preview"].info
+        assert f"{volume.lower()} volume" in info
+    assert src.strain_morph.volume == "STRAIN"
+    # the bent bar: the volume the blended strain gives is not the steadily changing one
+    size = float(np.linalg.norm(np.ptp(middle["LINEAR"], axis=0)))
+    assert np.abs(middle["STRAIN"] - middle["LINEAR"]).max() > 1e-4 * size

@@ -164,6 +164,37 @@ def test_panel_lists_the_keys_and_its_bake_button_bakes_through_them(keyed):
     assert [k.target for k in props.sequence_keys] == ["Target"]
 
 
+def test_the_volume_option_is_passed_to_the_solver_and_stored(keyed, monkeypatch):
+    src, tgt, _ = keyed
+    calls = []
+
+    def blend(keys, faces, key_times, times, **kwargs):
+        calls.append(kwargs)
+        keys = np.asarray(keys)
+        frames = [keys[min(int(np.searchsorted(key_times, t, side="right")) - 1, len(keys) - 1)]
+                  for t in times]
+        return core.pipeline.MorphResult(times=np.asarray(times, float), frames=np.array(frames),
+                                         stats=[{} for _ in times], warnings=[],
+                                         anchors=(0, 1, 2))
+
+    monkeypatch.setattr(core, "morph_sequence", blend)
+    inputs = sequence.gather_sequence(src, ["Half", tgt], [5, 9], frame_start=1, volume="STRAIN")
+    assert inputs.volume == "strain" and inputs.settings["volume"] == "STRAIN"
+    api.bake(src, targets=["Half", tgt], key_frames=[3, 5], frame_start=1, volume="strain")
+    assert calls[-1]["volume"] == "strain" and src.strain_morph.volume == "STRAIN"
+    assert "strain volume" in src.strain_morph.bakes["Morph"].info
+    # the operator falls back to the panel's setting, and its own argument wins
+    assert bpy.ops.strain_morph.bake_sequence(
+        targets=[{"name": "Half", "frame": 3}, {"name": "Target", "frame": 5}]) == {'FINISHED'}
+    assert calls[-1]["volume"] == "strain"
+    assert bpy.ops.strain_morph.bake_sequence(
+        targets=[{"name": "Half", "frame": 3}, {"name": "Target", "frame": 5}],
+        volume="LINEAR") == {'FINISHED'}
+    assert calls[-1]["volume"] == "linear" and src.strain_morph.volume == "LINEAR"
+    with pytest.raises(core.MorphError, match="Volume must be LINEAR or STRAIN"):
+        api.bake(src, targets=["Half"], key_frames=[3], frame_start=1, volume="swell")
+
+
 def test_a_sequence_solved_in_the_worker_bakes_and_cancelled_changes_nothing(keyed, helpers,
                                                                               monkeypatch):
     from strain_morph.blender import job

@@ -242,7 +242,7 @@ def test_panel_shows_pair_settings_and_bake(pair):
     log = draw_panel()
     props = [e[1] for e in log if e[0] == "prop"]
     for name in ("strain_morph_source", "strain_morph_target", "name", "anchor_a", "anchor_b",
-                 "anchor_c", "frames", "interpolation", "rigid", "space", "resolution",
+                 "anchor_c", "frames", "interpolation", "rigid", "volume", "space", "resolution",
                  "use_evaluated"):
         assert name in props
     ops = [e[1] for e in log if e[0] == "operator"]

@@ -4,6 +4,7 @@ import bpy
 import numpy as np
 import pytest
 
+from strain_morph import api, core
 from strain_morph.blender import job, selection as operators
 from strain_morph.blender.properties import set_anchors
 
@@ -201,6 +202,24 @@ def test_shared_mesh_is_refused_with_the_names(pair, helpers):
     assert "make 'Source' single-user" in msg
     assert bpy.ops.strain_morph.make_single_user(object="Source") == {'FINISHED'}
     assert third.data != src.data and job.pair_problem(src, tgt) is None
+
+
+@pytest.mark.parametrize("volume", ["SWELL", "", None])
+def test_bad_volume_is_refused_and_changes_nothing(pair, helpers, volume):
+    src, tgt = pair
+    before = helpers.snapshot()
+    with pytest.raises(core.MorphError, match="Volume must be LINEAR or STRAIN, not "):
+        api.bake(src, tgt, frames=3, volume=volume)
+    with pytest.raises(core.MorphError, match="Volume must be LINEAR or STRAIN"):
+        job.gather(src, tgt, frames=3, volume=volume)
+    assert helpers.snapshot() == before
+
+
+def test_volume_case_does_not_matter(pair):
+    src, tgt = pair
+    inputs = job.gather(src, tgt, frames=3, volume="strain")
+    assert inputs.volume == "strain" and inputs.settings["volume"] == "STRAIN"
+    assert job.gather(src, tgt, frames=3).volume == "linear"
 
 
 def test_bad_operator_name_changes_nothing(pair, helpers):

@@ -89,8 +89,9 @@ def test_length_rule_undefined_is_a_morph_error():
 
 
 def test_a_block_stretched_and_sheared_follows_the_length_rule_exactly():
-    # a homogeneous target: every interpolated field is one deformation's, W = 0 is reached
-    # and the frames' distances are the closed form sqrt(d^T C(t) d)
+    # a homogeneous target: every interpolated field is one deformation's; with the volume the
+    # strain implies W = 0 is reached and the frames' distances are the closed form
+    # sqrt(d^T C(t) d)
     from strain_morph.core import morph_tets
     from strain_morph.core.meshes import box_tets
 
@@ -99,10 +100,34 @@ def test_a_block_stretched_and_sheared_follows_the_length_rule_exactly():
     times = np.linspace(0, 1, 9)
     corner = lambda *x: int(np.flatnonzero(np.all(np.isclose(P, x), axis=1))[0])  # noqa: E731
     anchors = (corner(0, 0, 0), corner(2, 0, 0), corner(0, 1, 0))  # canonical axes = world axes
-    r = morph_tets(P, T, P @ F.T, times, interpolation="length", anchors=anchors)
+    r = morph_tets(P, T, P @ F.T, times, interpolation="length", anchors=anchors,
+                   volume="strain")
     assert r.warnings == [] and all(s["converged"] for s in r.stats)
     d = P[:, None] - P[None]
     for t, X in zip(times, r.frames):
         C = np.eye(3) + 2 * strain_to_tensor(interpolate_strain(strain_of(F[None]), t, "length"))[0]
         got = np.linalg.norm(X[:, None] - X[None], axis=2)
         np.testing.assert_allclose(got, np.sqrt(np.einsum("ija,ab,ijb->ij", d, C, d)), atol=1e-5)  # the stop rule
+
+
+def test_the_target_interpolates_every_volume_ratio_linearly():
+    from strain_morph.core.interpolation import check_volume, interpolate_target
+    from strain_morph.core.strain import det3
+
+    rng = np.random.default_rng(4)
+    F = np.eye(3) + 0.15 * rng.normal(size=(6, 3, 3))
+    F[det3(F) < 0, 0] *= -1.0
+    e1 = strain_of(F)
+    for method in ("linear", "length"):
+        for t in (0.0, 0.3, 1.0, 1.1):
+            out = interpolate_target(e1, t, method)
+            assert out.shape == (6, 7)
+            np.testing.assert_array_equal(out[:, :6], interpolate_strain(e1, t, method))
+            np.testing.assert_allclose(out[:, 6], (1 - t) + t * det3(F), rtol=1e-12)
+    # a tet grown 3x in volume: back in time its volume reaches zero at t = -1/2
+    grown = strain_of(np.cbrt(3.0) * np.eye(3)[None])
+    assert interpolate_target(grown, -0.45)[0, 6] == pytest.approx(0.1)
+    with pytest.raises(MorphError, match="volume of tetrahedron 0 reaches zero"):
+        interpolate_target(grown, -0.55)
+    with pytest.raises(MorphError, match="volume must be one of"):
+        check_volume("cubic")

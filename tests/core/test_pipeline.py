@@ -283,3 +283,58 @@ def test_a_part_hanging_from_a_vertex_is_reported():
     old[t.ravel()] = tets.ravel()
     r = morph_tets(q, t, target[old], [0.0, 0.5, 1.0])
     assert not any("only at a vertex or an edge" in w for w in r.warnings)
+
+
+def test_a_stretched_block_changes_its_volume_at_a_constant_rate_as_near_as_its_strain_allows():
+    """x stretched 4x: eq. (4) asks lengths sqrt(1 + 15 t) along x and none across (the volume
+    ratio the strain implies, W = 0 with ``volume="strain"``); with the default the volume
+    term aims at 1 + 3 t, and the block takes the homogeneous minimiser of the energy density
+    1/2 [(e(l) - 7.5 t)^2 + 2 e(w)^2] + 1/2 (log(l w^2) - log(1 + 3 t))^2, e(x) = (x^2 - 1) / 2."""
+    from scipy.optimize import minimize
+
+    P, T = box_tets((2, 1, 1), (2.0, 1.0, 1.0))
+    corner = lambda *x: int(np.flatnonzero(np.all(np.isclose(P, x), axis=1))[0])  # noqa: E731
+    anchors = (corner(0, 0, 0), corner(2, 0, 0), corner(0, 1, 0))
+    times = [0.25, 0.5, 0.75]
+    linear = morph_tets(P, T, P * [4.0, 1.0, 1.0], times, anchors=anchors)
+    strain = morph_tets(P, T, P * [4.0, 1.0, 1.0], times, anchors=anchors, volume="strain")
+    e = lambda x: 0.5 * (x * x - 1.0)  # noqa: E731
+    for t, X, Y in zip(times, linear.frames, strain.frames):
+        assert np.ptp(Y[:, 0]) == pytest.approx(2 * np.sqrt(1 + 15 * t), rel=1e-6)
+        assert np.ptp(Y[:, 1]) == pytest.approx(1.0, rel=1e-6)
+
+        def density(v):
+            l, w = v
+            return 0.5 * ((e(l) - 7.5 * t) ** 2 + 2 * e(w) ** 2) + 0.5 * np.log(l * w * w / (1 + 3 * t)) ** 2
+
+        l, w = minimize(density, [1.0 + 3 * t, 1.0], method="BFGS", options={"gtol": 1e-12}).x
+        assert np.ptp(X[:, 0]) == pytest.approx(2 * l, rel=1e-5)
+        assert np.ptp(X[:, 1]) == pytest.approx(w, rel=1e-5)
+        assert np.ptp(X[:, 2]) == pytest.approx(w, rel=1e-5)
+        # nearer the straight line of the volumes than the strain's own volume
+        assert abs(l * w * w - (1 + 3 * t)) < abs(np.sqrt(1 + 15 * t) - (1 + 3 * t))
+
+
+@pytest.mark.parametrize("interpolation", ["linear", "length"])
+def test_a_curled_bar_keeps_to_the_straight_line_of_its_volumes(interpolation):
+    """A bar curled by 270 degrees: along the strain's own volume its tets swell part way
+    (eq. 4 and 20-22 both change lengths slower than linearly on the inner side or shears
+    faster); with every tet's volume ratio linear in t the total volume stays at less than half
+    that distance from (1 - t) V(0) + t V(1)."""
+    P, T = box_tets((16, 2, 2), (8.0, 1.0, 1.0))
+    target = bend(P, np.radians(270.0))
+    times = np.linspace(0, 1, 9)
+    volume = lambda X: np.abs(signed_volumes(X, T)).sum()  # noqa: E731
+    line = (1 - times) * volume(P) + times * volume(target)
+    dev = {}
+    for mode in ("linear", "strain"):
+        r = morph_tets(P, T, target, times, interpolation=interpolation, volume=mode)
+        assert all(s["converged"] for s in r.stats)
+        dev[mode] = np.max(np.abs([volume(X) for X in r.frames] / line - 1))
+    assert dev["linear"] < 0.5 * dev["strain"]
+
+
+def test_an_unknown_volume_rule_is_refused():
+    P, T = ROD
+    with pytest.raises(MorphError, match="volume must be one of"):
+        morph_tets(P, T, P, [0.5], volume="cubic")

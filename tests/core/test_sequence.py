@@ -237,16 +237,19 @@ def test_extrapolation_where_a_stretch_vanishes_is_refused_naming_the_time():
 def test_a_tet_whose_curve_would_overshoot_out_of_the_deformations_eases_into_its_keys():
     # x squashed to 0.2 at t = 0.5 and 0.1 at 1: the smooth curve of eps_x passes -1/2 (no
     # length) after t = 0.5; with a zero tangent at that key and the chord at the last, half way
-    # the Hermite weights of the keys are (1 - u)(1 + u(1 - u)) = 0.625 and 0.375
+    # the Hermite weights of the keys are (1 - u)(1 + u(1 - u)) = 0.625 and 0.375 (the volume
+    # the strain implies, so that the strain curve is met exactly)
     P, T = box_tets((4, 2, 2), (4.0, 1.0, 1.0))
     keys = [P, P * [0.2, 1.0, 1.0], P * [0.1, 1.0, 1.0]]
     anchors = (corner(P, 0, 0, 0), corner(P, 4, 0, 0), corner(P, 0, 1, 0))
-    r = morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], [0.5, 0.75, 1.0], anchors=anchors)
+    r = morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], [0.5, 0.75, 1.0], anchors=anchors,
+                            volume="strain")
     assert r.warnings == [] and all(s["converged"] for s in r.stats)
     eps = 0.5 * (np.array([0.2, 0.1]) ** 2 - 1)
     assert np.ptp(r.frames[1][:, 0]) == pytest.approx(4 * np.sqrt(1 + 2 * (eps @ [0.625, 0.375])),
                                                       rel=1e-5)
-    only = morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], [0.5], anchors=anchors)
+    only = morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], [0.5], anchors=anchors,
+                               volume="strain")
     assert np.array_equal(only.frames[0], r.frames[0])  # the easing does not depend on the times
 
 
@@ -377,3 +380,28 @@ def test_length_rule_through_two_keys_is_the_two_shape_morph_of_a_stretched_shea
     two = morph_tets(P, T, P @ F.T, times, interpolation="length", anchors=anchors)
     assert seq.warnings == [] and all(s["converged"] for s in seq.stats)
     np.testing.assert_allclose(seq.frames, two.frames, atol=1e-5)
+
+
+def test_through_keys_every_volume_ratio_follows_the_keys_spline():
+    """x stretched 2x at t = 0.5 and 3x at 1: the volume ratios 1, 2, 3 lie on a line, so the
+    spline through them is 1 + 2 t; eps_x follows the spline through 0, 1.5, 4. The block takes
+    the homogeneous minimiser of the energy density (as for two keys, test_pipeline)."""
+    from scipy.optimize import minimize
+
+    P, T = box_tets((2, 1, 1), (2.0, 1.0, 1.0))
+    keys = [P, P * [2.0, 1.0, 1.0], P * [3.0, 1.0, 1.0]]
+    anchors = (corner(P, 0, 0, 0), corner(P, 2, 0, 0), corner(P, 0, 1, 0))
+    times = [0.25, 0.75]
+    r = morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], times, anchors=anchors)
+    eps = KeySpline([0.0, 0.5, 1.0]).curve(np.array([0.0, 1.5, 4.0]))
+    e = lambda x: 0.5 * (x * x - 1.0)  # noqa: E731
+    for t, X in zip(times, r.frames):
+        assert KeySpline([0.0, 0.5, 1.0]).curve(np.array([1.0, 2.0, 3.0]))(t) == pytest.approx(1 + 2 * t)
+
+        def density(v):
+            l, w = v
+            return 0.5 * ((e(l) - eps(t)) ** 2 + 2 * e(w) ** 2) + 0.5 * np.log(l * w * w / (1 + 2 * t)) ** 2
+
+        l, w = minimize(density, [1.0 + 2 * t, 1.0], method="BFGS", options={"gtol": 1e-12}).x
+        assert np.ptp(X[:, 0]) == pytest.approx(2 * l, rel=1e-5)
+        assert np.ptp(X[:, 1]) == pytest.approx(w, rel=1e-5)

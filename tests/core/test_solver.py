@@ -173,6 +173,34 @@ def test_a_strain_no_deformation_has_is_refused_not_crushed():
         StrainSolver(P, T, GAUGE).solve(target, P)
     X, info = StrainSolver(P, T, GAUGE, volume_weight=0.0).solve(target, P)  # eq. (5) alone
     assert StrainSolver(P, T, GAUGE).volume_ratios(X).min() > 0
+    with_volume = np.zeros((len(T), 7))
+    with_volume[:, 6] = 1.0
+    with_volume[2, 6] = 0.0
+    with pytest.raises(MorphError, match="volume ratio asked of tetrahedron 2 is not positive"):
+        StrainSolver(P, T, GAUGE).solve(with_volume, P)
+
+
+def test_a_volume_ratio_given_with_the_target_is_aimed_at():
+    """Zero strain asked with the volume ratio 1.2 everywhere: the bar grows uniformly (rigid
+    motion aside), by the homogeneous minimiser of 3/2 e(s)^2 + 1/2 (log(s^3 / 1.2))^2; the
+    strain's own volume ratio (six columns) keeps it as it is."""
+    from scipy.optimize import minimize_scalar
+
+    P, T = bar()
+    at = lambda *x: int(np.flatnonzero(np.all(np.isclose(P, x), axis=1))[0])  # noqa: E731
+    a, b, c = at(0, 0, 0), at(2, 0, 0), at(0, 1, 0)  # a gauge of rigid motions alone (5.1)
+    gauge = [3 * a, 3 * a + 1, 3 * a + 2, 3 * b + 1, 3 * b + 2, 3 * c + 2]
+    target = np.zeros((len(T), 7))
+    target[:, 6] = 1.2
+    X, info = StrainSolver(P, T, gauge).solve(target, P)
+    assert info.converged
+    e = lambda x: 0.5 * (x * x - 1.0)  # noqa: E731
+    s = minimize_scalar(lambda x: 1.5 * e(x) ** 2 + 0.5 * np.log(x**3 / 1.2) ** 2,
+                        bounds=(1.0, 1.2), method="bounded", options={"xatol": 1e-12}).x
+    d = lambda Y: np.linalg.norm(Y[:, None] - Y[None], axis=2)  # noqa: E731
+    np.testing.assert_allclose(d(X), s * d(P), atol=1e-6)
+    X6, _ = StrainSolver(P, T, gauge).solve(target[:, :6], P)
+    np.testing.assert_allclose(d(X6), d(P), atol=1e-9)
 
 
 def test_cancel_is_checked_every_iteration():
