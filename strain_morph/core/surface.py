@@ -227,10 +227,14 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
 
 def _solve_and_map(solve, map_back, tets, key_tets, tet_anchors, weights, mapping, progress):
     """The solve, with the surface frames mapped back on other threads as the frames come
-    (one thread: after the solve). mapping : map_back's arguments. Returns (the solve's
-    :class:`MorphResult`, a callable that waits for and returns the surface frames)."""
-    threads = parallel.workers() - 1  # the solve keeps a core
-    if threads < 1:
+    (one core: after the solve). mapping : map_back's arguments. Returns (the solve's
+    :class:`MorphResult`, a callable that waits for and returns the surface frames).
+
+    The pool has a thread per core: while the solve runs they share the cores with it, and the
+    frames still to map when it ends (the map back of a frame can take longer than its solve)
+    are mapped on all of them."""
+    threads = parallel.workers()
+    if threads < 2:
         r = solve(tets, key_tets, tet_anchors, weights, progress, None)
 
         def frames():
