@@ -97,7 +97,8 @@ def test_two_keys_are_morph_tets():
     times = [-0.3, 0.0, 0.13, 0.5, 0.77, 1.0, 1.4]
     for target, kw in ((bend(P, np.pi / 2) @ R.T + [1, 2, 3], {}),
                        (bend(P, np.pi / 2), dict(interpolation="length")),
-                       (twist(P, 2.0) @ R.T, dict(rigid="paper"))):
+                       (twist(P, 2.0) @ R.T, dict(rigid="paper")),
+                       (bend(P, np.pi / 2), dict(volume="strain"))):
         a = morph_tets(P, T, target, times, **kw)
         b = morph_tets_sequence(P, T, [P, target], [0.0, 1.0], times, **kw)
         assert np.abs(a.frames - b.frames).max() <= 1e-9 * np.abs(a.frames).max()
