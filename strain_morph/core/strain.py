@@ -226,7 +226,7 @@ def leading_minors(strain):
 def volume_ratio(strain):
     """The volume ratio sqrt(det(I + 2 E)) of any deformation with the strain (m, 6) of eq. (1),
     (m,); 0 where det(I + 2 E) <= 0 (a strain that is no deformation's)."""
-    return np.sqrt(np.maximum(det3(np.eye(3) + 2.0 * strain_to_tensor(strain)), 0.0))
+    return np.sqrt(np.maximum(leading_minors(strain)[:, 2], 0.0))
 
 
 def not_metric(strain):
