@@ -48,9 +48,13 @@ def _cofactor_rows(X, C, tmp):
         C[k] -= tmp
 
 
-def cross3(u, v):
+def cross3(u, v, rows=False):
     """Cross products of two stacks of 3-vectors, (m, 3) x (m, 3) -> (m, 3), written out
-    (np.cross on (m, 3) arrays is several times slower)."""
+    (np.cross on (m, 3) arrays is several times slower); rows=True: the components as
+    contiguous rows, (3, m) x (3, m) -> (3, m)."""
+    if rows:
+        return np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2],
+                         u[0] * v[1] - u[1] * v[0]])
     out = np.empty(np.broadcast_shapes(u.shape, v.shape))
     out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
     out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
@@ -75,6 +79,33 @@ def inv3(A):
     C = cofactor3(A)
     det = np.einsum("ei,ei->e", A[:, 0], C[:, 0])
     return np.swapaxes(C, 1, 2) / det[:, None, None]
+
+
+def as_rows(A):
+    """A stack of 3x3 matrices (k, 3, 3) as nine contiguous rows (9, k): entry (i, j) of every
+    matrix in row 3 i + j, the layout in which a product of two stacks is 27 long vector
+    operations (several times faster than ``np.matmul`` on many 3x3 matrices)."""
+    return np.ascontiguousarray(np.reshape(A, (-1, 9)).T)
+
+
+def from_rows(X):
+    """The stack (k, 3, 3), C-contiguous, of matrices given as rows (9, k) (:func:`as_rows`)."""
+    return np.ascontiguousarray(X.T).reshape(-1, 3, 3)
+
+
+def rows_product(A, B, transpose_b=False):
+    """The products A_e B_e (or A_e B_e^T) of two stacks of 3x3 matrices given as rows (9, k)
+    (:func:`as_rows`); returns rows (9, k)."""
+    out = np.empty(np.broadcast_shapes(A.shape, B.shape))
+    tmp = np.empty(out.shape[1:])
+    for i in range(3):
+        for k in range(3):
+            o = out[3 * i + k]
+            col = [3 * k + j if transpose_b else 3 * j + k for j in range(3)]
+            np.multiply(A[3 * i], B[col[0]], out=o)
+            for j in (1, 2):
+                o += np.multiply(A[3 * i + j], B[col[j]], out=tmp)
+    return out
 
 
 def polar_rotation(A):

@@ -41,7 +41,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial.transform import Rotation
 
-from .strain import cross3, inv3, polar_rotation
+from .strain import as_rows, cross3, from_rows, inv3, polar_rotation, rows_product
 
 
 def triangle_frames(points, faces):
@@ -108,7 +108,7 @@ class SurfaceLayer:
         self._lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                              options={"SymmetricMode": True})
         self.grad0 = (G @ self.source).reshape(-1, 3, 3)  # [f, d, c] = d x_c / d d
-        self._corners = corner_matrix(self.faces, n)
+        self._grad0_rows = as_rows(self.grad0)
         self.omega, self.stretch = self.residual(target, rotation_1)
 
     def residual(self, target, rotation):
@@ -136,8 +136,12 @@ class SurfaceLayer:
         (the residual rotation vectors (f, 3) and stretches (f, 3, 3) interpolated to the
         frame's time by the caller), placed by ``prior`` (n, 3), enclosing ``volume`` (a
         float; None: the volume ``prior`` encloses)."""
-        D = rotation_t @ Rotation.from_rotvec(omega_t).as_matrix() @ stretch_t
-        grad = self.grad0 @ np.swapaxes(D, 1, 2)  # [f, d, c] = sum_e grad0[f, d, e] D[f, c, e]
+        # the 3x3 products as rows (strain.as_rows): several times faster than np.matmul here
+        D = rows_product(rows_product(as_rows(rotation_t),
+                                      as_rows(Rotation.from_rotvec(omega_t).as_matrix())),
+                         as_rows(stretch_t))
+        # [f, d, c] = sum_e grad0[f, d, e] D[f, c, e]
+        grad = from_rows(rows_product(self._grad0_rows, D, transpose_b=True))
         rhs = self.GtA @ grad.reshape(-1, 3) + self.mass[:, None] * prior
         if self.held is None:
             x = self._lu.solve(rhs)
@@ -150,7 +154,7 @@ class SurfaceLayer:
             x[free] = self._lu.solve(rhs[free] - self._coupling @ x[self.held])
         # min energy subject to V(x) = V(prior): one Newton step x += lam K^-1 grad V leaves
         # a relative volume error of about the square of the gap (a gap of 1% -> 1e-4 of it)
-        g = volume_gradient(x, self.faces, self._corners)
+        g = volume_gradient(x, self.faces)
         if volume is None:
             volume = enclosed_volume(prior, self.faces)
         gap = float(volume) - float(np.vdot(x, g)) / 3.0  # x . grad V = 3 V
@@ -167,20 +171,15 @@ def enclosed_volume(points, faces):
     return float(np.vdot(P[:, 0], cross3(P[:, 1], P[:, 2]))) / 6.0
 
 
-def corner_matrix(faces, n):
-    """Sparse (n, 3f) matrix summing per-corner values (face k's corner c at column 3k + c)
-    into the vertices; faces : (f, 3)."""
-    f = len(faces)
-    return sp.csr_matrix((np.ones(3 * f), (faces.ravel(), np.arange(3 * f))), shape=(n, 3 * f))
-
-
-def volume_gradient(points, faces, corners=None):
-    """Gradient (n, 3) of :func:`enclosed_volume` with respect to the vertex positions.
-
-    corners : :func:`corner_matrix` of ``faces`` (built here when not given)."""
-    P = points[faces]
-    if corners is None:
-        corners = corner_matrix(faces, len(points))
-    # d/dx_a of x_a . (x_b x x_c) is x_b x x_c, cyclically
-    c = np.stack([cross3(P[:, (k + 1) % 3], P[:, (k + 2) % 3]) for k in range(3)], axis=1) / 6.0
-    return corners @ c.reshape(-1, 3)
+def volume_gradient(points, faces):
+    """Gradient (n, 3) of :func:`enclosed_volume` with respect to the vertex positions:
+    d/dx_a of x_a . (x_b x x_c) is x_b x x_c, cyclically; the corners' coordinates as
+    contiguous rows (3, f) and one ``bincount`` per corner and axis."""
+    x = np.ascontiguousarray(np.asarray(points, float).T)            # (3, n)
+    P = [x[:, faces[:, k]] for k in range(3)]                          # (3, f) per corner
+    crosses = [cross3(P[(k + 1) % 3], P[(k + 2) % 3], rows=True) for k in range(3)]
+    n = x.shape[1]
+    g = np.empty((n, 3))
+    for d in range(3):
+        g[:, d] = sum(np.bincount(faces[:, k], crosses[k][d], n) for k in range(3))
+    return g / 6.0

@@ -88,6 +88,22 @@ def test_closed_form_3x3_helpers_match_numpy():
     np.testing.assert_allclose(polar_rotation(A), U @ Vt, atol=1e-10)
 
 
+def test_products_as_rows_match_matmul_and_round_trip():
+    from strain_morph.core.strain import as_rows, from_rows, rows_product
+
+    rng = np.random.default_rng(4)
+    A, B = rng.normal(size=(2, 37, 3, 3))
+    rows = as_rows(A)
+    assert rows.shape == (9, 37) and rows.flags.c_contiguous
+    assert np.array_equal(rows[3 * 2 + 1], A[:, 2, 1])    # entry (i, j) in row 3 i + j
+    assert np.array_equal(from_rows(rows), A)
+    np.testing.assert_allclose(from_rows(rows_product(rows, as_rows(B))), A @ B, atol=1e-14)
+    np.testing.assert_allclose(from_rows(rows_product(rows, as_rows(B), transpose_b=True)),
+                               A @ np.swapaxes(B, 1, 2), atol=1e-14)
+    eye = as_rows(np.broadcast_to(np.eye(3), A.shape))     # a broadcast stack is copied
+    assert np.array_equal(from_rows(rows_product(rows, eye)), A)
+
+
 def test_polar_rotation_is_the_nearest_rotation_whatever_the_determinant():
     from strain_morph.core.strain import det3, polar_rotation
 
