@@ -41,7 +41,7 @@ from .target_fit import FitSettings, fit_target
 from .tetrahedralize import MESHERS, check_resolution, tetrahedralize
 
 #: Bump when a stage's output for the same input and settings changes (invalidates the cache).
-VERSION = 7
+VERSION = 8
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,9 @@ surface while every tetrahedron moves as rigidly as possible::
 ``F_e = sum_k y_k grad N_k^T`` is the deformation gradient of tet ``e``, ``R_e`` a
 rotation, ``B`` the (n, p) embedding matrix. Local/global iterations (Sorkine and
 Alexa 2007, volumetric): rotations by the polar decomposition (``strain.polar_rotation``),
-positions by one sparse LU factor of ``L + B^T W B`` reused across iterations. The surface
+positions by one sparse LU factor of ``L + B^T W B`` reused across iterations, the iterates
+mixed by Anderson acceleration (``anderson``: the same fixed points in fewer iterations, and
+nearer them where the stop rule ends the plain iteration early). The surface
 weights are soft: where the coarse tets cannot follow the target the fit leaves a residual,
 which ``map_back`` carries in a local frame that turns with the tets
 (``strain.vertex_rotations``).
@@ -28,6 +30,7 @@ from scipy.optimize import minimize
 from scipy.sparse import coo_matrix, csr_matrix, diags
 from scipy.sparse.linalg import splu
 
+from .anderson import Anderson
 from .errors import Cancelled, MorphError
 from .strain import (cofactor3, det3, deformation_gradient, polar_rotation, shape_gradients,
                      signed_volumes)
@@ -52,6 +55,8 @@ class FitSettings:
     moves only the vertices around them: a tet crushed flat asks the strain solve for a
     near-singular strain, while the surface layer carries what the lifted tets no longer fit.
     untangle_rings : vertex rings around those tets that :func:`untangle` may move at first.
+    anderson_window : local/global steps mixed by Anderson acceleration (``anderson``; 0: the
+    plain iteration).
     """
 
     surface_weight: float = 0.1
@@ -66,6 +71,7 @@ class FitSettings:
     min_volume_ratio: float = 0.1
     lift_ratio: float = 0.2
     untangle_rings: int = 1
+    anderson_window: int = 5
 
 
 def tet_rotations(rest, tets, positions):
@@ -100,7 +106,7 @@ def _laplacian(G, vol, tets, p):
 
 def _rhs_rigid(G, vol, R, tets, p):
     """Sum_e vol_e G_e R_e^T scattered to vertices: (p, 3)."""
-    contrib = np.einsum("e,eki,eji->ekj", vol, G, R)  # (m, 4, 3)
+    contrib = (G @ np.swapaxes(R, 1, 2)) * vol[:, None, None]  # (m, 4, 3): vol_e G_e R_e^T
     out = np.zeros((p, 3))
     for c in range(3):
         out[:, c] = np.bincount(tets.ravel(), weights=contrib[:, :, c].ravel(), minlength=p)
@@ -239,6 +245,7 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=No
     tw *= avol.sum() / tw.sum()
     held = np.zeros(p, bool) if pinned is None else np.asarray(pinned, bool)
     free = np.flatnonzero(~held)
+    mixing = Anderson(cfg.anderson_window)
     for rnd in range(n_rounds):
         w_now = weights
         A = (_laplacian(G, tw, tets, p) + B.T @ diags(w_now) @ B + reg * diags(np.ones(p))).tocsc()
@@ -249,21 +256,33 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=No
             A = A_free[:, free].tocsc()
         lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
+
+        def local(X):
+            """The local step at X: (rotations, energy)."""
+            F = deformation_gradient(G, X[tets])
+            R = _unfold_rotations(polar_rotation(F), F, sign, inc)
+            r = B @ X - Y
+            D = (F - R).reshape(m, 9)
+            return R, float(tw @ np.einsum("ei,ei->e", D, D) + np.sum(w_now * np.sum(r * r, 1)))
+
         prev = None
+        mixing.reset()
         for it in range(cfg.max_iterations if rnd == 0 else cfg.round_iterations):
             if cancel is not None and cancel.is_set():
                 raise Cancelled("cancelled while fitting the target tet mesh")
             rhs = _rhs_rigid(G, tw, R, tets, p) + rhs_c + reg * X
             if np.any(held):
-                X = X0.copy()
-                X[free] = lu.solve(rhs[free])
+                image = X0.copy()
+                image[free] = lu.solve(rhs[free])
             else:
-                X = lu.solve(rhs)
-            F = deformation_gradient(G, X[tets])
-            R = polar_rotation(F)
-            R = _unfold_rotations(R, F, sign, inc)
-            r = B @ X - Y
-            energy = float(np.einsum("e,eij->", tw, (F - R) ** 2) + np.sum(w_now * np.sum(r * r, 1)))
+                image = lu.solve(rhs)
+            mixed = mixing.step(X, image)
+            R, energy = local(mixed)
+            if mixed is not image and prev is not None and energy > prev:
+                mixing.reset()      # the mixed iterate raised the energy: the plain image
+                mixed = image
+                R, energy = local(image)
+            X = mixed
             total_iter += 1
             if progress is not None:
                 progress(min(1.0, (rnd + min(1.0, (it + 1) / cfg.min_iterations)) / 3),

@@ -97,6 +97,25 @@ def test_bent_bar_is_followed_closely_without_inversions():
     assert np.abs(X - bend(X0)).max() < 0.1 * moved
 
 
+def test_anderson_mixing_ends_nearer_the_fixed_point_in_fewer_iterations():
+    rng = np.random.default_rng(5)
+    X0, tets = grid((12, 2, 2), (6.0, 1.0, 1.0))
+    ti, b, src = random_embedding(X0, tets, 1500, rng)
+    ang = 0.25 * src[:, 0]                                        # a bar twisted by 1.5 rad
+    y, z = src[:, 1] - 0.5, src[:, 2] - 0.5
+    target = np.stack([src[:, 0], 0.5 + np.cos(ang) * y - np.sin(ang) * z,
+                       0.5 + np.sin(ang) * y + np.cos(ang) * z], axis=1)
+
+    def fit(**kw):
+        return fit_target(X0, tets, ti, b, target, settings=target_fit.FitSettings(**kw))
+
+    strict, _ = fit(anderson_window=0, max_iterations=3000, tolerance=1e-12)
+    plain, plain_info = fit(anderson_window=0)
+    mixed, mixed_info = fit()
+    assert mixed_info["iterations"] < 0.5 * plain_info["iterations"]
+    assert np.abs(mixed - strict).max() < np.abs(plain - strict).max()
+
+
 def test_inversions_forced_by_the_surface_are_relaxed_away():
     # corner point of the box dragged through the box: pinning it (heavy weights) would invert
     # its tets
