@@ -3,7 +3,11 @@ of vectorised work (chunks of tets, frames of a surface) run on the cores the pr
 Results come back in order and do not depend on the number of threads."""
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
+
+_aside = None
+_aside_lock = threading.Lock()
 
 
 def workers():
@@ -19,3 +23,13 @@ def parallel_map(work, count):
         return [work(i) for i in range(count)]
     with ThreadPoolExecutor(threads) as pool:
         return list(pool.map(work, range(count)))
+
+
+def aside(work, *args):
+    """A Future of ``work(*args)`` computed on a thread shared by every caller (created on first
+    use), for a side result wanted only at the end of a longer computation on this thread."""
+    global _aside
+    with _aside_lock:
+        if _aside is None:
+            _aside = ThreadPoolExecutor(1, thread_name_prefix="strain-morph-aside")
+    return _aside.submit(work, *args)

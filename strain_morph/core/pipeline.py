@@ -22,12 +22,14 @@ Steps 2-5 are :func:`morph_keys`, shared with the morph through several keys
 tetrahedron are plugged in; the keys are points of the grid where the frame is exact.
 """
 
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from . import parallel
 from .anchors import choose_anchors, collinear
 from .checks import check_anchors, check_cells, check_points, check_times
 from .continuation import march
@@ -281,6 +283,8 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
         frame_weights = _volume_shares(rest, tets) * identical
     pinned = np.zeros(n, bool)
     frames, piece_anchors, regions, gauges, gauge_frames = [], [], [], [], []
+    # where a region places the frames, A, B, C are only reported (a start for choosing them
+    # by hand): chosen on another thread while the solve runs
     for p in range(count):
         sel = tet_label == p
         if not np.any(sel):  # isolated vertex: no tetrahedra, carried along rigidly with piece 0
@@ -294,7 +298,7 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
                 check_reference_points(*X[list(abc)], what=what)
             frames.append([canonical_frame(*X[list(abc)]) for X in keys])
         else:
-            abc = choose_anchors(rest, tets[sel], keys[-1])
+            abc = parallel.aside(choose_anchors, rest, tets[sel], keys[-1])
             held = still & (label == p)
             if np.count_nonzero(held) >= 3 and not collinear(rest[held]):
                 pinned |= held
@@ -405,9 +409,10 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
         if len(hit):
             world[i] = keys[hit[0]]
         else:
-            for idx, motion, ((a, b, c), region) in zip(pieces, motions, placed_by):
+            for idx, motion, (abc, region) in zip(pieces, motions, placed_by):
                 Q, d = motion(times[i])
-                if region is None:
+                if region is None:  # placed by the A, B, C given
+                    a, b, c = abc
                     canonical = _placed(X[idx], X[a], X[b], X[c])
                 else:
                     canonical = to_canonical(X[idx], region_frame(X, region))
@@ -417,6 +422,7 @@ def morph_keys(rest, tets, keys, key_times, times, *, anchors, strain_model, ble
 
     _, stats = march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
                      progress, on_frame=finish)
+    piece_anchors = [pa.result() if isinstance(pa, Future) else pa for pa in piece_anchors]
     out = world
     main_anchors = piece_anchors[main] if piece_anchors[main] is not None else ()
     return MorphResult(times=times.copy(), frames=out, stats=stats, warnings=warnings,

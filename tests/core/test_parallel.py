@@ -2,6 +2,8 @@
 
 import threading
 
+import pytest
+
 from strain_morph.core import parallel
 
 
@@ -34,3 +36,24 @@ def test_one_thread_runs_in_the_caller(monkeypatch):
 
 def test_workers_counts_the_cores_of_this_process():
     assert parallel.workers() >= 1
+
+
+def test_aside_runs_beside_the_caller_and_hands_back_result_or_error():
+    started, release = threading.Event(), threading.Event()
+
+    def side(x):
+        started.set()
+        assert release.wait(10)     # finishes only once the caller has gone on
+        return threading.current_thread().name, 2 * x
+
+    future = parallel.aside(side, 21)
+    assert started.wait(10)         # running while this thread goes on
+    release.set()
+    name, value = future.result(10)
+    assert value == 42 and name != threading.current_thread().name
+
+    def fails():
+        raise ValueError("side")
+
+    with pytest.raises(ValueError, match="side"):
+        parallel.aside(fails).result(10)
