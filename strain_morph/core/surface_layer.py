@@ -41,7 +41,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial.transform import Rotation
 
-from .strain import as_rows, cross3, from_rows, inv3, polar_rotation, rows_product
+from .strain import (as_rows, cross3, from_rows, inv3, polar_rotation, rotation_rows,
+                     rows_product)
 
 
 def triangle_frames(points, faces):
@@ -137,8 +138,7 @@ class SurfaceLayer:
         frame's time by the caller), placed by ``prior`` (n, 3), enclosing ``volume`` (a
         float; None: the volume ``prior`` encloses)."""
         # the 3x3 products as rows (strain.as_rows): several times faster than np.matmul here
-        D = rows_product(rows_product(as_rows(rotation_t),
-                                      as_rows(Rotation.from_rotvec(omega_t).as_matrix())),
+        D = rows_product(rows_product(as_rows(rotation_t), rotation_rows(omega_t)),
                          as_rows(stretch_t))
         # [f, d, c] = sum_e grad0[f, d, e] D[f, c, e]
         grad = from_rows(rows_product(self._grad0_rows, D, transpose_b=True))
