@@ -6,7 +6,7 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
-_aside = None
+_aside = None  # the side thread of :func:`aside`, made on first use
 _aside_lock = threading.Lock()
 
 

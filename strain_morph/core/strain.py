@@ -113,7 +113,7 @@ def rotation_rows(omega):
     (9, k) (:func:`as_rows`), through the unit quaternion (cos(a/2), sin(a/2) omega / a),
     a = |omega|: ``R = (w^2 - |v|^2) I + 2 v v^T + 2 w [v]x``. Plain numpy passes, which leave
     Python's lock to other threads between them (scipy's ``Rotation`` holds it throughout)."""
-    v = 0.5 * np.asarray(omega, float).T                             # (3, k): half angles
+    v = 0.5 * np.ascontiguousarray(np.asarray(omega, float).T)       # (3, k): half angles
     h = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
     w = np.cos(h)
     v *= np.divide(np.sin(h), h, out=np.ones_like(h), where=h > 0)   # sin(a/2) omega / a
