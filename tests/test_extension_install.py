@@ -76,7 +76,7 @@ def ext_venv(request) -> Path:
         stamp.write_text(want)
     probe = subprocess.run(
         [str(_venv_python(venv)), "-c",
-         "import importlib.util as u; print([n for n in ('scipy', 'pytetwild', 'strain_morph') "
+         "import importlib.util as u; print([n for n in ('scipy', 'pytetwild', 'threadpoolctl', 'strain_morph') "
          "if u.find_spec(n) is not None])"],
         capture_output=True, text=True, check=True, cwd=venv)
     assert probe.stdout.strip() == "[]", f"the test venv must not have these: {probe.stdout}"
@@ -179,6 +179,7 @@ BLENDER_SCRIPT = textwrap.dedent(r'''
     report["before"] = {
         "scipy": importlib.util.find_spec("scipy") is not None,
         "pytetwild": importlib.util.find_spec("pytetwild") is not None,
+        "threadpoolctl": importlib.util.find_spec("threadpoolctl") is not None,
         "types": strain_names(),
     }
     prefs = bpy.context.preferences
@@ -195,8 +196,9 @@ BLENDER_SCRIPT = textwrap.dedent(r'''
     report["extensions_dir"] = bpy.utils.user_resource('EXTENSIONS')
     report["package_dir"] = os.path.join(repo_dir, "strain_morph")
 
-    import numpy, scipy, scipy.sparse.linalg, pytetwild
-    report["files"] = {"numpy": numpy.__file__, "scipy": scipy.__file__, "pytetwild": pytetwild.__file__}
+    import numpy, scipy, scipy.sparse.linalg, pytetwild, threadpoolctl
+    report["files"] = {"numpy": numpy.__file__, "scipy": scipy.__file__, "pytetwild": pytetwild.__file__,
+                       "threadpoolctl": threadpoolctl.__file__}
     report["versions"] = {"numpy": numpy.__version__, "scipy": scipy.__version__}
     report["registered"] = {"types": strain_names(), "ops": sorted(dir(bpy.ops.strain_morph))}
     report["object_props"] = hasattr(bpy.types.Object, "strain_morph")
@@ -270,7 +272,8 @@ BLENDER_SCRIPT = textwrap.dedent(r'''
         # Blender removes the wheels of an extension that no longer needs them.
         "wheel_packages_left": sorted(
             name for name in ("scipy", "pytetwild")
-            if os.path.exists(os.path.join(os.path.dirname(os.path.dirname(report["files"][name])), name))),
+            if os.path.exists(os.path.join(os.path.dirname(os.path.dirname(report["files"][name])), name)))
+            + (["threadpoolctl"] if os.path.exists(report["files"]["threadpoolctl"]) else []),
     }
     print("SM_REPORT " + json.dumps(report))
 ''')
@@ -309,12 +312,12 @@ def _under(path: str, root: str) -> bool:
 
 def test_install_enables_and_uses_bundled_wheels(blender_run, target):
     report, output = blender_run
-    assert report["before"] == {"scipy": False, "pytetwild": False, "types": []}
+    assert report["before"] == {"scipy": False, "pytetwild": False, "threadpoolctl": False, "types": []}
     assert report["install"] == ["FINISHED"], output[-3000:]
     assert report["enabled"] and report["in_sys_modules"]
     # Blender extracts the extension's wheels under <extensions>/.local/lib/pythonX.Y/site-packages.
     site = os.path.join(report["extensions_dir"], ".local")
-    for name in ("scipy", "pytetwild"):
+    for name in ("scipy", "pytetwild", "threadpoolctl"):
         assert _under(report["files"][name], site), f"{name} came from {report['files'][name]}, not {site}"
     # numpy is Blender's own, never bundled.
     assert not _under(report["files"]["numpy"], report["extensions_dir"])

@@ -84,7 +84,8 @@ def test_staged_manifest_of_each_target_validates(blender_ext, lock, tmp_path, t
     staged = tomllib.loads(text)
     assert staged["blender_version_min"] == target["blender_min"]
     assert staged.get("blender_version_max", "") == target["blender_max"]
-    assert staged["wheels"] == ["./wheels/" + w["filename"] for w in wheels]
+    # every locked file once (the pure-Python wheel is locked once per platform)
+    assert staged["wheels"] == ["./wheels/" + f for f in dict.fromkeys(w["filename"] for w in wheels)]
 
 
 # ---------------------------------------------------------------------------
@@ -131,14 +132,15 @@ def test_each_target_has_one_wheel_per_package_per_platform(manifest, lock):
     for target in lock["target"]:
         for platform in manifest["platforms"]:
             names = [w["name"] for w in lock["wheel"] if w["target"] == target["name"] and w["platform"] == platform]
-            assert sorted(names) == ["pytetwild", "scipy"], (target["name"], platform, names)
+            assert sorted(names) == ["pytetwild", "scipy", "threadpoolctl"], (target["name"], platform, names)
 
 
 def test_wheel_platform_tags_match_their_platform_only(blender_ext, manifest, lock):
     for w in lock["wheel"]:
         ok = {p for p in manifest["platforms"]
               if blender_ext.blender_platform_compatible_with_wheel_platform_from_filepath(p, w["filename"])}
-        assert ok == {w["platform"]}, (w["filename"], ok)
+        pure = w["filename"].endswith("-none-any.whl")  # serves every platform
+        assert ok == (set(manifest["platforms"]) if pure else {w["platform"]}), (w["filename"], ok)
 
 
 def _python_compatible(blender_ext, filename, python):
@@ -159,7 +161,8 @@ def _python_compatible(blender_ext, filename, python):
 def test_wheel_python_tags_match_their_target_only(blender_ext, lock):
     for w in lock["wheel"]:
         ok = {t["name"] for t in lock["target"] if _python_compatible(blender_ext, w["filename"], t["python"])}
-        assert ok == {w["target"]}, (w["filename"], ok)
+        pure = w["filename"].endswith("-none-any.whl")  # one Python 3 wheel serves every target
+        assert ok == ({t["name"] for t in lock["target"]} if pure else {w["target"]}), (w["filename"], ok)
 
 
 def test_targets_cover_blender_42_onwards_without_gaps(lock):
@@ -234,6 +237,6 @@ def test_staging_skips_tests_caches_and_dev_files(tmp_path):
 def test_lock_selection_by_platform_and_target(lock):
     sel = fetch_wheels.select(lock, platforms=["linux-x64"], targets=["blender4.2-5.0"])
     assert [t["name"] for t in sel["target"]] == ["blender4.2-5.0"]
-    assert sorted(w["name"] for w in sel["wheel"]) == ["pytetwild", "scipy"]
+    assert sorted(w["name"] for w in sel["wheel"]) == ["pytetwild", "scipy", "threadpoolctl"]
     with pytest.raises(fetch_wheels.WheelError, match="unknown platform"):
         fetch_wheels.select(lock, platforms=["linux-arm64"])

@@ -233,7 +233,8 @@ def stage(target: dict, lock: dict, platforms: list[str], stage_root: Path = STA
         shutil.copy2(src, dst)
     wheels = [w for w in lock["wheel"] if w["target"] == target["name"] and w["platform"] in platforms]
     (out / "wheels").mkdir()
-    for w in wheels:
+    once = {w["filename"]: w for w in wheels}.values()  # a pure-Python wheel serves every platform
+    for w in once:
         src = fetch_wheels.WHEELS / w["filename"]
         dst = out / "wheels" / w["filename"]
         try:

@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Download exactly the wheels pinned in ``tools/wheels.lock`` into ``./wheels/``.
 
-The extension bundles scipy and pytetwild as unmodified PyPI wheels, one per
-Blender platform and per Python that Blender ships (3.11 for Blender 4.2-5.0,
-3.13 for Blender 5.1 and later). numpy is never bundled: Blender ships it.
+The extension bundles scipy, pytetwild and threadpoolctl as unmodified PyPI wheels, one
+per Blender platform and per Python that Blender ships (3.11 for Blender 4.2-5.0,
+3.13 for Blender 5.1 and later; threadpoolctl's one pure-Python wheel serves all of them).
+numpy is never bundled: Blender ships it.
 
 Usage::
 
@@ -66,7 +67,7 @@ TARGETS = (
         python="3.11",
         abi="cp311",
         numpy=("1.24.3", "1.26.4"),
-        pins=(("scipy", "1.15.3"), ("pytetwild", "0.2.3")),
+        pins=(("scipy", "1.15.3"), ("pytetwild", "0.2.3"), ("threadpoolctl", "3.6.0")),
     ),
     Target(
         name="blender5.1-up",
@@ -75,7 +76,7 @@ TARGETS = (
         python="3.13",
         abi="cp313",
         numpy=("2.3.4",),
-        pins=(("scipy", "1.17.1"), ("pytetwild", "0.2.3")),
+        pins=(("scipy", "1.17.1"), ("pytetwild", "0.2.3"), ("threadpoolctl", "3.6.0")),
     ),
 )
 
@@ -275,8 +276,10 @@ def resolve_lock(wheels_dir: Path = WHEELS) -> tuple[list[dict], list[dict]]:
 
 
 def manifest_wheels_block(wheels: list[dict]) -> str:
+    """The manifest's ``wheels = [...]``: each file once (a pure-Python wheel serves every
+    platform and Python, so several lock entries name it)."""
     lines = ["wheels = ["]
-    lines += [f'  "./wheels/{w["filename"]}",' for w in wheels]
+    lines += [f'  "./wheels/{name}",' for name in dict.fromkeys(w["filename"] for w in wheels)]
     lines.append("]")
     return "\n".join(lines)
 

@@ -1,13 +1,23 @@
 """Independent pieces of work on threads: numpy's loops and SuperLU release the GIL, so pieces
 of vectorised work (chunks of tets, frames of a surface) run on the cores the process may use.
-Results come back in order and do not depend on the number of threads."""
+Results come back in order and do not depend on the number of threads.
+
+While this package's threads share the cores, the BLAS libraries (numpy's and scipy's
+OpenBLAS) run one thread each (:func:`single_threaded_blas`): a BLAS call that splits itself
+over the cores waits for threads whose cores are busy with the other pieces of work, and its
+idle threads spin on them. That takes threadpoolctl (a dependency of the package, bundled in
+the extension); without it the BLAS libraries keep their threads, with the same answers.
+"""
 
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 
 _aside = None  # the side thread of :func:`aside`, made on first use
 _aside_lock = threading.Lock()
+_blas_lock = threading.Lock()
+_blas = {"users": 0, "limits": None}  # callers inside single_threaded_blas; the limits to undo
 
 
 def workers():
@@ -21,8 +31,37 @@ def parallel_map(work, count):
     threads = min(workers(), count)
     if threads <= 1:
         return [work(i) for i in range(count)]
-    with ThreadPoolExecutor(threads) as pool:
+    with single_threaded_blas(), ThreadPoolExecutor(threads) as pool:
         return list(pool.map(work, range(count)))
+
+
+@contextmanager
+def single_threaded_blas():
+    """One BLAS thread in this process while the block runs (while this package's threads
+    share the cores), then the BLAS libraries' own thread counts again. Blocks may nest and run
+    on several threads at once: the limit holds until the last one ends."""
+    with _blas_lock:
+        if _blas["users"] == 0:
+            _blas["limits"] = _limit_blas(1)
+        _blas["users"] += 1
+    try:
+        yield
+    finally:
+        with _blas_lock:
+            _blas["users"] -= 1
+            if _blas["users"] == 0 and _blas["limits"] is not None:
+                _blas["limits"].restore_original_limits()
+                _blas["limits"] = None
+
+
+def _limit_blas(threads):
+    """threadpoolctl's limit of every loaded BLAS library to ``threads`` (undone by its
+    ``restore_original_limits()``), or None without threadpoolctl."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return None
+    return threadpool_limits(limits=threads, user_api="blas")
 
 
 def aside(work, *args):

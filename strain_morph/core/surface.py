@@ -18,6 +18,7 @@ result.
 
 import json
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import ExitStack
 import time
 from dataclasses import dataclass, field
 
@@ -200,20 +201,23 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
     r, mapper = _solve_and_map(solve, map_back, tets[keep], key_tets, tet_anchors, weights,
                                ((tet_points, tets, key_tets), (tet_index, bary), diag),
                                stage("solve"))
-    if anchors is None:
-        tet_anchors = r.anchors
-        anchors = surface_anchors(tet_points, tets, tet_index, source, tet_anchors)
-    crushed = np.ones(int(keep.sum()), bool)
-    for X_tets in key_tets[1:]:
-        crushed &= _crushed(r.frames, tet_points, tets[keep], X_tets)
-    if np.any(crushed):
-        warnings.append(f"{int(crushed.sum())} tetrahedra are crushed to under a tenth of their "
-                        f"volume on the way; {RESOLUTION_ADVICE}")
-    clock.lap("solve")
-    _check_cancel(cancel)
-    if progress is not None:
-        progress(0.98, "mapping the surface back")
-    frames = mapper()
+    try:  # the map back's threads and BLAS limit end here whatever happens
+        if anchors is None:
+            tet_anchors = r.anchors
+            anchors = surface_anchors(tet_points, tets, tet_index, source, tet_anchors)
+        crushed = np.ones(int(keep.sum()), bool)
+        for X_tets in key_tets[1:]:
+            crushed &= _crushed(r.frames, tet_points, tets[keep], X_tets)
+        if np.any(crushed):
+            warnings.append(f"{int(crushed.sum())} tetrahedra are crushed to under a tenth of their "
+                            f"volume on the way; {RESOLUTION_ADVICE}")
+        clock.lap("solve")
+        _check_cancel(cancel)
+        if progress is not None:
+            progress(0.98, "mapping the surface back")
+        frames = mapper()
+    finally:
+        mapper.close()
     clock.lap("map_back")
     if progress is not None:
         progress(1.0, "done")
@@ -228,7 +232,8 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
 def _solve_and_map(solve, map_back, tets, key_tets, tet_anchors, weights, mapping, progress):
     """The solve, with the surface frames mapped back on other threads as the frames come
     (one core: after the solve). mapping : map_back's arguments. Returns (the solve's
-    :class:`MorphResult`, a callable that waits for and returns the surface frames).
+    :class:`MorphResult`, a callable that waits for and returns the surface frames); its
+    ``close()`` ends the map back's threads and the BLAS limit when the frames are not wanted.
 
     The pool has a thread per core: while the solve runs they share the cores with it, and the
     frames still to map when it ends (the map back of a frame can take longer than its solve)
@@ -242,15 +247,19 @@ def _solve_and_map(solve, map_back, tets, key_tets, tet_anchors, weights, mappin
             parallel_map(lambda i: mapper.map(i, r.frames[i]), len(r.frames))
             return mapper.finish()
 
+        frames.close = lambda: None
         return r, frames
+    blas = ExitStack()  # one BLAS thread while the solve and the map back share the cores
+    blas.enter_context(parallel.single_threaded_blas())
     pool = ThreadPoolExecutor(threads)
+    blas.callback(pool.shutdown, wait=True, cancel_futures=True)
     setup = pool.submit(map_back, *mapping)
     jobs = []
     try:
         r = solve(tets, key_tets, tet_anchors, weights, progress,
                   lambda i, X: jobs.append(pool.submit(lambda: setup.result().map(i, X))))
     except BaseException:
-        pool.shutdown(wait=True, cancel_futures=True)
+        blas.close()
         raise
 
     def frames():
@@ -259,8 +268,9 @@ def _solve_and_map(solve, map_back, tets, key_tets, tet_anchors, weights, mappin
                 job.result()
             return setup.result().finish()
         finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+            blas.close()
 
+    frames.close = blas.close  # (idempotent) when the frames are not wanted after all
     return r, frames
 
 
