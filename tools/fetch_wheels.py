@@ -67,7 +67,7 @@ TARGETS = (
         python="3.11",
         abi="cp311",
         numpy=("1.24.3", "1.26.4"),
-        pins=(("scipy", "1.15.3"), ("pytetwild", "0.2.3"), ("threadpoolctl", "3.6.0")),
+        pins=(("scipy", "1.15.3"), ("pytetwild", "0.2.3"), ("threadpoolctl", "3.8.0")),
     ),
     Target(
         name="blender5.1-up",
@@ -76,7 +76,7 @@ TARGETS = (
         python="3.13",
         abi="cp313",
         numpy=("2.3.4",),
-        pins=(("scipy", "1.17.1"), ("pytetwild", "0.2.3"), ("threadpoolctl", "3.6.0")),
+        pins=(("scipy", "1.17.1"), ("pytetwild", "0.2.3"), ("threadpoolctl", "3.8.0")),
     ),
 )
 

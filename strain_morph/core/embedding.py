@@ -19,6 +19,7 @@ over boundary-triangle centroids, and its tet taken (see ``_nearest_tets`` for t
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from .checks import check_cells
@@ -106,6 +107,18 @@ def apply_embedding(tet_index, bary, tets, positions):
     corners = np.asarray(tets)[np.asarray(tet_index)]      # (n, 4)
     return np.einsum("nj,...njd->...nd", np.asarray(bary, dtype=np.float64),
                      positions[..., corners, :])
+
+
+def embedding_matrix(tet_index, bary, tets, p):
+    """The embedding as a sparse matrix E (n, p), ``E @ positions`` the embedded points of
+    tet-vertex positions (p, 3) (:func:`apply_embedding`) in one sparse product.
+
+    tet_index : (n,) int, bary : (n, 4) float (from ``embed_points``), tets : (m, 4) int.
+    """
+    n = len(tet_index)
+    cols = np.asarray(tets)[np.asarray(tet_index)].ravel()
+    return sp.csr_matrix((np.asarray(bary, np.float64).ravel(), (np.repeat(np.arange(n), 4), cols)),
+                         shape=(n, p))
 
 
 # --------------------------------------------------------------------------------------------

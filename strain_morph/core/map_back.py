@@ -21,10 +21,10 @@ is that spline for two keys.
 import numpy as np
 import scipy.sparse as sp
 
-from .embedding import apply_embedding
+from .embedding import apply_embedding, embedding_matrix
 from .pipeline import identical_vertices
 from .surface_layer import SurfaceLayer, enclosed_volume
-from .strain import det3, polar_rotation, vertex_rotations
+from .strain import as_rows, det3, polar_rotation, vertex_rotations
 
 
 class FrameField:
@@ -64,10 +64,12 @@ class FrameField:
         M[self.flat] = np.eye(3)
         return M
 
-    def face_rotations(self, V):
-        """Rotation of every triangle (f, 3, 3): the nearest one to the sum of its corners'
-        frames (:meth:`vertices`)."""
+    def face_rotations(self, V, rows=False):
+        """Rotation of every triangle (f, 3, 3) (``rows``: as rows (9, f), ``strain.as_rows``):
+        the nearest one to the sum of its corners' frames (:meth:`vertices`)."""
         S = self.face_W @ V.reshape(self.p, 9) + self.face_flat[:, None] * np.eye(3).ravel()
+        if rows:
+            return polar_rotation(np.ascontiguousarray(S.T), rows=True)
         return polar_rotation(S.reshape(-1, 3, 3))
 
 
@@ -139,6 +141,10 @@ class SurfaceMapper:
                 omega.append(w)
                 stretch.append(s)
         self.layer, self.faces = layer, faces
+        self._embed = embedding_matrix(tet_index, bary, tets, len(tet_points))
+        # the triangles' residual rotation vectors and stretches as rows (3, f) and (9, f)
+        omega = [np.ascontiguousarray(w.T) for w in omega]
+        stretch = [as_rows(S) for S in stretch]
         self.local, self.omega, self.stretch, self.residual_volume = (
             spline.curve(v) for v in (local, omega, stretch, volume))
 
@@ -146,14 +152,13 @@ class SurfaceMapper:
         """Surface frame i from the solved tet-vertex positions ``tet_frame`` (p, 3) at times[i];
         per frame: (n, 3, 3) frames, no (k, n, 3, 3) array."""
         t = self.times[i]
-        tet_index, bary = self.embedding
-        x = apply_embedding(tet_index, bary, self.tets, tet_frame)
+        x = self._embed @ np.asarray(tet_frame, float)
         if t != self.spline.times[0]:
             volume = enclosed_volume(x, self.faces) + float(self.residual_volume(t)[0])
             Vt = vertex_rotations(self.tet_points, self.tets, tet_frame)
             x += np.einsum("nij,nj->ni", self.field.vertices(Vt), self.local(t))
-            x = self.layer.solve(self.field.face_rotations(Vt), x, self.omega(t), self.stretch(t),
-                                 volume)
+            x = self.layer.solve(self.field.face_rotations(Vt, rows=True), x, self.omega(t),
+                                 self.stretch(t), volume, rows=True)
         self.frames[i] = x
 
     def finish(self):

@@ -6,7 +6,9 @@ While this package's threads share the cores, the BLAS libraries (numpy's and sc
 OpenBLAS) run one thread each (:func:`single_threaded_blas`): a BLAS call that splits itself
 over the cores waits for threads whose cores are busy with the other pieces of work, and its
 idle threads spin on them. That takes threadpoolctl (a dependency of the package, bundled in
-the extension); without it the BLAS libraries keep their threads, with the same answers.
+the extension); without it the BLAS libraries keep their threads, with the same answers. The
+limit is set and undone on one thread of its own: OpenBLAS's thread count is one setting for
+the whole process, and threadpoolctl (from 3.7) lets only one Python thread at a time change it.
 """
 
 import os
@@ -18,6 +20,7 @@ _aside = None  # the side thread of :func:`aside`, made on first use
 _aside_lock = threading.Lock()
 _blas_lock = threading.Lock()
 _blas = {"users": 0, "limits": None}  # callers inside single_threaded_blas; the limits to undo
+_blas_thread = None  # the thread that sets and undoes BLAS limits, made on first use
 
 
 def workers():
@@ -42,7 +45,7 @@ def single_threaded_blas():
     on several threads at once: the limit holds until the last one ends."""
     with _blas_lock:
         if _blas["users"] == 0:
-            _blas["limits"] = _limit_blas(1)
+            _blas["limits"] = on_blas_thread(_limit_blas, 1)
         _blas["users"] += 1
     try:
         yield
@@ -50,8 +53,17 @@ def single_threaded_blas():
         with _blas_lock:
             _blas["users"] -= 1
             if _blas["users"] == 0 and _blas["limits"] is not None:
-                _blas["limits"].restore_original_limits()
+                on_blas_thread(_blas["limits"].restore_original_limits)
                 _blas["limits"] = None
+
+
+def on_blas_thread(work, *args):
+    """``work(*args)`` on the one thread that sets BLAS thread counts (see the module)."""
+    global _blas_thread
+    with _aside_lock:
+        if _blas_thread is None:
+            _blas_thread = ThreadPoolExecutor(1, thread_name_prefix="strain-morph-blas")
+    return _blas_thread.submit(work, *args).result()
 
 
 def _limit_blas(threads):

@@ -108,12 +108,14 @@ def rows_product(A, B, transpose_b=False):
     return out
 
 
-def rotation_rows(omega):
-    """The rotations exp([omega]x) of rotation vectors omega (k, 3) (axis times angle) as rows
-    (9, k) (:func:`as_rows`), through the unit quaternion (cos(a/2), sin(a/2) omega / a),
-    a = |omega|: ``R = (w^2 - |v|^2) I + 2 v v^T + 2 w [v]x``. Plain numpy passes, which leave
-    Python's lock to other threads between them (scipy's ``Rotation`` holds it throughout)."""
-    v = 0.5 * np.ascontiguousarray(np.asarray(omega, float).T)       # (3, k): half angles
+def rotation_rows(omega, rows=False):
+    """The rotations exp([omega]x) of rotation vectors omega (k, 3) (axis times angle; with
+    ``rows`` as rows (3, k)) as rows (9, k) (:func:`as_rows`), through the unit quaternion
+    (cos(a/2), sin(a/2) omega / a), a = |omega|: ``R = (w^2 - |v|^2) I + 2 v v^T + 2 w [v]x``.
+    Plain numpy passes, which leave Python's lock to other threads between them (scipy's
+    ``Rotation`` holds it throughout)."""
+    omega = np.asarray(omega, float)
+    v = 0.5 * (omega if rows else np.ascontiguousarray(omega.T))     # (3, k): half angles
     h = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
     w = np.cos(h)
     v *= np.divide(np.sin(h), h, out=np.ones_like(h), where=h > 0)   # sin(a/2) omega / a
@@ -131,8 +133,9 @@ def rotation_rows(omega):
     return R
 
 
-def polar_rotation(A):
-    """The rotation nearest each 3x3 matrix: R (det +1) minimizing |A - R|_F; (..., 3, 3).
+def polar_rotation(A, rows=False):
+    """The rotation nearest each 3x3 matrix: R (det +1) minimizing |A - R|_F; (..., 3, 3), or
+    with ``rows`` matrices as rows (9, k) in and out (:func:`as_rows`).
 
     For det A > 0 this is the rotation factor of the polar decomposition A = R U, found
     by Newton's iteration ``R <- (R + R^-T) / 2`` with the determinant scaling of Higham
@@ -142,16 +145,19 @@ def polar_rotation(A):
     """
     A = np.asarray(A, dtype=float)
     shape = A.shape
-    A = A.reshape(-1, 3, 3)
-    R = np.empty_like(A)
-    scale = np.abs(A).max(axis=(1, 2))
-    ok = np.flatnonzero(det3(A) > 1e-6 * scale**3)
-    # entries as 9 contiguous rows (9, k): each step of the iteration is then a few
-    # elementwise passes into buffers reused from step to step, several times faster than on
-    # the strided (k, 3, 3) layout or with fresh arrays (large temporaries cost page faults)
-    X = A.reshape(-1, 9)[ok].T.copy()
-    X /= scale[ok]
-    Y, C = np.empty_like(X), np.empty_like(X)
+    # entries as 9 rows (9, k): each step of the iteration is then a few elementwise passes
+    # into buffers reused from step to step, several times faster than on the strided
+    # (k, 3, 3) layout or with fresh arrays (large temporaries cost page faults)
+    rows_in = A if rows else A.reshape(-1, 9).T
+    k = rows_in.shape[1]
+    R = np.empty((9, k))
+    scale = np.abs(rows_in).max(axis=0)
+    C, tmp = np.empty((9, k)), np.empty(k)
+    _cofactor_rows(rows_in, C, tmp)
+    det = rows_in[0] * C[0] + rows_in[1] * C[1] + rows_in[2] * C[2]
+    ok = np.flatnonzero(det > 1e-6 * scale**3)
+    X = rows_in[:, ok] / scale[ok]
+    Y, C = np.empty_like(X), C[:, :len(ok)]
     det, g, h, tmp = (np.empty(len(ok)) for _ in range(4))
     change = np.zeros(len(ok))
     for _ in range(12):
@@ -174,17 +180,17 @@ def polar_rotation(A):
         X, Y = Y, X
         if np.all(change < 1e-12):
             break
-    X = X.T.reshape(-1, 3, 3)
-    done = np.zeros(len(A), bool)
-    done[ok[change < 1e-10]] = True
-    R[done] = X[change < 1e-10]
+    converged = change < 1e-10
+    done = np.zeros(k, bool)
+    done[ok[converged]] = True
+    R[:, done] = X[:, converged]
     if not np.all(done):
-        U, _, Vt = np.linalg.svd(A[~done])
+        U, _, Vt = np.linalg.svd(rows_in[:, ~done].T.reshape(-1, 3, 3))
         s = np.sign(det3(U @ Vt))
         s[s == 0] = 1.0
         U[:, :, 2] *= s[:, None]
-        R[~done] = U @ Vt
-    return R.reshape(shape)
+        R[:, ~done] = (U @ Vt).reshape(-1, 9).T
+    return R if rows else from_rows(R).reshape(shape)
 
 
 def edge_matrix(P):

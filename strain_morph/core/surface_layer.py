@@ -41,8 +41,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial.transform import Rotation
 
-from .strain import (as_rows, cross3, from_rows, inv3, polar_rotation, rotation_rows,
-                     rows_product)
+from .strain import as_rows, cross3, inv3, polar_rotation, rotation_rows, rows_product
 
 
 def triangle_frames(points, faces):
@@ -95,6 +94,10 @@ class SurfaceLayer:
         G, area = triangle_gradient(self.source, self.faces)
         self.G = G
         self.GtA = G.T @ sp.diags(np.repeat(area, 3))
+        # its columns by derivative, then triangle: G^T A g for gradients g as rows (9, f)
+        f = len(self.faces)
+        by_derivative = (3 * np.arange(f)[None, :] + np.arange(3)[:, None]).ravel()
+        self._GtA_rows = self.GtA.tocsc()[:, by_derivative].tocsr()
         vertex_area = np.bincount(self.faces.ravel(), np.repeat(area / 3.0, 3), n)
         self.mass = np.maximum(vertex_area, 1e-12 * max(area.max(), 1e-300)) / np.square(scale)
         K = (self.GtA @ G + sp.diags(self.mass)).tocsc()
@@ -132,17 +135,24 @@ class SurfaceLayer:
         eye = np.eye(3)
         return self.solve(rotation_t, prior, t * self.omega, (1.0 - t) * eye + t * self.stretch)
 
-    def solve(self, rotation_t, prior, omega_t, stretch_t, volume=None):
+    def solve(self, rotation_t, prior, omega_t, stretch_t, volume=None, rows=False):
         """Surface (n, 3) with the triangle deformations ``rotation_t exp(omega_t) stretch_t``
         (the residual rotation vectors (f, 3) and stretches (f, 3, 3) interpolated to the
         frame's time by the caller), placed by ``prior`` (n, 3), enclosing ``volume`` (a
-        float; None: the volume ``prior`` encloses)."""
+        float; None: the volume ``prior`` encloses). ``rows``: the rotations and stretches
+        are given as rows (9, f) and the rotation vectors as rows (3, f) (``strain.as_rows``).
+        """
         # the 3x3 products as rows (strain.as_rows): several times faster than np.matmul here
-        D = rows_product(rows_product(as_rows(rotation_t), rotation_rows(omega_t)),
-                         as_rows(stretch_t))
-        # [f, d, c] = sum_e grad0[f, d, e] D[f, c, e]
-        grad = from_rows(rows_product(self._grad0_rows, D, transpose_b=True))
-        rhs = self.GtA @ grad.reshape(-1, 3) + self.mass[:, None] * prior
+        if not rows:
+            rotation_t, stretch_t = as_rows(rotation_t), as_rows(stretch_t)
+            omega_t = np.ascontiguousarray(np.asarray(omega_t, float).T)
+        D = rows_product(rows_product(rotation_t, rotation_rows(omega_t, rows=True)), stretch_t)
+        # [f, d, c] = sum_e grad0[f, d, e] D[f, c, e], as rows 3 d + c
+        grad = rows_product(self._grad0_rows, D, transpose_b=True)
+        rhs = np.empty(np.shape(prior))
+        for c in range(3):
+            rhs[:, c] = self._GtA_rows @ grad[c::3].ravel()
+        rhs += self.mass[:, None] * prior
         if self.held is None:
             x = self._lu.solve(rhs)
             free = slice(None)
@@ -166,9 +176,11 @@ class SurfaceLayer:
 
 
 def enclosed_volume(points, faces):
-    """Signed volume enclosed by a triangle surface (n, 3), (f, 3): a float."""
-    P = points[faces]
-    return float(np.vdot(P[:, 0], cross3(P[:, 1], P[:, 2]))) / 6.0
+    """Signed volume enclosed by a triangle surface (n, 3), (f, 3): a float (the corners'
+    coordinates gathered as contiguous rows (3, f))."""
+    x = np.ascontiguousarray(np.asarray(points, float).T)
+    P = [x[:, faces[:, k]] for k in range(3)]
+    return float(np.vdot(P[0], cross3(P[1], P[2], rows=True))) / 6.0
 
 
 def volume_gradient(points, faces):

@@ -47,6 +47,20 @@ def test_points_inside_find_their_tet_and_coordinates():
     np.testing.assert_allclose(b, bary, atol=1e-12)
 
 
+def test_embedding_matrix_gives_the_embedded_points():
+    from strain_morph.core.embedding import apply_embedding, embedding_matrix
+
+    pts, tets = grid_tets()
+    rng = np.random.default_rng(3)
+    q = pts.min(0) + rng.random((300, 3)) * (pts.max(0) - pts.min(0))
+    ti, b = embed_points(q, pts, tets)
+    moved = pts + 0.1 * rng.normal(size=pts.shape)
+    E = embedding_matrix(ti, b, tets, len(pts))
+    assert E.shape == (300, len(pts))
+    np.testing.assert_allclose(E @ pts, q, atol=1e-12)    # the rest positions: the points
+    np.testing.assert_allclose(E @ moved, apply_embedding(ti, b, tets, moved), atol=1e-14)
+
+
 def test_vertices_and_face_points_get_a_containing_tet():
     pts, tets = grid_tets()
     ti, b = embed_points(pts, pts, tets)               # every tet vertex lies on tets

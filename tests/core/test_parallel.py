@@ -59,39 +59,22 @@ def test_aside_runs_beside_the_caller_and_hands_back_result_or_error():
         parallel.aside(fails).result(10)
 
 
-def _blas_threads():
-    """The thread count of every BLAS library loaded in this process."""
-    from threadpoolctl import threadpool_info
-    return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
-
-
-@pytest.fixture
-def two_blas_threads():
-    """BLAS libraries at two threads (whatever this machine's default), so that a limit to one
-    is visible."""
-    import numpy  # noqa: F401  (loads numpy's BLAS)
-    import scipy.linalg  # noqa: F401  (and scipy's)
-    from threadpoolctl import threadpool_limits
-    with threadpool_limits(limits=2, user_api="blas"):
-        if not _blas_threads():
-            pytest.skip("no BLAS library that threadpoolctl can see")
-        yield
-
-
 def test_single_threaded_blas_inside_the_block_and_restored_after(two_blas_threads):
+    blas_threads = two_blas_threads
     with parallel.single_threaded_blas():
-        assert set(_blas_threads()) == {1}
+        assert blas_threads() == {1}
         with parallel.single_threaded_blas():   # nested
-            assert set(_blas_threads()) == {1}
-        assert set(_blas_threads()) == {1}
-    assert set(_blas_threads()) == {2}
+            assert blas_threads() == {1}
+        assert blas_threads() == {1}
+    assert blas_threads() == {2}
     with pytest.raises(ValueError):
         with parallel.single_threaded_blas():
             raise ValueError("inside")
-    assert set(_blas_threads()) == {2}        # restored on an error too
+    assert blas_threads() == {2}        # restored on an error too
 
 
 def test_single_threaded_blas_holds_until_the_last_thread_leaves(two_blas_threads):
+    blas_threads = two_blas_threads
     inside, leave_a, a_left = threading.Event(), threading.Event(), threading.Event()
 
     def a():
@@ -106,16 +89,16 @@ def test_single_threaded_blas_holds_until_the_last_thread_leaves(two_blas_thread
     with parallel.single_threaded_blas():       # b enters while a is inside ...
         leave_a.set()
         assert a_left.wait(10)
-        assert set(_blas_threads()) == {1}      # ... and a leaving first does not lift it
+        assert blas_threads() == {1}      # ... and a leaving first does not lift it
     thread.join(10)
-    assert set(_blas_threads()) == {2}
+    assert blas_threads() == {2}
 
 
 def test_parallel_map_runs_with_one_blas_thread(two_blas_threads, monkeypatch):
+    blas_threads = two_blas_threads
     monkeypatch.setattr(parallel, "workers", lambda: 2)
-    seen = parallel.parallel_map(lambda i: _blas_threads(), 2)
-    assert all(s and set(s) == {1} for s in seen)
-    assert set(_blas_threads()) == {2}
+    assert parallel.parallel_map(lambda i: blas_threads(), 2) == [{1}, {1}]
+    assert blas_threads() == {2}
 
 
 def test_without_threadpoolctl_blas_keeps_its_threads_and_work_runs(two_blas_threads, monkeypatch):

@@ -115,6 +115,8 @@ def test_rotation_rows_are_rodrigues_at_every_angle():
     np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape),
                                atol=1e-14)
     np.testing.assert_allclose(np.einsum("kij,kj->ki", R, omega), omega, atol=1e-14)  # the axis
+    assert np.array_equal(rotation_rows(np.ascontiguousarray(omega.T), rows=True),
+                          rotation_rows(omega))             # the vectors given as rows
 
 
 def test_polar_rotation_is_the_nearest_rotation_whatever_the_determinant():
@@ -140,6 +142,8 @@ def test_polar_rotation_is_the_nearest_rotation_whatever_the_determinant():
     unique = np.flatnonzero(np.abs(sv[:, 1] + s * sv[:, 2]) > 1e-6 * sv[:, 0])  # not singular
     np.testing.assert_allclose(R[unique], (U @ Vt)[unique], atol=1e-9)
     assert polar_rotation(M[0]).shape == (3, 3)  # one matrix, or any stack
+    from strain_morph.core.strain import as_rows
+    assert np.array_equal(polar_rotation(as_rows(M), rows=True), as_rows(R))  # as rows
 
 
 def test_not_metric_closed_forms():

@@ -419,17 +419,14 @@ def test_frames_mapped_back_on_several_threads_equal_one_thread(cache, monkeypat
     assert np.array_equal(threaded, alone)
 
 
-def test_map_back_beside_the_solve_runs_with_one_blas_thread_and_restores_it(cache, monkeypatch):
+def test_map_back_beside_the_solve_runs_with_one_blas_thread_and_restores_it(cache, monkeypatch,
+                                                                          two_blas_threads):
     """While the solve and the map back share the cores BLAS runs one thread; after the morph,
     finished or stopped between the solve and the map back, the BLAS libraries have their
     threads back."""
-    from threadpoolctl import threadpool_info, threadpool_limits
-
     from strain_morph.core import map_back, parallel
 
-    def blas_threads():
-        return {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
-
+    blas_threads = two_blas_threads
     P, F = ellipsoid()
     Q = bent(P)
     times = np.linspace(0.0, 1.0, 5)
@@ -438,21 +435,18 @@ def test_map_back_beside_the_solve_runs_with_one_blas_thread_and_restores_it(cac
     mapped = map_back.SurfaceMapper.map
     monkeypatch.setattr(map_back.SurfaceMapper, "map",
                         lambda self, i, X: (seen.append(blas_threads()), mapped(self, i, X)))
-    with threadpool_limits(limits=2, user_api="blas"):
-        if not blas_threads():
-            pytest.skip("no BLAS library that threadpoolctl can see")
-        core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache)
-        assert seen and all(s == {1} for s in seen)
+    core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache)
+    assert seen and all(s == {1} for s in seen)
+    assert blas_threads() == {2}
+
+    def progress(f, m):  # a caller's callback failing once the solve has ended
+        if "mapping" in m:
+            raise KeyboardInterrupt
+
+    try:
+        core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache,
+                           progress=progress)
+    except KeyboardInterrupt:  # (checked while the traceback still holds the call's frames)
         assert blas_threads() == {2}
-
-        def progress(f, m):  # a caller's callback failing once the solve has ended
-            if "mapping" in m:
-                raise KeyboardInterrupt
-
-        try:
-            core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache,
-                               progress=progress)
-        except KeyboardInterrupt:  # (checked while the traceback still holds the call's frames)
-            assert blas_threads() == {2}
-        else:
-            pytest.fail("the callback's error did not reach the caller")
+    else:
+        pytest.fail("the callback's error did not reach the caller")

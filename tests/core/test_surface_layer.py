@@ -67,6 +67,12 @@ def test_ends_are_exact_and_a_rigid_turn_is_reproduced():
     half = pts @ Qh.T + [0.5, 1.0, 1.5]
     x = layer.frame(0.5, np.broadcast_to(Qh, rot1.shape), half)
     assert np.allclose(x, half, atol=1e-8)
+    # the same solve with its 3x3 inputs as rows (strain.as_rows)
+    from strain_morph.core.strain import as_rows
+    omega, stretch = 0.5 * layer.omega, 0.5 * (np.eye(3) + layer.stretch)
+    rows = layer.solve(as_rows(np.broadcast_to(Qh, rot1.shape)), half, np.ascontiguousarray(omega.T),
+                       as_rows(stretch), rows=True)
+    assert np.array_equal(rows, layer.solve(np.broadcast_to(Qh, rot1.shape), half, omega, stretch))
 
 
 def edge_lengths(X, faces):
