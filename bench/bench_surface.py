@@ -10,7 +10,8 @@ strict stop rule (bench_tets.STRICT), side by side with today's:
 time, Newton iterations, factorizations and the distance of the frames to the strict ones (max
 over frames and vertices, divided by the bounding-box diagonal; 1e-4 is the bound).
 The cached call runs once more on one thread: the speed-up from the cores (surface frames are
-mapped back on other threads while the solve goes on; the same frames).
+mapped back on other threads while the solve goes on; the same frames but for the last bits,
+printed as their distance).
 
 Usage: python bench/bench_surface.py [--frames 30] [--resolution R] [--pair cat]
 """
@@ -86,9 +87,11 @@ def main(argv=None):
         print(f"cached call on {threads} threads: {many:.2f} s, on one: {alone:.2f} s "
               f"(x{alone / many:.2f}; the map back runs beside the solve, its column is what is "
               "left after it)")
-        print(f"same frames on one thread: {np.array_equal(one.frames, runs['cached'].frames)}")
+        diag = float(np.linalg.norm(np.ptp(src, axis=0)))
+        gap = float(np.linalg.norm(one.frames - runs["cached"].frames, axis=2).max()) / diag
+        print(f"frames on one thread against {threads}: {gap:.1e} of the diagonal apart (with "
+              "several threads BLAS runs one thread, so the last bits of a sum may differ)")
         if "strict" in runs:
-            diag = float(np.linalg.norm(np.ptp(src, axis=0)))
             print(f"{'solve':10s} {'time s':>8} {'Newton it':>9} {'factor':>6} {'to strict':>10}")
             for label in ("cached", "fixed grid", "previous", "strict"):
                 q = runs[label]
