@@ -19,9 +19,13 @@ shear exactly.
 The solver's target (``interpolate_target``) adds every tet's volume ratio, interpolated
 linearly: J(t) = (1 - t) + t J1, J1 = sqrt(det(I + 2 eps1)) the target's (for any deformation
 of a tet, det F). Neither strain rule changes volumes at a constant rate (eq. 4 gives
-J(t) = sqrt(det((1 - t) I + t C1)), concave in t: a bent or curled part swells part way), and
-the volume term of the solver aims at this J(t): the volume the tets enclose then follows
-(1 - t) V(0) + t V(1) as closely as the strains allow.
+J(t) = sqrt(det((1 - t) I + t C1)), concave in t: a bent or curled part swells part way). So
+the target strain keeps the rule's shape and takes this volume (``with_volume``): the
+volumetric-isochoric split C = J^(2/3) Cbar (Flory's), with the isochoric part Cbar(t) of the
+rule and J(t) linear, C*(t) = (J(t)^2 / det C(t))^(1/3) C(t). The strain and the volume term of
+the solver then aim at the same deformation, and the volume the tets enclose follows
+(1 - t) V(0) + t V(1) as closely as the strains' compatibility allows. Edge lengths change by
+that common factor too: squared lengths are no longer exactly linear in t under eq. (4).
 """
 
 import numpy as np
@@ -84,13 +88,24 @@ def interpolate_target(target_strain, t, method="linear", volume=None):
     :class:`MorphError` as that does, and where extrapolation takes a volume ratio to zero.
     """
     out = np.empty((len(target_strain), 7))
-    out[:, :6] = interpolate_strain(target_strain, t, method)
     J1 = volume_ratio(target_strain) if volume is None else np.asarray(volume, float)
     out[:, 6] = (1.0 - float(t)) + float(t) * J1
     bad = ~(out[:, 6] > 0.0)
     if np.any(bad):
         raise MorphError(f"at t = {float(t):g} the extrapolated volume of tetrahedron "
                          f"{int(np.argmax(bad))} reaches zero; extrapolate less")
+    out[:, :6] = with_volume(interpolate_strain(target_strain, t, method), out[:, 6])
+    return out
+
+
+def with_volume(strain, J):
+    """The strains (m, 6) with the volume ratios J (m,) > 0 and their own shape: C = I + 2 eps
+    scaled to (J^2 / det C)^(1/3) C (the isochoric part kept, ``sqrt(det C)`` made J). The
+    strains must be metrics' (det C > 0)."""
+    e = np.asarray(strain, float)
+    s = (np.asarray(J, float) / volume_ratio(e)) ** (2.0 / 3.0)
+    out = e * s[:, None]                     # s C = I + 2 (s eps + (s - 1) I / 2)
+    out[:, :3] += 0.5 * (s - 1.0)[:, None]
     return out
 
 

@@ -31,7 +31,7 @@ import numpy as np
 from . import surface as S
 from .checks import check_anchors, check_points
 from .errors import MorphError
-from .interpolation import METHODS, SHEAR_AXES, check_volume
+from .interpolation import METHODS, SHEAR_AXES, check_volume, with_volume
 from .map_back import SurfaceMapper
 from .pipeline import _check_input as _check_tets_input, _orient, morph_keys
 from .rigid_frame import axis_angle_matrix, x_rotation
@@ -100,8 +100,8 @@ def _strain_model(spline, interpolation, times_s, to_time, volume="linear"):
     """``strain_model`` for :func:`pipeline.morph_keys`: the key strains on ``spline``.
 
     With ``volume="linear"`` each tet's volume ratio, the target of the solver's volume term,
-    follows the same spline (``interpolation.interpolate_target``: linear between two keys;
-    with "strain" the solver takes the strain's own).
+    follows the same spline and the strain takes it (``interpolation.interpolate_target``:
+    linear between two keys; with "strain" the solver takes the strain's own).
     A smooth curve through key metrics can overshoot out of them (near a key where a stretch is
     close to zero). Every tet keeps its smooth curves where they are proven to stay a metric
     and a positive volume ratio between the first and the last key (the leading minors of C,
@@ -185,7 +185,7 @@ def _strain_model(spline, interpolation, times_s, to_time, volume="linear"):
             J = ratio(s)
             if np.any(J <= 0.0):
                 raise undefined(s, int(np.argmax(J <= 0.0)), "its volume reaches zero")
-            return np.column_stack([e, J])
+            return np.column_stack([with_volume(e, J), J])
 
         # fail before solving: the march passes every time from 0 to the requested ones; beyond
         # the keys a strain is a metric's on an interval, so the farthest requested times decide

@@ -122,8 +122,16 @@ def test_the_target_interpolates_every_volume_ratio_linearly():
         for t in (0.0, 0.3, 1.0, 1.1):
             out = interpolate_target(e1, t, method)
             assert out.shape == (6, 7)
-            np.testing.assert_array_equal(out[:, :6], interpolate_strain(e1, t, method))
             np.testing.assert_allclose(out[:, 6], (1 - t) + t * det3(F), rtol=1e-12)
+            # the strain takes that volume (sqrt det C = J) and keeps the rule's shape
+            C = np.eye(3) + 2 * strain_to_tensor(out[:, :6])
+            rule = np.eye(3) + 2 * strain_to_tensor(interpolate_strain(e1, t, method))
+            np.testing.assert_allclose(np.sqrt(np.linalg.det(C)), out[:, 6], rtol=1e-12)
+            np.testing.assert_allclose(C / np.cbrt(np.linalg.det(C))[:, None, None],
+                                       rule / np.cbrt(np.linalg.det(rule))[:, None, None],
+                                       atol=1e-12)
+        np.testing.assert_allclose(interpolate_target(e1, 1.0, method)[:, :6], e1, atol=1e-14)
+        assert np.all(interpolate_target(e1, 0.0, method)[:, :6] == 0.0)
     # a tet grown 3x in volume: back in time its volume reaches zero at t = -1/2
     grown = strain_of(np.cbrt(3.0) * np.eye(3)[None])
     assert interpolate_target(grown, -0.45)[0, 6] == pytest.approx(0.1)
@@ -131,3 +139,19 @@ def test_the_target_interpolates_every_volume_ratio_linearly():
         interpolate_target(grown, -0.55)
     with pytest.raises(MorphError, match="volume must be one of"):
         check_volume("cubic")
+
+
+def test_with_volume_scales_a_metric_to_the_volume_keeping_its_shape():
+    from strain_morph.core.interpolation import with_volume
+    from strain_morph.core.strain import volume_ratio
+
+    rng = np.random.default_rng(5)
+    F = np.eye(3) + 0.3 * rng.normal(size=(8, 3, 3))
+    e = strain_of(F)
+    J = rng.uniform(0.2, 3.0, 8)
+    out = with_volume(e, J)
+    np.testing.assert_allclose(volume_ratio(out), J, rtol=1e-12)
+    # the same deformation up to a uniform scale: J^(1/3) / |det F|^(1/3) times F's strain
+    k = np.cbrt(J / np.abs(np.linalg.det(F)))
+    np.testing.assert_allclose(out, strain_of(k[:, None, None] * F), atol=1e-12)
+    np.testing.assert_allclose(with_volume(e, volume_ratio(e)), e, atol=1e-14)  # its own: unchanged

@@ -285,34 +285,26 @@ def test_a_part_hanging_from_a_vertex_is_reported():
     assert not any("only at a vertex or an edge" in w for w in r.warnings)
 
 
-def test_a_stretched_block_changes_its_volume_at_a_constant_rate_as_near_as_its_strain_allows():
+def test_a_stretched_block_changes_its_volume_at_a_constant_rate():
     """x stretched 4x: eq. (4) asks lengths sqrt(1 + 15 t) along x and none across (the volume
-    ratio the strain implies, W = 0 with ``volume="strain"``); with the default the volume
-    term aims at 1 + 3 t, and the block takes the homogeneous minimiser of the energy density
-    1/2 [(e(l) - 7.5 t)^2 + 2 e(w)^2] + 1/2 (log(l w^2) - log(1 + 3 t))^2, e(x) = (x^2 - 1) / 2."""
-    from scipy.optimize import minimize
-
+    ratio the strain implies, W = 0 with ``volume="strain"``); with the default the strain keeps
+    that shape and takes the volume 1 + 3 t: C = s diag(1 + 15 t, 1, 1) with
+    s = ((1 + 3 t)^2 / (1 + 15 t))^(1/3), one deformation, reached exactly (W = 0 again)."""
     P, T = box_tets((2, 1, 1), (2.0, 1.0, 1.0))
     corner = lambda *x: int(np.flatnonzero(np.all(np.isclose(P, x), axis=1))[0])  # noqa: E731
     anchors = (corner(0, 0, 0), corner(2, 0, 0), corner(0, 1, 0))
     times = [0.25, 0.5, 0.75]
     linear = morph_tets(P, T, P * [4.0, 1.0, 1.0], times, anchors=anchors)
     strain = morph_tets(P, T, P * [4.0, 1.0, 1.0], times, anchors=anchors, volume="strain")
-    e = lambda x: 0.5 * (x * x - 1.0)  # noqa: E731
     for t, X, Y in zip(times, linear.frames, strain.frames):
         assert np.ptp(Y[:, 0]) == pytest.approx(2 * np.sqrt(1 + 15 * t), rel=1e-6)
         assert np.ptp(Y[:, 1]) == pytest.approx(1.0, rel=1e-6)
-
-        def density(v):
-            l, w = v
-            return 0.5 * ((e(l) - 7.5 * t) ** 2 + 2 * e(w) ** 2) + 0.5 * np.log(l * w * w / (1 + 3 * t)) ** 2
-
-        l, w = minimize(density, [1.0 + 3 * t, 1.0], method="BFGS", options={"gtol": 1e-12}).x
-        assert np.ptp(X[:, 0]) == pytest.approx(2 * l, rel=1e-5)
-        assert np.ptp(X[:, 1]) == pytest.approx(w, rel=1e-5)
-        assert np.ptp(X[:, 2]) == pytest.approx(w, rel=1e-5)
-        # nearer the straight line of the volumes than the strain's own volume
-        assert abs(l * w * w - (1 + 3 * t)) < abs(np.sqrt(1 + 15 * t) - (1 + 3 * t))
+        s = np.cbrt((1 + 3 * t) ** 2 / (1 + 15 * t))
+        l, w = np.ptp(X[:, 0]) / 2, np.ptp(X[:, 1])
+        assert l == pytest.approx(np.sqrt(s * (1 + 15 * t)), rel=1e-6)
+        assert w == pytest.approx(np.sqrt(s), rel=1e-6)
+        assert np.ptp(X[:, 2]) == pytest.approx(np.sqrt(s), rel=1e-6)
+        assert l * w * w == pytest.approx(1 + 3 * t, rel=1e-6)  # the straight line of the volumes
 
 
 @pytest.mark.parametrize("interpolation", ["linear", "length"])

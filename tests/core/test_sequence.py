@@ -385,24 +385,19 @@ def test_length_rule_through_two_keys_is_the_two_shape_morph_of_a_stretched_shea
 
 def test_through_keys_every_volume_ratio_follows_the_keys_spline():
     """x stretched 2x at t = 0.5 and 3x at 1: the volume ratios 1, 2, 3 lie on a line, so the
-    spline through them is 1 + 2 t; eps_x follows the spline through 0, 1.5, 4. The block takes
-    the homogeneous minimiser of the energy density (as for two keys, test_pipeline)."""
-    from scipy.optimize import minimize
-
+    spline through them is 1 + 2 t; eps_x follows the spline through 0, 1.5, 4, and the strain
+    takes that volume keeping its shape (as for two keys, test_pipeline): C = s diag(c, 1, 1),
+    c = 1 + 2 eps_x, s = ((1 + 2 t)^2 / c)^(1/3), reached exactly."""
     P, T = box_tets((2, 1, 1), (2.0, 1.0, 1.0))
     keys = [P, P * [2.0, 1.0, 1.0], P * [3.0, 1.0, 1.0]]
     anchors = (corner(P, 0, 0, 0), corner(P, 2, 0, 0), corner(P, 0, 1, 0))
     times = [0.25, 0.75]
     r = morph_tets_sequence(P, T, keys, [0.0, 0.5, 1.0], times, anchors=anchors)
     eps = KeySpline([0.0, 0.5, 1.0]).curve(np.array([0.0, 1.5, 4.0]))
-    e = lambda x: 0.5 * (x * x - 1.0)  # noqa: E731
     for t, X in zip(times, r.frames):
         assert KeySpline([0.0, 0.5, 1.0]).curve(np.array([1.0, 2.0, 3.0]))(t) == pytest.approx(1 + 2 * t)
-
-        def density(v):
-            l, w = v
-            return 0.5 * ((e(l) - eps(t)) ** 2 + 2 * e(w) ** 2) + 0.5 * np.log(l * w * w / (1 + 2 * t)) ** 2
-
-        l, w = minimize(density, [1.0 + 2 * t, 1.0], method="BFGS", options={"gtol": 1e-12}).x
-        assert np.ptp(X[:, 0]) == pytest.approx(2 * l, rel=1e-5)
-        assert np.ptp(X[:, 1]) == pytest.approx(w, rel=1e-5)
+        c = 1 + 2 * eps(t)
+        s = np.cbrt((1 + 2 * t) ** 2 / c)
+        l, w = np.sqrt(s * c), np.sqrt(s)
+        assert np.ptp(X[:, 0]) == pytest.approx(2 * l, rel=1e-6)
+        assert np.ptp(X[:, 1]) == pytest.approx(w, rel=1e-6)

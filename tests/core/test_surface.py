@@ -407,7 +407,8 @@ def test_anchors_in_one_tet_get_three_of_its_corners():
 
 def test_frames_mapped_back_on_several_threads_equal_one_thread(cache, monkeypatch):
     """The map back runs frames on parallel threads; each frame is computed alone, so the
-    result is bit-identical to one thread."""
+    result is the one thread's (but for the last bits of BLAS sums: beside the threads BLAS runs
+    one thread of its own)."""
     from strain_morph.core import parallel
     P, F = ellipsoid()
     Q = bent(P)
@@ -416,7 +417,7 @@ def test_frames_mapped_back_on_several_threads_equal_one_thread(cache, monkeypat
     threaded = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache).frames
     monkeypatch.setattr(parallel, "workers", lambda: 1)
     alone = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache).frames
-    assert np.array_equal(threaded, alone)
+    np.testing.assert_allclose(threaded, alone, rtol=0, atol=1e-12 * diagonal(P))
 
 
 def test_map_back_beside_the_solve_runs_with_one_blas_thread_and_restores_it(cache, monkeypatch,
