@@ -31,6 +31,7 @@ from scipy.sparse import coo_matrix, csr_matrix, diags
 from scipy.sparse.linalg import splu
 
 from .anderson import Anderson
+from .embedding import embedding_matrix
 from .errors import Cancelled, MorphError
 from .strain import (cofactor3, det3, deformation_gradient, polar_rotation, shape_gradients,
                      signed_volumes)
@@ -86,14 +87,6 @@ def tet_rotations(rest, tets, positions):
         return polar_rotation(deformation_gradient(G, pos[tets]))
     F = np.einsum("tekj,ekl->tejl", pos[:, tets], G)
     return polar_rotation(F)
-
-
-def embedding_matrix(tet_index, bary, tets, n_points):
-    """Sparse B (n, p) with (B @ X)[i] = sum_k bary[i, k] X[tets[tet_index[i], k]]."""
-    n = len(tet_index)
-    rows = np.repeat(np.arange(n), 4)
-    cols = tets[tet_index].ravel()
-    return csr_matrix((np.asarray(bary, float).ravel(), (rows, cols)), shape=(n, n_points))
 
 
 def _laplacian(G, vol, tets, p):
