@@ -20,7 +20,8 @@ the frames and at t = k/6 and, on cat-5 -> cat-0, the frames of a public as-rigi
 surface morph (Liu, Yan, Martin 2011) stored in ``../shared/data/cat/arap_surface_morph_5to0/``.
 
 ``--fresh N``: per pair and resolution, N runs of ``core.morph_surface``, each with its own
-empty temporary cache, so that fTetWild makes a new tet mesh every time, and for each run:
+empty temporary cache, so that the mesher makes a new tet mesh every time (the default
+lattice makes the same one; ``--mesher ftetwild`` a different one each time), and for each run:
 the surface figures; the tet-mesh figures of the same morph (``core.morph_tets`` on
 ``r.tet_mesh`` with its automatic frame, on the tets not inverted in the fitted target); the
 target fit (residual max / rms in % of the diagonal, smallest volume ratio, inverted tets,
@@ -32,6 +33,7 @@ the diagonal; the worst pair of runs): how much the morph depends on the tet mes
 
 Usage: python bench/bench_quality.py [--fresh N] [--resolution R [R ...]] [--pairs 'P' ...]
                                      [--interpolation linear|length] [--frames 31]
+                                     [--mesher lattice|ftetwild]
 """
 
 import argparse
@@ -143,7 +145,7 @@ def load_pair(name):
 # ------------------------------------------------------------------------------ comparison
 
 
-def compare(label, frames_n, resolution):
+def compare(label, frames_n, resolution, mesher=core.DEFAULT_MESHER):
     src, dst, faces, peer_dir = load_pair(label)
     times = np.linspace(0.0, 1.0, frames_n)
     peer_times = np.arange(7) / 6.0
@@ -153,10 +155,12 @@ def compare(label, frames_n, resolution):
     runs = {}
     for interp in ("linear", "length"):
         t0 = time.time()
-        r = core.morph_surface(src, dst, faces, times, resolution=resolution, interpolation=interp)
+        r = core.morph_surface(src, dst, faces, times, resolution=resolution, interpolation=interp,
+                               mesher=mesher)
         runs[interp] = (time.time() - t0, r)
         rows.append(row(f"strain morph, {interp} ({frames_n} frames)", times, r.frames, faces))
-        r6 = core.morph_surface(src, dst, faces, peer_times, resolution=resolution, interpolation=interp)
+        r6 = core.morph_surface(src, dst, faces, peer_times, resolution=resolution, interpolation=interp,
+                                mesher=mesher)
         rows.append(row(f"strain morph, {interp} (t = k/6)", peer_times, r6.frames, faces))
     secs, r = runs["linear"]
     if peer_dir is not None and peer_dir.is_dir():
@@ -198,12 +202,14 @@ FIGURES = [
 ]
 
 
-def fresh_run(src, dst, faces, times, resolution, interpolation, volume="linear"):
+def fresh_run(src, dst, faces, times, resolution, interpolation, volume="linear",
+              mesher=core.DEFAULT_MESHER):
     """One morph_surface call on a new tet mesh, and the same morph measured on the tet mesh."""
     with tempfile.TemporaryDirectory(prefix="bench-quality-") as cache:
         t0 = time.time()
         r = core.morph_surface(src, dst, faces, times, resolution=resolution,
-                               interpolation=interpolation, volume=volume, cache_dir=cache)
+                               interpolation=interpolation, volume=volume, cache_dir=cache,
+                               mesher=mesher)
         seconds = time.time() - t0
     P, T, Q = r.tet_mesh
     ok = signed_volumes(Q, T) * np.sign(signed_volumes(P, T)) > 0  # none inverted in the target
@@ -232,16 +238,18 @@ def fresh_run(src, dst, faces, times, resolution, interpolation, volume="linear"
     )
 
 
-def fresh(label, n, frames_n, resolution, interpolation, volume="linear"):
+def fresh(label, n, frames_n, resolution, interpolation, volume="linear",
+          mesher=core.DEFAULT_MESHER):
     src, dst, faces, _ = load_pair(label)
     times = np.linspace(0.0, 1.0, frames_n)
     res = "default" if resolution is None else f"{resolution:g}"
-    print(f"\n{label}, resolution {res}, {interpolation} interpolation, volume {volume}, "
+    print(f"\n{label}, resolution {res}, {mesher} mesher, {interpolation} interpolation, "
+          f"volume {volume}, "
           f"{frames_n} frames, {n} fresh tet meshes ({len(src)} vertices, {len(faces)} faces)",
           flush=True)
     runs = []
     for i in range(n):
-        f = fresh_run(src, dst, faces, times, resolution, interpolation, volume)
+        f = fresh_run(src, dst, faces, times, resolution, interpolation, volume, mesher)
         runs.append(f)
         print(f"  run {i + 1}: {f['tet_points']} tet vertices, {f['tets']} tets; surface "
               f"{f['volume']:.2f}% / {f['wobble']:.4f}, tet mesh {f['tet_volume']:.2f}% / "
@@ -280,6 +288,8 @@ def main(argv=None):
                     help="strain interpolation of the --fresh runs (default linear)")
     ap.add_argument("--volume", choices=["linear", "strain"], default="linear",
                     help="what the --fresh runs' volume term aims at (default linear)")
+    ap.add_argument("--mesher", choices=core.MESHERS, default=core.DEFAULT_MESHER,
+                    help=f"the volume mesher (default {core.DEFAULT_MESHER}, the engine's)")
     a = ap.parse_args(argv)
     if a.fresh is not None and a.fresh < 1:
         ap.error("--fresh takes a positive number of runs")
@@ -292,9 +302,9 @@ def main(argv=None):
             continue
         for res in a.resolution:
             if a.fresh is None:
-                compare(label, a.frames, res)
+                compare(label, a.frames, res, a.mesher)
             else:
-                fresh(label, a.fresh, a.frames, res, a.interpolation, a.volume)
+                fresh(label, a.fresh, a.frames, res, a.interpolation, a.volume, a.mesher)
 
 
 if __name__ == "__main__":

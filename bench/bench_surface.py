@@ -11,7 +11,8 @@ time, Newton iterations, factorizations and the distance of the frames to the st
 over frames and vertices, divided by the bounding-box diagonal; 1e-4 is the bound).
 The cached call runs once more on one thread: the speed-up from the cores (surface frames are
 mapped back on other threads while the solve goes on; the same frames but for the last bits,
-printed as their distance).
+printed as their distance). Last, "fTetWild first": the same call with ``mesher="ftetwild"``
+and an empty cache of its own (fTetWild's tet mesh instead of the default lattice).
 
 Usage: python bench/bench_surface.py [--frames 30] [--resolution R] [--pair cat]
 """
@@ -45,7 +46,7 @@ def main(argv=None):
                     help="use (and fill) this cache instead of a fresh temporary one")
     ap.add_argument("--verbose", action="store_true", help="print progress messages")
     ap.add_argument("--no-compare", action="store_true",
-                    help="skip the previous solver path and the strict solve")
+                    help="skip the previous solver path, the strict solve and fTetWild")
     ap.add_argument("--save", default=None,
                     help="save the tet mesh, fitted target and tet anchors here (.npz) to "
                          "reproduce the solve with core.morph_tets")
@@ -72,14 +73,17 @@ def main(argv=None):
                                              ("strict", STRICT)]
         threads = parallel.workers()
         totals = {}
+        variants += [] if a.no_compare else [("fTetWild first", None)]
         for label, options in variants:
             parallel.workers = (lambda: 1) if label == "1 thread" else (lambda: threads)
+            mesher = "ftetwild" if label.startswith("fTetWild") else core.DEFAULT_MESHER
+            where = str(Path(tmp) / "ftetwild") if mesher == "ftetwild" else cache
             t0 = time.perf_counter()
-            r = core.morph_surface(src, dst, faces, times, resolution=a.resolution, cache_dir=cache,
-                                   progress=progress, solver_options=options)
+            r = core.morph_surface(src, dst, faces, times, resolution=a.resolution, cache_dir=where,
+                                   progress=progress, solver_options=options, mesher=mesher)
             total = time.perf_counter() - t0
             parts = "  ".join(f"{k} {v:.2f}" for k, v in r.timings.items())
-            print(f"{label:10s} total {total:6.2f} s   {parts}", flush=True)
+            print(f"{label:14s} total {total:6.2f} s   {parts}", flush=True)
             runs[label] = r
             totals[label] = total
         one = runs["1 thread"]
@@ -117,6 +121,13 @@ def main(argv=None):
               f"{100 * r.fit['residual_rms']:.3f}%; solve: {sum(its)} Newton iterations")
         for w in r.warnings:
             print("warning:", w)
+        if "fTetWild first" in runs:
+            q = runs["fTetWild first"]
+            gap = float(np.linalg.norm(q.frames - r.frames, axis=2).max()) / diag
+            print(f"fTetWild's tet mesh: {len(q.tet_mesh[0])} vertices, {len(q.tet_mesh[1])} "
+                  f"tets; solve: {sum(s['iterations'] for s in q.stats)} Newton iterations; its "
+                  f"frames {gap:.1e} of the diagonal from the lattice's (another volume mesh, "
+                  "another morph)")
 
 
 if __name__ == "__main__":

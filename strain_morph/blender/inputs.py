@@ -15,7 +15,7 @@ from .reading import (apply as _apply, basis_positions, check_different, check_f
                       key_positions, matrix as _matrix, mode_name, pair_problem, scale_warnings,
                       seen_mesh, triangles)
 from ..core.rigid_frame import check_reference_points
-from ..core.tetrahedralize import DEFAULT_RESOLUTION
+from ..core.tetrahedralize import DEFAULT_MESHER, DEFAULT_RESOLUTION
 from .records import basis_hash, check_name, key_names
 
 #: A preview: at most this resolution, this many frames, and this looser stop rule and coarser
@@ -24,9 +24,6 @@ from .records import basis_hash, check_name, key_names
 PREVIEW_RESOLUTION = 10
 PREVIEW_FRAMES = 5
 PREVIEW_SOLVER = {"ftol": 1e-6, "grid_step": 1.0 / 4}
-#: The preview's volume mesh: lattice cubes (no fTetWild, no contact search; see
-#: ``core.tetrahedralize``), so that a first preview takes about a second, not several.
-PREVIEW_MESHER = "lattice"
 PREVIEW_SUFFIX = " Preview"
 
 
@@ -48,7 +45,7 @@ class MorphInputs:
     writing); warnings : non-fatal findings for the user; cache_dir : the
     tetrahedralization cache folder, None for the core's default; preview :
     a coarse morph baked as ``preview_name(settings["name"])``; mesher : the volume
-    mesher (``core.morph_surface``'s; ``PREVIEW_MESHER`` for a preview); solver_options :
+    mesher (``core.morph_surface``'s); solver_options :
     the solver's stop rule (None: the engine's); timeline_frames : how many
     timeline frames the slider's keyframes span (None: one per baked frame).
 
@@ -78,7 +75,7 @@ class MorphInputs:
     warnings: list = field(default_factory=list)
     cache_dir: str | None = None
     preview: bool = False
-    mesher: str = "ftetwild"
+    mesher: str = DEFAULT_MESHER
     solver_options: dict | None = None
     timeline_frames: int | None = None
     keys: list | None = None
@@ -105,7 +102,7 @@ class MorphInputs:
             kwargs["cache_dir"] = self.cache_dir
         if self.solver_options:
             kwargs["solver_options"] = dict(self.solver_options)
-        if self.mesher != "ftetwild":
+        if self.mesher != DEFAULT_MESHER:
             kwargs["mesher"] = self.mesher
         return kwargs
 
@@ -244,7 +241,7 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
         interpolation=interpolation.lower(), rigid=rigid.lower(), volume=volume.lower(),
         resolution=res, frame_start=int(frame_start), to_local=to_local, settings=settings,
         name=preview_name(name) if preview else name, preview=bool(preview),
-        mesher=PREVIEW_MESHER if preview else "ftetwild",
+        mesher=DEFAULT_MESHER,
         solver_options=solver_options, timeline_frames=timeline_frames,
         target_key=target_key, basis_hash=basis_hash(source),
         warnings=scale_warnings(source, target, space), cache_dir=_cache_dir())

@@ -9,7 +9,8 @@ Public names::
     prepare_surface(source, faces, ...)            -> (tet_points, tets), cached for morph_surface
     green_strain(rest, tets, points)               -> (m, 6)
     choose_anchors(rest, tets, target=None)        -> (a, b, c)
-    MESHERS                                        -> ("ftetwild", "lattice"), the volume meshers
+    MESHERS                                        -> ("lattice", "ftetwild"), the volume meshers
+    DEFAULT_MESHER                                 -> "lattice", the morphs' mesher
     MorphError, Cancelled
 """
 
@@ -20,10 +21,11 @@ from .pipeline import MorphResult, morph_tets
 from .surface import SurfaceMorphResult, morph_surface
 from .prepare import prepare_surface
 from .sequence import morph_sequence, morph_tets_sequence
-from .tetrahedralize import MESHERS
+from .tetrahedralize import DEFAULT_MESHER, MESHERS
 
 __all__ = [
     "Cancelled",
+    "DEFAULT_MESHER",
     "MESHERS",
     "choose_anchors",
     "MorphError",

@@ -27,7 +27,7 @@ import numpy as np
 
 from . import surface as _surface
 from .cache import ContentCache
-from .tetrahedralize import check_resolution
+from .tetrahedralize import DEFAULT_MESHER, check_resolution
 
 __all__ = ["prepare_surface", "lower_thread_priority", "LOW_PRIORITY"]
 
@@ -50,7 +50,7 @@ def lower_thread_priority(increment=LOW_PRIORITY):
 
 def prepare_surface(source, faces, *, target=None, resolution=None, cancel=None,
                     cache_dir=None, in_process=False, progress=None, low_priority=False,
-                    mesher="ftetwild"):
+                    mesher=DEFAULT_MESHER):
     """Contacts and tet mesh of ``source`` at ``resolution`` (and the fit to ``target``),
     cached as ``morph_surface`` does.
 
@@ -80,11 +80,11 @@ def prepare_surface(source, faces, *, target=None, resolution=None, cancel=None,
         if progress is not None:
             progress(fraction, message)
 
-    tet_input, moved, tet_points, tets = _surface.source_tet_mesh(
+    tet_input, moved, tet_points, tets, hosts = _surface.source_tet_mesh(
         source, faces, res, cache=cache, warnings=[], progress=report, cancel=cancel,
         in_process=in_process, mesher=mesher)
     if given_target:
         _surface._check_cancel(cancel)
         _surface.fit_stage(source, target, tet_input, moved, tet_points, tets, cache=cache,
-                           clock=_surface._Clock(), cancel=cancel)
+                           clock=_surface._Clock(), cancel=cancel, hosts=hosts)
     return tet_points, tets

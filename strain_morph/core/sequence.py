@@ -37,6 +37,7 @@ from .pipeline import _check_input as _check_tets_input, _orient, morph_keys
 from .rigid_frame import axis_angle_matrix, x_rotation
 from .splines import KeySpline, RotationSpline
 from .strain import leading_minors, not_metric, signed_volumes, volume_ratio
+from .tetrahedralize import DEFAULT_MESHER
 
 
 def check_keys(keys, key_times):
@@ -299,7 +300,8 @@ def morph_tets_sequence(rest, tets, keys, key_times, times, *, anchors=None,
 def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation="linear",
                    rigid="slerp", tangents="smooth", volume="linear", resolution=None,
                    progress=None, cancel=None,
-                   in_process=False, cache_dir=None, solver_options=None):
+                   in_process=False, cache_dir=None, solver_options=None,
+                   mesher=DEFAULT_MESHER):
     """Morph a triangle surface through K keys (the same surface in K shapes), C1 in time.
 
     keys : (K, n, 3) or K (n, 3) arrays, K >= 2, the first the source; faces : (f, 3) int;
@@ -338,4 +340,4 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
 
     return S.run_stages(keys, faces, solve, map_back, anchors=anchors, resolution=resolution,
                         progress=progress, cancel=cancel, in_process=in_process,
-                        cache_dir=cache_dir)
+                        cache_dir=cache_dir, mesher=mesher)

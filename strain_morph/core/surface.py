@@ -26,7 +26,7 @@ import numpy as np
 
 from .cache import ContentCache
 from .contacts import ContactSettings, embed_contacts, separate_contacts
-from .embedding import embed_points
+from .embedding import barycentric, embed_points
 from .checks import check_anchors, check_cells, check_points, check_times
 from .errors import Cancelled, MorphError
 from .interpolation import check_volume
@@ -39,7 +39,8 @@ from .strain import signed_volumes
 from .surface_reference import (anchor_tet_vertices, frame_weights, held_tet_vertices,
                                 surface_anchors)
 from .target_fit import FitSettings, fit_target
-from .tetrahedralize import MESHERS, check_resolution, tetrahedralize
+from .tetrahedralize import (DEFAULT_MESHER, MESHERS, check_resolution, lattice_mesh,
+                             tetrahedralize)
 
 #: Bump when a stage's output for the same input and settings changes (invalidates the cache).
 VERSION = 8
@@ -83,7 +84,7 @@ _DEFAULTS = SurfaceSettings()
 
 def morph_surface(source, target, faces, times, *, anchors=None, interpolation="linear",
                   rigid="slerp", volume="linear", resolution=None, progress=None, cancel=None,
-                  in_process=False, cache_dir=None, solver_options=None, mesher="ftetwild"):
+                  in_process=False, cache_dir=None, solver_options=None, mesher=DEFAULT_MESHER):
     """Morph a triangle surface from ``source`` to ``target`` through a tet mesh.
 
     source, target : (n, 3) float, the same surface (shared ``faces``) in two shapes;
@@ -98,15 +99,17 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     interpolation : "linear" | "length"; rigid : "slerp" | "paper"; volume : "linear" |
     "strain" (see ``morph_tets``; the surface's enclosed volume is the tets' plus the share of
     what they do not follow, ``map_back``);
-    resolution : tet edges along the bounding-box diagonal (default 20);
+    resolution : tet edges along the bounding-box diagonal (default 20; the lattice's cube
+    edge is diagonal / resolution);
     progress(fraction, message) covers every stage;
     cancel : threading.Event, honoured in every stage (raises Cancelled);
     in_process : run fTetWild in this process instead of a child process;
     cache_dir : the cache directory (see ``cache``);
     solver_options : the strain solver's stop rule (see ``morph_tets``), e.g. a looser
     ``ftol`` for a quick preview;
-    mesher : "ftetwild" (default) or "lattice" (no fTetWild and no contact search: the cubes
-    of a lattice, for a quick preview; see ``tetrahedralize``).
+    mesher : "lattice" (default: copies of the lattice cubes that hold the solid, one per
+    piece of it, the same for the same input; ``core.lattice``) or "ftetwild" (fTetWild's tet
+    mesh, whose boundary follows the surface; different from run to run, cached).
 
     The stages are :func:`run_stages`'s, with the solve of ``morph_tets`` and the map back of
     ``map_back.SurfaceMapper``. Returns :class:`SurfaceMorphResult` with frames (k, n, 3)
@@ -134,7 +137,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
 
 
 def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, progress=None,
-               cancel=None, in_process=False, cache_dir=None, mesher="ftetwild"):
+               cancel=None, in_process=False, cache_dir=None, mesher=DEFAULT_MESHER):
     """The chain of stages of a surface morph through K >= 2 keys (the module docstring).
 
     keys : K checked (n, 3) surfaces, the first the source; faces : (f, 3) checked;
@@ -171,12 +174,12 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
     warnings = []
     cache = ContentCache(cache_dir)
     _check_cancel(cancel)
-    tet_input, moved, tet_points, tets = source_tet_mesh(
+    tet_input, moved, tet_points, tets, hosts = source_tet_mesh(
         source, faces, res, cache=cache, warnings=warnings, settings=settings, clock=clock,
         progress=stage("tet"), cancel=cancel, in_process=in_process, mesher=mesher)
     _check_cancel(cancel)
 
-    key_fits = _fit_keys(keys, tet_input, moved, tet_points, tets, cache=cache,
+    key_fits = _fit_keys(keys, tet_input, moved, tet_points, tets, hosts, cache=cache,
                          settings=settings, clock=clock, progress=stage("fit"), cancel=cancel)
     tet_index, bary = key_fits[-1][:2]
     key_tets = [tet_points] + [f[2] for f in key_fits]
@@ -275,24 +278,18 @@ def _solve_and_map(solve, map_back, tets, key_tets, tet_anchors, weights, mappin
 
 
 def source_tet_mesh(source, faces, resolution, *, cache, warnings, settings=_DEFAULTS, clock=None,
-                    progress=None, cancel=None, in_process=False, mesher="ftetwild"):
+                    progress=None, cancel=None, in_process=False, mesher=DEFAULT_MESHER):
     """The stages that depend on the source alone: contacts, then the tet mesh (both cached).
 
     source : (n, 3); faces : (f, 3) int64; resolution : a checked resolution; cache :
     :class:`ContentCache`; warnings : list the stages' warnings are added to.
     Returns (tet_input (n, 3): the source with contacts pulled apart, moved (n,) bool,
-    tet_points (p, 3), tets (m, 4)). Run ahead of :func:`morph_surface` (same cache), it
-    leaves the morph the target fit onwards. ``mesher="lattice"``: no contact search (the
-    lattice joins parts closer than its cubes whatever the surface does there).
+    tet_points (p, 3), tets (m, 4), hosts: (n,) int, the tet of each source vertex known from
+    the mesher (``mesher="lattice"``: the tet of its piece of solid, found at its ``tet_input``
+    position), or None (fTetWild: the embedding searches)). Run ahead of
+    :func:`morph_surface` (same cache), it leaves the morph the target fit onwards.
     """
     _check_mesher(mesher)
-    if mesher == "lattice":
-        tet_points, tets = tetrahedralize(source, faces, resolution=resolution, cancel=cancel,
-                                          progress=progress, mesher=mesher)
-        if clock is not None:
-            clock.lap("contacts")
-            clock.lap("tetrahedralize")
-        return source, np.zeros(len(source), bool), tet_points, tets
     edge = float(np.linalg.norm(source.max(0) - source.min(0))) / resolution
     key = cache.key("contacts", VERSION, settings.contacts, source, faces, np.array([edge]))
     hit = cache.load(key, ("tet_input", "moved"))
@@ -303,29 +300,37 @@ def source_tet_mesh(source, faces, resolution, *, cache, warnings, settings=_DEF
         tet_input, moved = hit["tet_input"], hit["moved"].astype(bool)
     if clock is not None:
         clock.lap("contacts")
-    tet_points, tets = tetrahedralize(tet_input, faces, resolution=resolution, progress=progress,
-                                      cancel=cancel, in_process=in_process, cache=cache,
-                                      warnings=warnings)
+    if mesher == "lattice":
+        _check_cancel(cancel)
+        tet_points, tets, hosts = lattice_mesh(tet_input, faces, resolution)
+        if progress is not None:
+            progress(1.0, f"tetrahedralization (lattice): {len(tet_points)} vertices, "
+                          f"{len(tets)} tets")
+    else:
+        tet_points, tets = tetrahedralize(tet_input, faces, resolution=resolution,
+                                          progress=progress, cancel=cancel,
+                                          in_process=in_process, cache=cache, warnings=warnings)
+        hosts = None
     if clock is not None:
         clock.lap("tetrahedralize")
-    return tet_input, moved, tet_points, tets
+    return tet_input, moved, tet_points, tets, hosts
 
 
-def _fit_keys(keys, tet_input, moved, tet_points, tets, *, cache, settings, clock, progress,
-              cancel):
+def _fit_keys(keys, tet_input, moved, tet_points, tets, hosts, *, cache, settings, clock,
+              progress, cancel):
     """:func:`fit_stage` for every key after the source, one after the other, with one
     embedding of the source for all: [(tet_index, bary, target_tets, fit figures)], one per key.
     Their progress is reported as one; ``clock`` gets the sums over the keys. (Not on threads:
     a fit is many small numpy steps that hold the interpreter's lock, see docs/performance.md.)"""
     count = len(keys) - 1
-    embedding = _Embedding(keys[0], tet_input, moved, tet_points, tets)  # the same for every key
+    embedding = _Embedding(keys[0], tet_input, moved, tet_points, tets, hosts)  # one for all keys
     out, clocks = [], []
     for k in range(count):
         part = None if progress is None else (
             lambda f, msg, k=k: progress((k + min(max(float(f), 0.0), 1.0)) / count, msg))
         clocks.append(_Clock() if count > 1 else clock)
         out.append(fit_stage(keys[0], keys[k + 1], tet_input, moved, tet_points, tets,
-                             cache=cache, settings=settings, clock=clocks[-1], progress=part,
+                             hosts=hosts, cache=cache, settings=settings, clock=clocks[-1], progress=part,
                              cancel=cancel, embedding=embedding))
         _check_cancel(cancel)
     if count > 1:
@@ -335,14 +340,21 @@ def _fit_keys(keys, tet_input, moved, tet_points, tets, *, cache, settings, cloc
 
 class _Embedding:
     """The source (n, 3) in the tet mesh, (tet_index (n,), bary (n, 4)): computed at the first
-    call, copies of the same arrays at every later one."""
+    call, copies of the same arrays at every later one. With ``hosts`` (n,) from the mesher
+    the tets are those; without, found by ``embed_points`` (contact vertices by
+    ``embed_contacts``)."""
 
-    def __init__(self, source, tet_input, moved, tet_points, tets):
-        self._inputs, self._value = (source, tet_input, moved, tet_points, tets), None
+    def __init__(self, source, tet_input, moved, tet_points, tets, hosts=None):
+        self._inputs, self._value = (source, tet_input, moved, tet_points, tets, hosts), None
 
     def __call__(self):
         if self._value is None:
-            source, tet_input, moved, tet_points, tets = self._inputs
+            source, tet_input, moved, tet_points, tets, hosts = self._inputs
+            if hosts is not None:
+                tet_index = np.asarray(hosts, np.int64).copy()
+                bary = barycentric(source, tet_points[tets[tet_index]])
+                self._value = tet_index, bary
+                return tet_index.copy(), bary.copy()
             tet_index, bary = embed_points(source, tet_points, tets)
             if np.any(moved):
                 tet_index[moved], bary[moved] = embed_contacts(source[moved], tet_input[moved],
@@ -352,16 +364,18 @@ class _Embedding:
 
 
 def fit_stage(source, target, tet_input, moved, tet_points, tets, *, cache, settings=_DEFAULTS,
-              clock, progress=None, cancel=None, embedding=None):
+              clock, progress=None, cancel=None, embedding=None, hosts=None):
     """The embed and fit stages (cached together): the source in the tet mesh and the tet mesh
     fitted to ``target`` (n, 3). The other inputs are :func:`source_tet_mesh`'s; embedding : an
-    :class:`_Embedding` of them shared by several keys' fits (None: one of its own).
+    :class:`_Embedding` of them shared by several keys' fits (None: one of its own, with
+    ``hosts``).
     Returns (tet_index (n,), bary (n, 4), target_tets (p, 3), fit figures dict)."""
-    key = cache.key("fit", VERSION, settings, source, target, tet_input, tet_points, tets)
+    key = cache.key("fit", VERSION, settings, source, target, tet_input, tet_points, tets,
+                    np.full(1, -1) if hosts is None else np.asarray(hosts, np.int64))
     hit = cache.load(key, ("tet_index", "bary", "target_tets", "info"))
     if hit is None:
         if embedding is None:
-            embedding = _Embedding(source, tet_input, moved, tet_points, tets)
+            embedding = _Embedding(source, tet_input, moved, tet_points, tets, hosts)
         tet_index, bary = embedding()
         clock.lap("embed")
         _check_cancel(cancel)

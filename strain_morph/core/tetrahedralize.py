@@ -45,14 +45,18 @@ from .meshes import orient_tets, split_at_joints
 from .strain import signed_volumes
 
 __all__ = ["tetrahedralize", "check_resolution", "DEFAULT_RESOLUTION", "MIN_RESOLUTION",
-           "MAX_RESOLUTION", "ALGORITHM_VERSION", "default_cache_dir", "TetSettings", "MESHERS"]
+           "MAX_RESOLUTION", "ALGORITHM_VERSION", "default_cache_dir", "TetSettings", "MESHERS",
+           "DEFAULT_MESHER", "lattice_mesh"]
 
-#: The tet meshers: fTetWild (a tet mesh whose boundary follows the surface), or the cubes of a
-#: lattice the surface crosses or encloses (``lattice``: no fTetWild, for a quick preview).
-MESHERS = ("ftetwild", "lattice")
+#: The tet meshers: the cubes of a lattice that hold the solid, one copy per piece of it
+#: (``lattice``, ``core.lattice``: the same mesh for the same input, in a fraction of a second),
+#: or fTetWild (a tet mesh whose boundary follows the surface, different from run to run).
+MESHERS = ("lattice", "ftetwild")
+#: The morphs' mesher unless told otherwise.
+DEFAULT_MESHER = "lattice"
 #: The lattice's cube edge is the diagonal over this times the resolution (its Kuhn tets have
-#: edges of 1, 1.4 and 1.7 cube edges, and a staircase boundary to fill).
-LATTICE_FACTOR = 2.0
+#: edges of 1, 1.4 and 1.7 cube edges).
+LATTICE_FACTOR = 1.0
 
 #: Tet edges along the bounding-box diagonal (target edge length = diagonal / resolution).
 DEFAULT_RESOLUTION = 20.0
@@ -113,9 +117,10 @@ def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None
         Where to put what the caller should tell the user (a child process that could not be
         started, a cache that could not be written); without it they are issued as
         ``RuntimeWarning``.
-    mesher : "ftetwild" (default) or "lattice": the Kuhn tets of the lattice cubes (edge
-        diagonal / (``LATTICE_FACTOR`` x resolution)) that the surface crosses or encloses
-        (``lattice.lattice_tets``; in this process, in well under a second, not cached).
+    mesher : "ftetwild" (this function's default) or "lattice": the Kuhn tets of copies of
+        the lattice cubes (edge diagonal / (``LATTICE_FACTOR`` x resolution)) that hold the
+        solid, one per piece of it (:func:`lattice_mesh`; in this process, in well under a
+        second, not cached). The morphs default to ``DEFAULT_MESHER``.
 
     Returns
     -------
@@ -129,11 +134,7 @@ def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None
     report = _Reporter(progress)
     _check_cancel(cancel)
     if mesher == "lattice":
-        tet_points, tets = _clean(*lattice_tets(points, faces,
-                                                _diagonal(points) / (LATTICE_FACTOR * resolution)))
-        if len(tets) == 0:
-            raise MorphError("the lattice holds no tetrahedra for this mesh; check that it is "
-                             "not flat (zero volume)")
+        tet_points, tets, _ = lattice_mesh(points, faces, resolution)
         report(1.0, f"tetrahedralization (lattice): {len(tet_points)} vertices, {len(tets)} tets")
         return tet_points, tets
 
@@ -185,6 +186,25 @@ def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None
     said_by_cache()
     report(1.0, f"tetrahedralization: {len(tet_points)} vertices, {len(tets)} tets")
     return tet_points, tets
+
+
+def lattice_mesh(points, faces, resolution):
+    """The lattice mesher's tet mesh of a checked surface (points (n, 3), faces (f, 3)) at a
+    checked ``resolution``: the cube copies of ``lattice.lattice_tets`` (edge diagonal /
+    (``LATTICE_FACTOR`` x resolution)), cleaned like fTetWild's output (every Kuhn tet has a
+    volume, so none is dropped and the tets keep their order).
+
+    Returns tet_points (p, 3) float64, tets (m, 4) int64 and hosts (n,) int64: the tet that
+    holds each surface point.
+    """
+    tet_points, tets, hosts = lattice_tets(points, faces,
+                                           _diagonal(points) / (LATTICE_FACTOR * resolution))
+    if len(tets) == 0:
+        raise MorphError("the lattice holds no tetrahedra for this mesh; check that it is "
+                         "not flat (zero volume)")
+    tet_points, cleaned = _clean(tet_points, tets)
+    assert len(cleaned) == len(tets), "a Kuhn tet of the lattice has no volume"
+    return tet_points, cleaned, hosts
 
 
 # --------------------------------------------------------------------------------------------

@@ -150,7 +150,8 @@ def test_auto_button_shows_the_solvers_choice(pair, helpers):
 
 
 def test_core_error_arrives_as_one_report(helpers):
-    """A flat sheet passes the Blender-side checks but has no volume to tetrahedralize."""
+    """A sheet whose target folds it flat onto a line passes the Blender-side checks, but
+    the engine finds the target's area zero."""
     verts = [(x, y, 0.0) for y in range(4) for x in range(4)]
     faces = [(i + 4 * j, i + 1 + 4 * j, i + 5 + 4 * j, i + 4 + 4 * j)
              for j in range(3) for i in range(3)]
@@ -159,6 +160,7 @@ def test_core_error_arrives_as_one_report(helpers):
     mb = ma.copy()
     co = helpers.positions(mb)
     co[:, 2] = 0.3 * co[:, 0] ** 2
+    co[:, 1] = 0.0
     helpers.set_positions(mb, co)
     a, b = helpers.link("Sheet", ma), helpers.link("Sheet.bent", mb)
     helpers.select(a, b)

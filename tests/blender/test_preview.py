@@ -46,7 +46,7 @@ def test_preview_is_coarse_labelled_and_keeps_the_full_settings(pair, helpers, s
     (call,) = solves
     assert call["frames"] == PREVIEW and call["resolution"] == RES
     assert call["solver_options"] == inputs_module.PREVIEW_SOLVER
-    assert call["mesher"] == inputs_module.PREVIEW_MESHER == "lattice"
+    assert "mesher" not in call                       # the default lattice, coarser
     # played over the frames the full bake will take, ending exactly at the target
     assert slider_keys(src, "Morph Preview") == [[1.0, 0.0], [30.0, 1.0]]
     np.testing.assert_allclose(helpers.evaluated_positions(src, 30),
@@ -65,7 +65,7 @@ def test_full_bake_replaces_its_preview(pair, helpers, solves):
     api.bake(src, tgt, name="Morph", frames=6, resolution=RES, preview=True)
     keys = api.bake(src, tgt, name="Morph", frames=6, resolution=RES)
     assert [c.get("solver_options") for c in solves] == [inputs_module.PREVIEW_SOLVER, None]
-    assert [c.get("mesher") for c in solves] == ["lattice", None]   # the full bake: fTetWild
+    assert [c.get("mesher") for c in solves] == [None, None]        # both the default lattice
     assert api.bakes(src) == ["Morph"]
     assert not src.strain_morph.bakes["Morph"].preview
     assert [k.name for k in keys] == [f"Morph {i:04d}" for i in range(1, 7)]

@@ -10,7 +10,6 @@ from strain_morph import api
 from strain_morph.blender import inputs as inputs_module
 from strain_morph.blender import job, prefs, prework, reading
 from strain_morph.core import surface as S
-from strain_morph.core import ftetwild as T
 from test_ui import draw_panel
 
 RES = inputs_module.PREVIEW_RESOLUTION
@@ -19,17 +18,18 @@ RES = inputs_module.PREVIEW_RESOLUTION
 @pytest.fixture
 def ui(monkeypatch, tmp_path):
     """Prework as in the UI: not background; timers recorded (they never run headless) and
-    driven by hand; fTetWild child processes counted; an empty cache."""
+    driven by hand; the source stage's runs (its contact searches) and the target fits
+    counted; an empty cache."""
     monkeypatch.setenv("STRAIN_MORPH_CACHE", str(tmp_path / "cache"))
     timers = []
     runs = []
     fits = []
-    popen = T.subprocess.Popen
+    separate = S.separate_contacts
     fit_target = S.fit_target
 
     def spy(*args, **kwargs):
         runs.append(args)
-        return popen(*args, **kwargs)
+        return separate(*args, **kwargs)
 
     def spy_fit(*args, **kwargs):
         fits.append(args[4])
@@ -40,7 +40,7 @@ def ui(monkeypatch, tmp_path):
     monkeypatch.setattr(prework, "is_background", lambda: False)
     monkeypatch.setattr(prework, "_register_timer", lambda fn, delay: timers.append((fn, delay)))
     monkeypatch.setattr(prework, "DEBOUNCE", 0.0)
-    monkeypatch.setattr(T.subprocess, "Popen", spy)
+    monkeypatch.setattr(S, "separate_contacts", spy)
     yield types.SimpleNamespace(timers=timers, runs=runs, fits=fits)
     prework.shutdown()
 
@@ -74,7 +74,7 @@ def test_a_valid_pair_is_prepared_and_the_bake_finds_it(pair, ui):
     assert work.state == prework.DONE and work.resolutions == (RES,)
     assert len(ui.runs) == 1
     assert bpy.ops.strain_morph.bake(frames=3) == {'FINISHED'}
-    assert len(ui.runs) == 1                    # fTetWild did not run again
+    assert len(ui.runs) == 1                    # the source stage did not run again
     draw_panel()                                # the same pair: nothing new
     assert prework.tick() is None and len(ui.runs) == 1
 
@@ -95,15 +95,16 @@ def test_the_bake_waits_for_running_work_instead_of_repeating_it(pair, helpers, 
     assert result == {'FINISHED'} and len(keys) == 3
 
 
-def test_the_bakes_resolution_is_prepared_and_a_preview_needs_no_fTetWild(pair, ui):
+def test_the_bakes_resolution_is_prepared_and_a_preview_makes_its_own(pair, ui):
     src, tgt = pair
     src.strain_morph.resolution = RES + 3
     draw_panel()
     run_timer()
     assert prework.current().resolutions == (RES + 3.0,) and len(ui.runs) == 1
-    api.bake(src, tgt, frames=3, preview=True)      # lattice cubes: no fTetWild child
+    api.bake(src, tgt, frames=3, preview=True)      # the preview's own coarser resolution
+    assert len(ui.runs) == 2
     api.bake(src, tgt, frames=3, resolution=RES + 3)   # found in the cache
-    assert len(ui.runs) == 1
+    assert len(ui.runs) == 2
 
 
 @pytest.mark.parametrize("change", ["selection", "resolution", "target key", "edit mode"])

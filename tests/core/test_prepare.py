@@ -44,29 +44,37 @@ def counted(monkeypatch):
     return counts
 
 
-def test_morph_after_prepare_runs_neither_ftetwild_nor_the_contact_search(tmp_path, counted):
+@pytest.mark.parametrize("mesher", core.MESHERS)
+def test_morph_after_prepare_runs_neither_ftetwild_nor_the_contact_search(tmp_path, counted,
+                                                                          mesher):
     src, tgt, f = stretched()
-    pts, tets = core.prepare_surface(src, f, resolution=RES, cache_dir=tmp_path)
-    assert counted == {"ftetwild": 1, "contacts": 1}
-    r = core.morph_surface(src, tgt, f, np.linspace(0, 1, 3), resolution=RES, cache_dir=tmp_path)
-    assert counted == {"ftetwild": 1, "contacts": 1}
+    pts, tets = core.prepare_surface(src, f, resolution=RES, cache_dir=tmp_path, mesher=mesher)
+    runs = {"ftetwild": int(mesher == "ftetwild"), "contacts": 1}   # the lattice: no fTetWild
+    assert counted == runs
+    r = core.morph_surface(src, tgt, f, np.linspace(0, 1, 3), resolution=RES, cache_dir=tmp_path,
+                           mesher=mesher)
+    assert counted == runs
     # the morph solved on exactly the prepared tet mesh
     np.testing.assert_array_equal(r.tet_mesh[0], pts)
     np.testing.assert_array_equal(r.tet_mesh[1], tets)
 
 
-def test_the_default_resolution_is_the_morphs_default(tmp_path, counted):
+def test_the_default_resolution_and_mesher_are_the_morphs_defaults(tmp_path, counted):
     src, tgt, f = stretched()
     core.prepare_surface(src, f, cache_dir=tmp_path)
     core.morph_surface(src, tgt, f, np.linspace(0, 1, 2), cache_dir=tmp_path)
-    assert counted["ftetwild"] == 1
+    assert counted == {"ftetwild": 0, "contacts": 1}
+    core.prepare_surface(src, f, cache_dir=tmp_path, mesher="ftetwild")
+    core.morph_surface(src, tgt, f, np.linspace(0, 1, 2), cache_dir=tmp_path, mesher="ftetwild")
+    assert counted == {"ftetwild": 1, "contacts": 1}
 
 
 def test_another_resolution_is_another_tet_mesh(tmp_path, counted):
     src, tgt, f = stretched()
-    core.prepare_surface(src, f, resolution=RES, cache_dir=tmp_path)
-    core.morph_surface(src, tgt, f, np.linspace(0, 1, 2), resolution=RES + 2, cache_dir=tmp_path)
-    assert counted["ftetwild"] == 2
+    core.prepare_surface(src, f, resolution=RES, cache_dir=tmp_path, mesher="ftetwild")
+    core.morph_surface(src, tgt, f, np.linspace(0, 1, 2), resolution=RES + 2, cache_dir=tmp_path,
+                       mesher="ftetwild")
+    assert counted == {"ftetwild": 2, "contacts": 2}
 
 
 def test_cancel_raises_cancelled_and_caches_nothing(tmp_path, counted):
@@ -88,7 +96,7 @@ def test_cancel_while_ftetwild_runs(tmp_path):
 
     with pytest.raises(Cancelled):
         core.prepare_surface(src, f, resolution=RES, cache_dir=tmp_path, cancel=cancel,
-                             progress=progress)
+                             progress=progress, mesher="ftetwild")
 
 
 @pytest.mark.parametrize("bad", [dict(resolution=-1), dict(resolution="fine")])
@@ -144,7 +152,8 @@ def test_low_priority_ftetwild_child_runs_at_the_lower_priority(tmp_path, monkey
 
     def work():
         try:
-            core.prepare_surface(src, f, resolution=RES, cache_dir=tmp_path, low_priority=True)
+            core.prepare_surface(src, f, resolution=RES, cache_dir=tmp_path, low_priority=True,
+                                 mesher="ftetwild")
         except Exception as e:  # reported by the assertion below
             errors.append(e)
 
@@ -155,7 +164,8 @@ def test_low_priority_ftetwild_child_runs_at_the_lower_priority(tmp_path, monkey
     assert nice == [min(base + P.LOW_PRIORITY, 19)]
 
 
-def test_with_the_target_the_morph_starts_with_the_solve(tmp_path, counted, monkeypatch):
+@pytest.mark.parametrize("mesher", core.MESHERS)
+def test_with_the_target_the_morph_starts_with_the_solve(tmp_path, counted, monkeypatch, mesher):
     src, tgt, f = stretched()
     fits = []
     real_fit = S.fit_target
@@ -165,16 +175,18 @@ def test_with_the_target_the_morph_starts_with_the_solve(tmp_path, counted, monk
         return real_fit(*args, **kwargs)
 
     monkeypatch.setattr(S, "fit_target", spy_fit)
-    core.prepare_surface(src, f, resolution=RES, cache_dir=tmp_path)
+    runs = {"ftetwild": int(mesher == "ftetwild"), "contacts": 1}
+    core.prepare_surface(src, f, resolution=RES, cache_dir=tmp_path, mesher=mesher)
     assert fits == []                               # without a target: no fit
-    core.prepare_surface(src, f, target=tgt, resolution=RES, cache_dir=tmp_path)
-    assert counted == {"ftetwild": 1, "contacts": 1} and fits == [1]
-    r = core.morph_surface(src, tgt, f, np.linspace(0, 1, 3), resolution=RES, cache_dir=tmp_path)
-    assert counted == {"ftetwild": 1, "contacts": 1} and fits == [1]
+    core.prepare_surface(src, f, target=tgt, resolution=RES, cache_dir=tmp_path, mesher=mesher)
+    assert counted == runs and fits == [1]
+    r = core.morph_surface(src, tgt, f, np.linspace(0, 1, 3), resolution=RES, cache_dir=tmp_path,
+                           mesher=mesher)
+    assert counted == runs and fits == [1]
     # another target needs its own fit, on the same tet mesh
     core.morph_surface(src, tgt * 1.1, f, np.linspace(0, 1, 2), resolution=RES,
-                       cache_dir=tmp_path)
-    assert counted["ftetwild"] == 1 and fits == [1, 1]
+                       cache_dir=tmp_path, mesher=mesher)
+    assert counted == runs and fits == [1, 1]
     assert len(r.tet_mesh[0]) > 0
 
 

@@ -356,8 +356,9 @@ def test_the_keys_fits_embed_the_source_once_and_report_progress_as_one(tmp_path
     from strain_morph.core import surface
 
     calls = []
-    embed = surface.embed_points
-    monkeypatch.setattr(surface, "embed_points", lambda *a: calls.append(1) or embed(*a))
+    for name in ("embed_points", "barycentric"):   # a search (fTetWild), or the lattice's hosts
+        real = getattr(surface, name)
+        monkeypatch.setattr(surface, name, lambda *a, real=real: calls.append(1) or real(*a))
     P, F = ellipsoid()
     keys = [P, bent(P, np.pi / 4), bent(P, np.pi / 2), bent(P, 3 * np.pi / 4)]
     seen = []
