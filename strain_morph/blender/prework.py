@@ -6,12 +6,12 @@ numbers) schedules a start through ``bpy.app.timers`` after a short debounce. Th
 timer callback :func:`tick` copies the source's Basis and triangles and the target
 as the bake will read it out on the main thread (``foreach_get``, a few
 milliseconds for 20,000 vertices) and starts ``core.prepare_surface`` in threads:
-the contact search and the tetrahedralization at low priority (the fTetWild child
-process too, see ``core.prepare``), then the target fit at normal priority (it
-holds Python's GIL for stretches, which a lowered thread would hold longer), into
-the cache the bake uses, at the bake's resolution (a preview makes its lattice volume
-mesh in a moment). A different selection, source, target or resolution or space
-cancels it (fTetWild's child is killed) and schedules the new pair. The
+the contact search and the volume mesh (lowered to low priority once the contact
+search is done, an fTetWild child process too, see ``core.prepare``), then the
+target fit at normal priority (it holds Python's GIL for stretches, which a lowered
+thread would hold longer), into the cache the bake uses, at the bake's resolution
+(a preview works at its own coarser one). A different selection, source, target or
+resolution or space cancels it (an fTetWild child is killed) and schedules the new pair. The
 Morph & Bake that follows finds the result in the cache, or waits for the running
 work instead of starting it a second time (:func:`handoff`).
 
@@ -43,8 +43,8 @@ CANCELLED = "CANCELLED"
 
 
 def resolutions(resolution):
-    """The resolutions prepared for a bake at ``resolution``: its own (the preview's lattice
-    volume mesh is made in a moment, it needs none)."""
+    """The resolutions prepared for a bake at ``resolution``: its own (a preview's coarser
+    one takes a moment)."""
     return (float(resolution or DEFAULT_RESOLUTION),)
 
 
