@@ -67,7 +67,7 @@ def _scene_start(obj):
 def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame_start=None,
          frames=30, anchors=None, interpolation="LINEAR", rigid="SLERP", volume="LINEAR",
          space="LOCAL", resolution=None, use_evaluated=True, preview=False, progress=None,
-         targets=None, key_frames=None, overshoot=1.0, tangents="SMOOTH"):
+         targets=None, key_frames=None, overshoot=1.0, tangents="SMOOTH", mesher="LATTICE"):
     """Morph ``source`` into ``target`` (or into its shape key ``target_key``) and bake it.
 
     source : the mesh object that morphs; its Basis is the start. target : a mesh
@@ -85,8 +85,11 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
     tetrahedron's volume changes at a constant rate, so nothing swells part way) | "STRAIN"
     (the volume the interpolated strain implies, as in the paper); space :
     "LOCAL" | "WORLD" (case does not matter); resolution : solver mesh edges
-    along the bounding-box diagonal, None for the default (20). progress : optional
-    callable(fraction, message); by default progress lines go to stdout.
+    along the bounding-box diagonal, None for the default (20). mesher : "LATTICE" (cubes
+    of a lattice, one copy per piece of the shape inside a cube: the same volume mesh
+    every time, in a moment) | "FTETWILD" (fTetWild's tet mesh, whose boundary follows the
+    surface: seconds longer on the first bake, different each time it is made). progress :
+    optional callable(fraction, message); by default progress lines go to stdout.
     preview : bake a quick coarse morph instead (a lower resolution, a few frames,
     a looser solver tolerance) as the bake ``"<name> Preview"``, its slider keyed
     over the frames the full bake would take; the full bake of ``name`` replaces
@@ -122,14 +125,14 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
                                  frame_start=frame_start, anchors=anchors,
                                  interpolation=interpolation, rigid=rigid, volume=volume,
                                  space=space, resolution=resolution,
-                                 use_evaluated=use_evaluated,
+                                 use_evaluated=use_evaluated, mesher=mesher,
                                  overshoot=overshoot, tangents=tangents)
     else:
         inputs = _job.gather(source, target, target_key=target_key, name=name,
                              frame_start=frame_start, frames=frames, anchors=anchors,
                              interpolation=interpolation, rigid=rigid, volume=volume,
                              space=space, resolution=resolution, use_evaluated=use_evaluated,
-                             preview=preview)
+                             preview=preview, mesher=mesher)
     _bake.check_name(source, inputs.name)
     if _job.job_for(source) is not None:
         raise core.MorphError(f"'{source.name}' is already being morphed; wait or cancel")

@@ -27,9 +27,11 @@ Morph a surface mesh SOURCE into TARGET by strain-field interpolation (Yan, Hu a
 2007) and write the in-between frames. SOURCE and TARGET must be consistent: the same number of
 vertices in the same order and the same faces (for example a mesh and an edited copy of it).
 Formats read: OBJ, PLY, OFF, STL and others meshio knows; polygons are triangulated.
-The volume is tetrahedralized with fTetWild at its own (coarse) resolution, so a first run on a
-mesh takes seconds to tens of seconds; the tet mesh is cached (in $STRAIN_MORPH_CACHE or
-~/.cache/strain_morph) and reused for the same mesh and resolution.
+The volume is cut into the tetrahedra of a lattice of cubes at its own (coarse) resolution, the
+same every time; with --mesher ftetwild fTetWild makes a tet mesh that follows the surface, which
+takes seconds to tens of seconds on a first run. The contact search, fTetWild's tet mesh and the
+target fit are cached (in $STRAIN_MORPH_CACHE or ~/.cache/strain_morph) and reused for the same
+mesh and resolution.
 With more than one TARGET the morph runs through all of them in turn as keys, at the times
 --key-times, with a velocity that is continuous at every key (one morph, not a chain of pairs);
 --end-time past the last key exaggerates the motion beyond it."""
@@ -109,8 +111,14 @@ def build_parser():
                         "orientation of the in-between frames; default: the least-squares "
                         "rigid motion of the vertices identical in both shapes, or of the whole "
                         "surface when none are")
+    p.add_argument("--mesher", choices=core.MESHERS, default=core.DEFAULT_MESHER,
+                   help="the volume mesh: 'lattice' cuts copies of lattice cubes (one per piece "
+                        "of the shape inside a cube) into tetrahedra, the same every time; "
+                        "'ftetwild' makes a tet mesh whose boundary follows the surface, slower "
+                        f"and different each time (default: {core.DEFAULT_MESHER})")
     p.add_argument("--resolution", type=float, default=None, metavar="R",
-                   help="tetrahedron edges along the bounding-box diagonal of SOURCE: higher "
+                   help="lattice cubes (or fTetWild's tetrahedron edges) along the bounding-box "
+                        "diagonal of SOURCE: higher "
                         "is finer, slower and follows thin parts better (default "
                         f"{DEFAULT_RESOLUTION:g}, i.e. edges about "
                         f"{100 / DEFAULT_RESOLUTION:g}%% of the object's size)")
@@ -225,7 +233,7 @@ def run(args, stderr=None):
     bar = None if args.quiet else ProgressBar(stderr)
     options = dict(anchors=tuple(args.anchors) if args.anchors else None,
                    interpolation=args.interpolation, rigid=args.rigid, volume=args.volume,
-                   resolution=args.resolution, progress=bar)
+                   resolution=args.resolution, mesher=args.mesher, progress=bar)
     try:
         if len(keys) == 2:
             span = key_times[1] - key_times[0]

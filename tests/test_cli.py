@@ -88,17 +88,17 @@ def test_options_are_passed_through(pair, tmp_path, fake_morph, capsys):
     s, t, *_ = pair
     code, _, err = run_main([s, t, "--frames", 2, "--out", tmp_path / "x.pc2",
                              "--interpolation", "length", "--rigid", "paper",
-                             "--volume", "strain",
+                             "--volume", "strain", "--mesher", "ftetwild",
                              "--anchors", 0, 3, 5, "--resolution", 12.5, "-q"], capsys)
     assert code == 0, err
     call = fake_morph[0]
     assert call["interpolation"] == "length" and call["rigid"] == "paper"
-    assert call["volume"] == "strain"
+    assert call["volume"] == "strain" and call["mesher"] == "ftetwild"
     assert call["anchors"] == (0, 3, 5) and call["resolution"] == 12.5
     code, *_ = run_main([s, t, "--out", tmp_path / "y.pc2", "-q"], capsys)
     call = fake_morph[1]
     assert call["interpolation"] == "linear" and call["rigid"] == "slerp"
-    assert call["volume"] == "linear"
+    assert call["volume"] == "linear" and call["mesher"] == strain_morph.core.DEFAULT_MESHER == "lattice"
     assert call["anchors"] is None and call["resolution"] is None
     assert len(call["times"]) == 31
 
@@ -126,7 +126,7 @@ def test_help_explains_every_option(capsys):
     assert exc.value.code == 0
     text = capsys.readouterr().out
     for opt in ("--frames", "--out", "--format", "--interpolation", "--rigid", "--volume",
-                "--anchors", "--resolution", "--quiet", "SOURCE", "TARGET", ".pc2", "Mesh Cache",
+                "--anchors", "--resolution", "--mesher", "ftetwild", "--quiet", "SOURCE", "TARGET", ".pc2", "Mesh Cache",
                 "linear", "length", "slerp", "paper", "strain", "STRAIN_MORPH_CACHE"):
         assert opt in text, opt
 
@@ -137,6 +137,7 @@ def test_help_explains_every_option(capsys):
     ["a.obj", "b.obj", "--out", "x.pc2", "--frames", "many"],
     ["a.obj", "b.obj", "--out", "x.pc2", "--interpolation", "cubic"],
     ["a.obj", "b.obj", "--out", "x.pc2", "--volume", "swell"],
+    ["a.obj", "b.obj", "--out", "x.pc2", "--mesher", "voxels"],
     ["a.obj", "b.obj", "--out", "x.pc2", "--anchors", "1", "2"],
     ["a.obj", "b.obj", "--out", "x.pc2", "--format", "fbx"],
 ])

@@ -251,13 +251,13 @@ class STRAINMORPH_OT_anchors_auto(_JobModal, bpy.types.Operator):
         props = source.strain_morph
         target = context_target(context, source)
         key = props.target_key or None
-        alone = dict(resolution=props.resolution)
+        alone = dict(resolution=props.resolution, mesher=props.mesher)
         if (target is None and key is None) or source.mode != 'OBJECT':
             return job_runner.gather_for_anchors(source, **alone)
         try:
             return job_runner.gather_for_anchors(
                 source, target, target_key=key, resolution=props.resolution,
-                space=props.space, use_evaluated=props.use_evaluated)
+                space=props.space, use_evaluated=props.use_evaluated, mesher=props.mesher)
         except core.MorphError:    # the pair cannot bake yet: choose on the source alone
             return job_runner.gather_for_anchors(source, **alone)
 

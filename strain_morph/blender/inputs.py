@@ -146,7 +146,7 @@ def _check_anchors(anchors, src, tgt):
 
 def gather(source, target, *, target_key=None, name="Morph", frame_start=1, frames=30,
            anchors=None, interpolation="LINEAR", rigid="SLERP", volume="LINEAR", space="LOCAL",
-           resolution=None, use_evaluated=True, preview=False):
+           resolution=None, use_evaluated=True, preview=False, mesher="LATTICE"):
     """Validate the pair and copy the morph's inputs out of Blender.
 
     The source is read from its Basis; the target as seen (evaluated through the
@@ -156,7 +156,8 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
     name : the bake's name; anchors : (a, b, c) vertex indices or None (automatic);
     interpolation 'LINEAR' | 'LENGTH'; rigid 'SLERP' | 'PAPER'; volume 'LINEAR' | 'STRAIN';
     space 'LOCAL' | 'WORLD'; resolution : solver mesh edges along the bounding-box diagonal,
-    0 or None for the engine's default. Raises :class:`core.MorphError` with a message
+    0 or None for the engine's default; mesher 'LATTICE' | 'FTETWILD' (the volume mesh,
+    ``core.morph_surface``'s ``mesher``). Raises :class:`core.MorphError` with a message
     for the user; reads only, never writes. Non-fatal findings (non-uniform scale
     in Local space) are in ``MorphInputs.warnings``.
 
@@ -164,7 +165,8 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
     ``PREVIEW_RESOLUTION``, ``PREVIEW_FRAMES`` frames, the looser stop rule and coarser grid
     ``PREVIEW_SOLVER``) baked as ``"<name> Preview"``, its slider keyed over the
     frames the full bake would take; the full bake of ``name`` replaces it. The
-    settings stored on the object stay the full bake's.
+    settings stored on the object stay the full bake's; its volume mesh is the lattice
+    whatever ``mesher`` says.
     """
     target_key = str(target_key) if target_key else None
     if target_key:
@@ -189,6 +191,7 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
     rigid = _check_choice(rigid, ("SLERP", "PAPER"), "Rigid motion")
     volume = _check_choice(volume, ("LINEAR", "STRAIN"), "Volume")
     space = _check_choice(space, ("LOCAL", "WORLD"), "Space")
+    mesher = _check_choice(mesher, ("LATTICE", "FTETWILD"), "Volume Mesh")
     key = source.data.shape_keys
     if key is not None and not key.use_relative:
         raise core.MorphError(f"The shape keys of '{source.name}' are set to Absolute; "
@@ -231,7 +234,7 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
     settings = dict(target=target_name, target_key=target_key or "", name=name,
                     frames=full_frames, frame_start=int(frame_start),
                     anchors=anchors or (-1, -1, -1), interpolation=interpolation, rigid=rigid,
-                    volume=volume, space=space,
+                    volume=volume, space=space, mesher=mesher,
                     resolution=int(round(full_res)) if full_res else None,
                     use_evaluated=bool(use_evaluated))
     return MorphInputs(
@@ -241,14 +244,14 @@ def gather(source, target, *, target_key=None, name="Morph", frame_start=1, fram
         interpolation=interpolation.lower(), rigid=rigid.lower(), volume=volume.lower(),
         resolution=res, frame_start=int(frame_start), to_local=to_local, settings=settings,
         name=preview_name(name) if preview else name, preview=bool(preview),
-        mesher=DEFAULT_MESHER,
+        mesher=DEFAULT_MESHER if preview else mesher.lower(),
         solver_options=solver_options, timeline_frames=timeline_frames,
         target_key=target_key, basis_hash=basis_hash(source),
         warnings=scale_warnings(source, target, space), cache_dir=_cache_dir())
 
 
 def gather_for_anchors(source, target=None, *, target_key=None, resolution=None, space="LOCAL",
-                       use_evaluated=True):
+                       use_evaluated=True, mesher="LATTICE"):
     """Inputs for finding the engine's automatic A, B, C on ``source`` (a zero-time solve).
 
     The choice depends on the solver's tet mesh and on how the shape moves, so it
@@ -259,7 +262,7 @@ def gather_for_anchors(source, target=None, *, target_key=None, resolution=None,
     """
     if target is not None or target_key:
         inputs = gather(source, target, target_key=target_key, frames=2, space=space,
-                        resolution=resolution, use_evaluated=use_evaluated)
+                        resolution=resolution, use_evaluated=use_evaluated, mesher=mesher)
         inputs.times = np.zeros(1)
         inputs.settings = {}
         return inputs
@@ -274,4 +277,5 @@ def gather_for_anchors(source, target=None, *, target_key=None, resolution=None,
         source_name=source.name, source_uid=source.session_uid, target_name=source.name,
         source=src, target=src, faces=triangles(source.data), times=np.zeros(1), anchors=None,
         interpolation="linear", rigid="slerp", volume="linear", resolution=res, frame_start=0,
-        to_local=None, settings={}, cache_dir=_cache_dir())
+        to_local=None, settings={}, cache_dir=_cache_dir(),
+        mesher=_check_choice(mesher, ("LATTICE", "FTETWILD"), "Volume Mesh").lower())

@@ -14,7 +14,7 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, IntVectorProperty
 
 from .. import core
 from . import bake, job as job_runner, modal
-from .properties import (INTERPOLATION_ITEMS, RIGID_ITEMS, SPACE_ITEMS, VOLUME_ITEMS,
+from .properties import (INTERPOLATION_ITEMS, MESHER_ITEMS, RIGID_ITEMS, SPACE_ITEMS, VOLUME_ITEMS,
                          effective_frame_start, get_anchors)
 from .selection import context_problem, context_source, context_target, poll_fail, tag_redraw
 
@@ -158,6 +158,9 @@ class BakeOptions:
     space: EnumProperty(
         name="Space", options={'SKIP_SAVE'}, items=SPACE_ITEMS, default="LOCAL",
         description="Which coordinates are morphed")
+    mesher: EnumProperty(
+        name="Volume Mesh", options={'SKIP_SAVE'}, items=MESHER_ITEMS, default="LATTICE",
+        description="How the volume the solver deforms is cut into tetrahedra")
     resolution: IntProperty(
         name="Resolution", options={'SKIP_SAVE'}, default=20, min=2, max=1000,
         description="Solver mesh edges along the object's bounding-box diagonal")
@@ -191,7 +194,7 @@ class BakeOptions:
         return dict(name=self._value(props, "name"),
                     interpolation=self._value(props, "interpolation"),
                     rigid=self._value(props, "rigid"), volume=self._value(props, "volume"),
-                    space=self._value(props, "space"),
+                    space=self._value(props, "space"), mesher=self._value(props, "mesher"),
                     resolution=self._value(props, "resolution"),
                     use_evaluated=self._value(props, "use_evaluated"))
 

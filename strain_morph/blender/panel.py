@@ -215,6 +215,7 @@ class STRAINMORPH_PT_settings(_Sub, bpy.types.Panel):
         col.prop(props, "volume")
         col.prop(props, "space")
         col.prop(props, "resolution")
+        col.prop(props, "mesher")
         col.prop(props, "use_evaluated")
 
 

@@ -52,8 +52,9 @@ class Prework:
     """``core.prepare_surface`` of one source at a few resolutions in a low-priority thread."""
 
     def __init__(self, signature, source_uid, points, faces, resolutions, cache_dir,
-                 target=None):
+                 target=None, mesher=core.DEFAULT_MESHER):
         self.signature = signature
+        self.mesher = mesher        # the engine's name of the volume mesher
         self.source_uid = source_uid
         self.points = points
         self.faces = faces
@@ -82,7 +83,7 @@ class Prework:
                 if self.target is not None:
                     core.prepare_surface(self.points, self.faces, target=self.target,
                                          resolution=res, cancel=self._cancel,
-                                         cache_dir=self.cache_dir)
+                                         cache_dir=self.cache_dir, mesher=self.mesher)
                 self.finished += 1
         except core.Cancelled:
             self.state = CANCELLED
@@ -104,7 +105,8 @@ class Prework:
             try:
                 core.prepare_surface(self.points, self.faces, resolution=res,
                                      cancel=self._cancel, cache_dir=self.cache_dir,
-                                     progress=self._progress, low_priority=True)
+                                     progress=self._progress, low_priority=True,
+                                     mesher=self.mesher)
             except BaseException as e:  # re-raised in the calling thread
                 raised.append(e)
 
@@ -150,6 +152,7 @@ class Prework:
         volume mesh they need, else None."""
         res = float(inputs.resolution or DEFAULT_RESOLUTION)
         same = (inputs.source_uid == self.source_uid and res in self.resolutions
+                and inputs.mesher == self.mesher
                 and np.shape(inputs.source) == self.points.shape
                 and np.array_equal(inputs.source, self.points)
                 and np.shape(inputs.faces) == self.faces.shape
@@ -197,7 +200,8 @@ def signature(source, target, props):
     target_id = ("key", props.target_key) if props.target_key else \
         ("object", target.session_uid if target is not None else None)
     return (source.session_uid, mesh.session_uid, len(mesh.vertices), len(mesh.polygons),
-            target_id, int(props.resolution), space, world, bool(props.use_evaluated))
+            target_id, int(props.resolution), space, world, bool(props.use_evaluated),
+            props.mesher.lower())
 
 
 def notice(source, target, props, problem):
@@ -238,7 +242,7 @@ def _begin(sig, uid):
     from .prefs import cache_dir
 
     _current = Prework(sig, uid, points, faces, resolutions(sig[5]), cache_dir(),
-                       target).start()
+                       target, mesher=sig[9]).start()
     return _current
 
 

@@ -40,6 +40,14 @@ VOLUME_ITEMS = [
      "Take the volume the blended strain gives, as in the paper; bending or curling parts "
      "swell part way"),
 ]
+MESHER_ITEMS = [
+    ("LATTICE", "Lattice",
+     "Cubes of a lattice, a copy of a cube for each separate piece of the shape inside it: the "
+     "same volume mesh every time, made in a moment"),
+    ("FTETWILD", "fTetWild",
+     "A tetrahedral mesh whose boundary follows the surface: seconds longer on the first bake, "
+     "and a slightly different mesh each time it is made"),
+]
 TANGENT_ITEMS = [
     ("SMOOTH", "Smooth",
      "Keep the speed through each key (the slope of the curve through it and its neighbours); "
@@ -155,6 +163,9 @@ class StrainMorphSettings(bpy.types.PropertyGroup):
     space: EnumProperty(
         name="Space", items=SPACE_ITEMS, default="LOCAL",
         description="Which coordinates are morphed: each mesh's own, or with object transforms")
+    mesher: EnumProperty(
+        name="Volume Mesh", items=MESHER_ITEMS, default="LATTICE",
+        description="How the volume the solver deforms is cut into tetrahedra")
     resolution: IntProperty(
         name="Resolution", default=int(DEFAULT_RESOLUTION), min=int(MIN_RESOLUTION),
         max=int(MAX_RESOLUTION), soft_max=100,

@@ -165,6 +165,7 @@ def store_settings(obj, inputs, created, used_anchors=None):
     props.rigid = s["rigid"]
     props.volume = s.get("volume", "LINEAR")
     props.space = s["space"]
+    props.mesher = s.get("mesher", "LATTICE")
     if s["resolution"]:
         props.resolution = s["resolution"]
     props.bake_info = summary(inputs, created, used_anchors)
@@ -186,4 +187,5 @@ def summary(inputs, created, used_anchors=None):
     return (f"'{inputs.name}': {len(created)} keys on frames {inputs.frame_start}-{last} into "
             f"{into} ({s['interpolation'].lower()}, {s['rigid'].lower()}, "
             f"{s.get('volume', 'LINEAR').lower()} volume, {s['space'].lower()}, "
-            f"anchors {anchors})")
+            + ("fTetWild mesh, " if s.get("mesher") == "FTETWILD" else "")
+            + f"anchors {anchors})")

@@ -39,7 +39,8 @@ def slider_values(key_frames, frames):
 
 def gather_sequence(source, targets, key_frames, *, name="Morph", frame_start=1, anchors=None,
                     interpolation="LINEAR", rigid="SLERP", volume="LINEAR", space="LOCAL",
-                    resolution=None, use_evaluated=True, overshoot=1.0, tangents="SMOOTH"):
+                    resolution=None, use_evaluated=True, overshoot=1.0, tangents="SMOOTH",
+                    mesher="LATTICE"):
     """Validate a morph of ``source`` through ``targets`` and copy its inputs out of Blender.
 
     targets : the keys after the source, in order: each a mesh object (read as seen unless
@@ -91,7 +92,7 @@ def gather_sequence(source, targets, key_frames, *, name="Morph", frame_start=1,
             part = gather(source, obj, target_key=key, name=name, frame_start=frame_start,
                           frames=2, anchors=anchors, interpolation=interpolation, rigid=rigid,
                           volume=volume, space=space, resolution=resolution,
-                          use_evaluated=use_evaluated)
+                          use_evaluated=use_evaluated, mesher=mesher)
         except core.MorphError as e:
             raise core.MorphError(f"Key {k}: {e}") from e
         parts.append(part)

@@ -239,10 +239,11 @@ def fake_morph(delay=0.0, fail_at=None, steps_per_frame=4, chosen=(0, 1, 2)):
     calls = []
 
     def morph(source, target, faces, times, *, anchors=None, interpolation="linear",
-              rigid="slerp", volume="linear", resolution=None, progress=None, cancel=None):
+              rigid="slerp", volume="linear", resolution=None, progress=None, cancel=None,
+              **mesher):
         calls.append(dict(anchors=anchors, interpolation=interpolation, rigid=rigid,
                           volume=volume, resolution=resolution,
-                          thread=threading.current_thread().name))
+                          thread=threading.current_thread().name, **mesher))
         source, target = np.asarray(source, float), np.asarray(target, float)
         frames = []
         for i, t in enumerate(times):

@@ -123,6 +123,24 @@ def test_settings_and_record_are_stored_on_the_object(pair, helpers):
     assert bake.bakes(src) == ["Morph"]
 
 
+def test_the_volume_mesh_setting_is_stored_and_sent_to_the_engine(pair, helpers):
+    src, tgt = pair
+    inputs = gather(src, tgt, frames=3, mesher="ftetwild")
+    assert inputs.mesher == "ftetwild" and inputs.solve_kwargs()["mesher"] == "ftetwild"
+    bake.write_bake(src, inputs, helpers.known_frames(inputs))
+    p = src.strain_morph
+    assert p.mesher == "FTETWILD" and "fTetWild mesh" in p.bake_info
+    plain = gather(src, tgt, frames=3)           # the default: the engine's own, not passed
+    assert plain.mesher == core.DEFAULT_MESHER and "mesher" not in plain.solve_kwargs()
+    del plain.settings["mesher"]                 # settings recorded before the option existed
+    bake.write_bake(src, plain, helpers.known_frames(plain))
+    assert p.mesher == "LATTICE" and "fTetWild" not in p.bake_info
+    preview = gather(src, tgt, frames=3, mesher="FTETWILD", preview=True)
+    assert preview.mesher == core.DEFAULT_MESHER          # a preview is always the lattice
+    with pytest.raises(core.MorphError, match="Volume Mesh must be LATTICE or FTETWILD"):
+        gather(src, tgt, frames=3, mesher="voxels")
+
+
 def test_settings_without_a_volume_read_as_linear(pair, helpers):
     src, tgt = pair
     src.strain_morph.volume = "STRAIN"

@@ -200,6 +200,11 @@ def test_operator_falls_back_to_panel_settings(pair, helpers, monkeypatch):
     assert fake.calls[-1]["volume"] == "strain" and p.volume == "STRAIN"
     bpy.ops.strain_morph.bake(volume="LINEAR")
     assert fake.calls[-1]["volume"] == "linear" and p.volume == "LINEAR"
+    p.mesher = "FTETWILD"                         # the panel's Volume Mesh reaches the engine
+    bpy.ops.strain_morph.bake()
+    assert fake.calls[-1]["mesher"] == "ftetwild" and p.mesher == "FTETWILD"
+    bpy.ops.strain_morph.bake(mesher="LATTICE")
+    assert "mesher" not in fake.calls[-1] and p.mesher == "LATTICE"
 
 
 def test_start_frame_is_the_scenes_until_set(pair, helpers, monkeypatch):

@@ -196,3 +196,11 @@ def test_the_volume_option_reaches_the_solver_and_changes_the_in_between_frames(
     # the bent bar: the volume the blended strain gives is not the steadily changing one
     size = float(np.linalg.norm(np.ptp(middle["LINEAR"], axis=0)))
     assert np.abs(middle["STRAIN"] - middle["LINEAR"]).max() > 1e-4 * size
+
+
+def test_a_preview_uses_the_lattice_whatever_the_volume_mesh(pair, solves):
+    src, tgt = pair
+    api.bake(src, tgt, frames=3, resolution=RES, mesher="FTETWILD", preview=True)
+    api.bake(src, tgt, frames=3, resolution=RES, mesher="FTETWILD")
+    assert [c.get("mesher") for c in solves] == [None, "ftetwild"]
+    assert src.strain_morph.mesher == "FTETWILD"

@@ -107,7 +107,8 @@ def test_the_bakes_resolution_is_prepared_and_a_preview_makes_its_own(pair, ui):
     assert len(ui.runs) == 2
 
 
-@pytest.mark.parametrize("change", ["selection", "resolution", "target key", "edit mode"])
+@pytest.mark.parametrize("change", ["selection", "resolution", "target key", "edit mode",
+                                    "volume mesh"])
 def test_a_change_cancels_the_running_work(pair, helpers, ui, change):
     src, tgt = pair
     work = start_work(src)
@@ -116,6 +117,8 @@ def test_a_change_cancels_the_running_work(pair, helpers, ui, change):
         helpers.select(src, other)
     elif change == "resolution":
         src.strain_morph.resolution = RES + 1
+    elif change == "volume mesh":
+        src.strain_morph.mesher = "FTETWILD"
     elif change == "target key":
         src.shape_key_add(name="Basis", from_mix=False)
         key = src.shape_key_add(name="Wide", from_mix=False)
@@ -134,6 +137,7 @@ def test_a_change_cancels_the_running_work(pair, helpers, ui, change):
         draw_panel()                            # back in Object Mode: prepared again
     run_timer()
     assert prework.current() is not work and prework.current().state == prework.DONE
+    assert prework.current().mesher == ("ftetwild" if change == "volume mesh" else "lattice")
 
 
 def test_an_invalid_pair_starts_nothing(pair, helpers, ui):

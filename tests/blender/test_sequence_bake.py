@@ -193,6 +193,14 @@ def test_the_volume_option_is_passed_to_the_solver_and_stored(keyed, monkeypatch
     assert calls[-1]["volume"] == "linear" and src.strain_morph.volume == "LINEAR"
     with pytest.raises(core.MorphError, match="Volume must be LINEAR or STRAIN"):
         api.bake(src, targets=["Half"], key_frames=[3], frame_start=1, volume="swell")
+    # the volume mesh too, through the API and the panel
+    api.bake(src, targets=["Half", tgt], key_frames=[3, 5], frame_start=1, mesher="ftetwild")
+    assert calls[-1]["mesher"] == "ftetwild" and src.strain_morph.mesher == "FTETWILD"
+    assert bpy.ops.strain_morph.bake_sequence(
+        targets=[{"name": "Half", "frame": 3}, {"name": "Target", "frame": 5}]) == {'FINISHED'}
+    assert calls[-1]["mesher"] == "ftetwild"
+    api.bake(src, targets=["Half", tgt], key_frames=[3, 5], frame_start=1)
+    assert "mesher" not in calls[-1] and src.strain_morph.mesher == "LATTICE"
 
 
 def test_a_sequence_solved_in_the_worker_bakes_and_cancelled_changes_nothing(keyed, helpers,
