@@ -69,10 +69,13 @@ def find_contacts(points, faces, edge, settings=None):
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     i = np.flatnonzero(ok)[pairs["i"]]
     j = pairs["j"].astype(np.int64)
-    d = points[j] - points[i]
-    ln = np.linalg.norm(d, axis=1)
-    a = np.einsum("ij,ij->i", normals[i], d) / np.maximum(ln, 1e-300)
-    b = -np.einsum("ij,ij->i", normals[j], d) / np.maximum(ln, 1e-300)
+    # coordinate rows: gathers of single columns (a gather of (c, 3) rows is ten times slower)
+    x, nx = np.ascontiguousarray(points.T), np.ascontiguousarray(normals.T)
+    d = [x[k][j] - x[k][i] for k in range(3)]
+    ln = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    inv = 1.0 / np.maximum(ln, 1e-300)
+    a = (nx[0][i] * d[0] + nx[1][i] * d[1] + nx[2][i] * d[2]) * inv
+    b = -(nx[0][j] * d[0] + nx[1][j] * d[1] + nx[2][j] * d[2]) * inv
     # in front of each other (the two sides of a thin sheet are behind each other)
     facing = ok[i] & ok[j] & (a + b > 0.5) & (np.minimum(a, b) > -0.2)
     i, j, ln = i[facing], j[facing], ln[facing]

@@ -302,7 +302,7 @@ def source_tet_mesh(source, faces, resolution, *, cache, warnings, settings=_DEF
         clock.lap("contacts")
     if mesher == "lattice":
         _check_cancel(cancel)
-        tet_points, tets, hosts = lattice_mesh(tet_input, faces, resolution)
+        tet_points, tets, hosts = lattice_mesh(tet_input, faces, resolution, cache=cache)
         if progress is not None:
             progress(1.0, f"tetrahedralization (lattice): {len(tet_points)} vertices, "
                           f"{len(tets)} tets")

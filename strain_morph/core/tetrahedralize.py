@@ -40,7 +40,7 @@ from .checks import check_cells, check_points
 from .clustering import cluster_vertices
 from .errors import Cancelled, MorphError
 from .ftetwild import expected_seconds, run_ftetwild
-from .lattice import lattice_tets
+from .lattice import DEFAULT_SPLIT, MAX_VOXELS, lattice_tets
 from .meshes import orient_tets, split_at_joints
 from .strain import signed_volumes
 
@@ -188,22 +188,49 @@ def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None
     return tet_points, tets
 
 
-def lattice_mesh(points, faces, resolution):
+#: Version of the lattice mesher's output (part of its cache key).
+LATTICE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class LatticeSettings:
+    """Everything besides the surface that decides the lattice mesh (its cache key)."""
+
+    resolution: float
+    factor: float = LATTICE_FACTOR
+    split: int = DEFAULT_SPLIT
+    max_voxels: int = MAX_VOXELS
+
+
+def lattice_mesh(points, faces, resolution, cache=None):
     """The lattice mesher's tet mesh of a checked surface (points (n, 3), faces (f, 3)) at a
     checked ``resolution``: the cube copies of ``lattice.lattice_tets`` (edge diagonal /
     (``LATTICE_FACTOR`` x resolution)), cleaned like fTetWild's output (every Kuhn tet has a
-    volume, so none is dropped and the tets keep their order).
+    volume, so none is dropped and the tets keep their order). cache : a
+    :class:`ContentCache` to keep it in, or None.
 
     Returns tet_points (p, 3) float64, tets (m, 4) int64 and hosts (n,) int64: the tet that
     holds each surface point.
     """
+    settings = LatticeSettings(resolution=float(resolution))
+    if cache is not None:
+        key = cache.key("lattice", LATTICE_VERSION, settings, np.asarray(points, "<f8"),
+                        np.asarray(faces, "<i8"))
+        hit = cache.load(key, ("points", "tets", "hosts"))
+        if hit is not None and hit["points"].ndim == 2 and hit["tets"].ndim == 2 \
+                and hit["hosts"].shape == (len(points),):
+            return (hit["points"].astype(np.float64), hit["tets"].astype(np.int64),
+                    hit["hosts"].astype(np.int64))
     tet_points, tets, hosts = lattice_tets(points, faces,
-                                           _diagonal(points) / (LATTICE_FACTOR * resolution))
+                                           _diagonal(points) / (settings.factor * resolution),
+                                           split=settings.split)
     if len(tets) == 0:
         raise MorphError("the lattice holds no tetrahedra for this mesh; check that it is "
                          "not flat (zero volume)")
     tet_points, cleaned = _clean(tet_points, tets)
     assert len(cleaned) == len(tets), "a Kuhn tet of the lattice has no volume"
+    if cache is not None:
+        cache.save(key, points=tet_points, tets=cleaned, hosts=hosts)
     return tet_points, cleaned, hosts
 
 

@@ -128,7 +128,7 @@ def test_the_lattice_mesher_of_a_surface_morph(tmp_path):
                            cache_dir=tmp_path)
     np.testing.assert_array_equal(r.frames[0], P)
     np.testing.assert_array_equal(r.frames[-1], Q)
-    assert not list(tmp_path.glob("tets-*"))           # the lattice is not cached: not needed
+    assert not list(tmp_path.glob("tets-*")) and len(list(tmp_path.glob("lattice-*"))) == 1
     X, T, _ = r.tet_mesh
     diag = np.linalg.norm(P.max(0) - P.min(0))
     edge = np.linalg.norm(X[T[:, 1]] - X[T[:, 0]], axis=1)
@@ -137,6 +137,9 @@ def test_the_lattice_mesher_of_a_surface_morph(tmp_path):
     for a, b in zip(r.tet_mesh, again.tet_mesh):      # the default, and the same every time
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(r.frames, again.frames)
+    cached = core.morph_surface(P, Q, F, [0.0, 0.5, 1.0], resolution=8, cache_dir=tmp_path)
+    for a, b in zip(r.tet_mesh, cached.tet_mesh):     # from the cache: the same mesh
+        np.testing.assert_array_equal(a, b)
     with pytest.raises(MorphError, match="mesher"):
         core.morph_surface(P, Q, F, [0.5], mesher="voxels", cache_dir=tmp_path)
     with pytest.raises(MorphError, match="mesher"):
