@@ -192,16 +192,6 @@ def tetrahedralize(points, faces, *, resolution=None, progress=None, cancel=None
 LATTICE_VERSION = 1
 
 
-@dataclass(frozen=True)
-class LatticeSettings:
-    """Everything besides the surface that decides the lattice mesh (its cache key)."""
-
-    resolution: float
-    factor: float = LATTICE_FACTOR
-    split: int = DEFAULT_SPLIT
-    max_voxels: int = MAX_VOXELS
-
-
 def lattice_mesh(points, faces, resolution, cache=None):
     """The lattice mesher's tet mesh of a checked surface (points (n, 3), faces (f, 3)) at a
     checked ``resolution``: the cube copies of ``lattice.lattice_tets`` (edge diagonal /
@@ -212,9 +202,9 @@ def lattice_mesh(points, faces, resolution, cache=None):
     Returns tet_points (p, 3) float64, tets (m, 4) int64 and hosts (n,) int64: the tet that
     holds each surface point.
     """
-    settings = LatticeSettings(resolution=float(resolution))
-    if cache is not None:
-        key = cache.key("lattice", LATTICE_VERSION, settings, np.asarray(points, "<f8"),
+    if cache is not None:   # keyed by the surface and all that decides the mesh
+        decides = np.array([resolution, LATTICE_FACTOR, DEFAULT_SPLIT, MAX_VOXELS], "<f8")
+        key = cache.key("lattice", LATTICE_VERSION, None, decides, np.asarray(points, "<f8"),
                         np.asarray(faces, "<i8"))
         hit = cache.load(key, ("points", "tets", "hosts"))
         if hit is not None and hit["points"].ndim == 2 and hit["tets"].ndim == 2 \
@@ -222,8 +212,8 @@ def lattice_mesh(points, faces, resolution, cache=None):
             return (hit["points"].astype(np.float64), hit["tets"].astype(np.int64),
                     hit["hosts"].astype(np.int64))
     tet_points, tets, hosts = lattice_tets(points, faces,
-                                           _diagonal(points) / (settings.factor * resolution),
-                                           split=settings.split)
+                                           _diagonal(points) / (LATTICE_FACTOR * resolution),
+                                           split=DEFAULT_SPLIT)
     if len(tets) == 0:
         raise MorphError("the lattice holds no tetrahedra for this mesh; check that it is "
                          "not flat (zero volume)")
