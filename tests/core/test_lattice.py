@@ -144,3 +144,20 @@ def test_the_lattice_mesher_of_a_surface_morph(tmp_path):
         core.morph_surface(P, Q, F, [0.5], mesher="voxels", cache_dir=tmp_path)
     with pytest.raises(MorphError, match="mesher"):
         tetrahedralize(P, F, mesher="voxels")
+
+
+def test_a_ball_spinning_beside_another_closer_than_a_voxel_leaves_it_still(tmp_path):
+    """Two unit balls 0.02 apart (half a voxel at resolution 12): the contact search pulls
+    them apart, each gets tets of its own, so the ball that stays is exactly still and the
+    one that spins in place keeps its radius."""
+    a = icosphere(2)
+    P, F = merge(a, (a[0] + [2.02, 0, 0], a[1]))
+    c, s = np.cos(0.8), np.sin(0.8)
+    Q = P.copy()
+    Q[len(a[0]):] = a[0] @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T + [2.02, 0, 0]
+    r = core.morph_surface(P, Q, F, np.linspace(0, 1, 5), resolution=12, cache_dir=tmp_path)
+    n = len(a[0])
+    np.testing.assert_array_equal(r.frames[:, :n], np.broadcast_to(P[:n], r.frames[:, :n].shape))
+    radius = np.linalg.norm(r.frames[:, n:] - [2.02, 0, 0], axis=2)
+    np.testing.assert_allclose(radius, np.broadcast_to(np.linalg.norm(a[0], axis=1), radius.shape),
+                               atol=1e-9)
