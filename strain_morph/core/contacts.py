@@ -37,6 +37,10 @@ class ContactSettings:
     falloff: float = 3.0
 
 
+#: Vertices per block of the search for facing vertices.
+_QUERY_BLOCK = 8192
+
+
 def _surface_graph(points, faces):
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     w = np.linalg.norm(points[e[:, 0]] - points[e[:, 1]], axis=1)
@@ -62,23 +66,27 @@ def find_contacts(points, faces, edge, settings=None):
     # candidates in front of each vertex: a ball of radius ~r/2 centred r/2 along its normal
     # holds the other sheet's vertices (also touching ones) but only a small part of its own
     # flat neighbourhood (cheap on dense meshes)
-    centres = points[ok] + 0.5 * radius * normals[ok]
-    pairs = cKDTree(centres).sparse_distance_matrix(cKDTree(points), 0.55 * radius,
-                                                    output_type="ndarray")
-    if len(pairs) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    i = np.flatnonzero(ok)[pairs["i"]]
-    j = pairs["j"].astype(np.int64)
+    front = np.flatnonzero(ok)
+    centres = points[front] + 0.5 * radius * normals[front]
+    tree = cKDTree(points)
     # coordinate rows: gathers of single columns (a gather of (c, 3) rows is ten times slower)
     x, nx = np.ascontiguousarray(points.T), np.ascontiguousarray(normals.T)
-    d = [x[k][j] - x[k][i] for k in range(3)]
-    ln = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    inv = 1.0 / np.maximum(ln, 1e-300)
-    a = (nx[0][i] * d[0] + nx[1][i] * d[1] + nx[2][i] * d[2]) * inv
-    b = -(nx[0][j] * d[0] + nx[1][j] * d[1] + nx[2][j] * d[2]) * inv
-    # in front of each other (the two sides of a thin sheet are behind each other)
-    facing = ok[i] & ok[j] & (a + b > 0.5) & (np.minimum(a, b) > -0.2)
-    i, j, ln = i[facing], j[facing], ln[facing]
+    found = []
+    for lo in range(0, len(front), _QUERY_BLOCK):   # blocks bound the candidates' memory
+        pairs = cKDTree(centres[lo:lo + _QUERY_BLOCK]).sparse_distance_matrix(
+            tree, 0.55 * radius, output_type="ndarray")
+        i = front[lo + pairs["i"]]
+        j = pairs["j"].astype(np.int64)
+        d = [x[k][j] - x[k][i] for k in range(3)]
+        ln = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        inv = 1.0 / np.maximum(ln, 1e-300)
+        a = (nx[0][i] * d[0] + nx[1][i] * d[1] + nx[2][i] * d[2]) * inv
+        b = -(nx[0][j] * d[0] + nx[1][j] * d[1] + nx[2][j] * d[2]) * inv
+        # in front of each other (the two sides of a thin sheet are behind each other)
+        facing = ok[j] & (a + b > 0.5) & (np.minimum(a, b) > -0.2)
+        found.append((i[facing], j[facing], ln[facing]))
+    i, j, ln = (np.concatenate(parts) for parts in zip(*found)) if found else \
+        (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     if len(i) == 0:
         return i, j
     # surface distance on a coarse graph: vertices clustered by (cell of size r/2, normal octant),
