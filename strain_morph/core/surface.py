@@ -4,8 +4,10 @@ A chain of stages, each in a module of its own, the costly ones cached by conten
 (``cache``: one key per stage from its inputs and a frozen settings object)::
 
     contacts          touching parts pulled apart for the tet mesh      (contacts)
-    tetrahedralize    fTetWild at the solver's resolution               (tetrahedralize)   0.00-0.30
-    embed             the surface in the tets, barycentric              (embedding, contacts)
+    tetrahedralize    the lattice's cube copies, or fTetWild            (lattice,          0.00-0.30
+                      at the solver's resolution                         tetrahedralize)
+    embed             the surface in the tets, barycentric (the         (embedding, contacts)
+                      lattice names each vertex's tet)
     fit               the target tet mesh, volumetric ARAP              (target_fit)       0.30-0.45
     solve             the strain-field morph of the tet mesh            (pipeline)         0.45-0.98
     map back          the surface rides on the tets; what they do not

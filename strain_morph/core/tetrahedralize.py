@@ -1,4 +1,5 @@
-"""Tetrahedralize a surface mesh at the solver's own resolution (fTetWild via pytetwild).
+"""Tetrahedralize a surface mesh at the solver's own resolution: fTetWild (via pytetwild), or
+the lattice of ``core.lattice`` (:func:`lattice_mesh`, the morphs' default, ``DEFAULT_MESHER``).
 
 The solver needs a tet mesh at its own resolution, not at the render mesh's. The surface is first
 reduced by normal-aware vertex clustering (cells a fraction of the target tet edge length, with
