@@ -1,10 +1,10 @@
 """Speed of a preview morph on the camel pair, with an empty cache for every run.
 
-camel-01 -> camel-05 (21,887 vertices), ``core.morph_surface`` at low resolutions with few
-frames and a looser stop rule, each run in a fresh temporary cache directory (so the volume
-mesh and the target fit are made every time), with the add-on's preview mesher (``--mesher
-lattice``, the default: lattice cubes, no fTetWild, no contact search) or fTetWild with the
-contact search (``--mesher ftetwild``). Prints the total and the time of each stage
+camel-01 -> camel-05 (21,887 vertices), ``core.morph_surface`` at the preview's resolution
+(``--resolutions``, default 20: the add-on previews a bake at 20 or below on the bake's own
+volume mesh) with few frames and a looser stop rule, each run in a fresh temporary cache
+directory (so the contacts, the volume mesh and the target fit are made every time), with the
+lattice (``--mesher lattice``, the default) or fTetWild (``--mesher ftetwild``). Prints the total and the time of each stage
 (contacts, tetrahedralize, embed, fit, solve, map_back) and the tet mesh size, so the
 preview settings can be chosen by what dominates. Beside the wall time it prints the CPU
 time (this process and the fTetWild child), which a busy shared machine inflates less, and
@@ -29,7 +29,7 @@ writing the keys included.
 does on the main thread for the camel as a Blender mesh: the panel's cheap signature, and
 the copy of the Basis and the triangles when the work starts.
 
-Usage: python bench/bench_preview.py [--resolutions 10] [--frames 5] [--ftol 1e-6] [--grid-step 0.25]
+Usage: python bench/bench_preview.py [--resolutions 20] [--frames 5] [--ftol 1e-6] [--grid-step 0.25]
        [--repeat 2] [--pair camel] [--mesher lattice|ftetwild] [--in-process] [--prepared] [--copy-out]
        [--bake]
        [--reference 20] [--knobs] [--responsiveness]
@@ -220,7 +220,9 @@ def blender_bake(src, dst, faces, repeat):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--resolutions", type=float, nargs="+", default=[10])
+    ap.add_argument("--resolutions", type=float, nargs="+", default=[20],
+                    help="preview resolutions to time (default 20: the add-on's preview of a "
+                         "bake at the default resolution)")
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--ftol", type=float, default=1e-6,
                     help="the solver's stop rule for the preview (0: the strict default)")
@@ -229,7 +231,7 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=2, help="runs per resolution")
     ap.add_argument("--pair", choices=sorted(PAIRS), default="camel")
     ap.add_argument("--mesher", choices=core.MESHERS, default="lattice",
-                    help="the preview's volume mesher (default lattice, the add-on's preview)")
+                    help="the volume mesher (default lattice, the add-on's)")
     ap.add_argument("--in-process", action="store_true",
                     help="run fTetWild in this process (no child process start-up)")
     ap.add_argument("--reference", type=float, default=20,

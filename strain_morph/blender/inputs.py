@@ -18,10 +18,11 @@ from ..core.rigid_frame import check_reference_points
 from ..core.tetrahedralize import DEFAULT_MESHER, DEFAULT_RESOLUTION
 from .records import basis_hash, check_name, key_names
 
-#: A preview: at most this resolution, this many frames, and this looser stop rule and coarser
-#: continuation grid of the solver (its five frames are grid points); baked as "<name> Preview"
-#: over the frames the full bake would take.
-PREVIEW_RESOLUTION = 10
+#: A preview: at most this resolution (a bake at this resolution or below previews on its own
+#: volume mesh, so what the preview makes is cached for the bake), this many frames, and this
+#: looser stop rule and coarser continuation grid of the solver (its five frames are grid
+#: points); baked as "<name> Preview" over the frames the full bake would take.
+PREVIEW_RESOLUTION = 20
 PREVIEW_FRAMES = 5
 PREVIEW_SOLVER = {"ftol": 1e-6, "grid_step": 1.0 / 4}
 PREVIEW_SUFFIX = " Preview"

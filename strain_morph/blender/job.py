@@ -22,6 +22,7 @@ import numpy as np
 
 from .. import core
 from ..core.surface import RESOLUTION_ADVICE
+from ..core.tetrahedralize import DEFAULT_RESOLUTION
 
 RUNNING = "RUNNING"
 DONE = "DONE"
@@ -308,18 +309,21 @@ def finish(job, report):
     return {'FINISHED'}, keys
 
 
-#: What a preview's warnings about its volume mesh advise instead of another resolution (its
-#: lattice is fixed; the full bake makes its own volume mesh).
-PREVIEW_ADVICE = ("this is the preview's coarse volume mesh; the full bake (Morph & Bake) "
-                  "builds its own")
+#: What the warnings about a preview's volume mesh advise instead of another resolution when
+#: the preview's resolution is not the bake's (the full bake makes its own volume mesh).
+PREVIEW_ADVICE = ("this is the preview's coarser volume mesh; the full bake (Morph & Bake) "
+                  "builds its own at the bake's resolution")
 
 
 def bake_warnings(inputs, result):
     """The warnings of a finished bake as the user reads them (list of str): the inputs' and
-    the morph's; a preview's advice to try another resolution becomes ``PREVIEW_ADVICE``."""
+    the morph's; the advice to try another resolution becomes ``PREVIEW_ADVICE`` for a
+    preview at a resolution other than its bake's."""
     out = [str(w) for w in list(inputs.warnings) + list(result.warnings)]
     if getattr(inputs, "preview", False):
-        out = [w.replace(RESOLUTION_ADVICE, PREVIEW_ADVICE) for w in out]
+        own = inputs.settings.get("resolution") or DEFAULT_RESOLUTION
+        if float(inputs.resolution or DEFAULT_RESOLUTION) != float(own):
+            out = [w.replace(RESOLUTION_ADVICE, PREVIEW_ADVICE) for w in out]
     return out
 
 

@@ -15,6 +15,7 @@ import pytest
 import strain_morph
 from strain_morph import core
 from strain_morph.blender import bake, job, modal, operators
+from strain_morph.blender import inputs as inputs_module
 from strain_morph.blender.properties import get_anchors, set_anchors
 
 
@@ -294,8 +295,9 @@ def test_modal_notices_a_job_stopped_from_outside(pair, helpers, monkeypatch):
 
 
 def test_a_previews_warnings_point_to_the_full_bake_not_to_another_resolution(pair):
-    # the preview's volume mesh does not follow the Resolution setting: its warnings about
-    # that mesh say the full bake builds its own instead
+    # a preview of a bake above the preview's resolution has a coarser volume mesh of its
+    # own: its warnings about that mesh say the full bake builds its own instead; at the
+    # bake's own resolution the mesh is the bake's, and the advice stands
     from types import SimpleNamespace
 
     from strain_morph.core.surface import RESOLUTION_ADVICE
@@ -305,7 +307,10 @@ def test_a_previews_warnings_point_to_the_full_bake_not_to_another_resolution(pa
     result = SimpleNamespace(warnings=[left_out, "at t = 0.5 the reference point C ..."])
     full = job.gather(src, tgt, frames=3)
     assert job.bake_warnings(full, result) == result.warnings
-    preview = job.gather(src, tgt, frames=3, preview=True)
+    same = job.gather(src, tgt, frames=3, preview=True)
+    assert same.resolution == inputs_module.PREVIEW_RESOLUTION
+    assert job.bake_warnings(same, result) == result.warnings
+    preview = job.gather(src, tgt, frames=3, preview=True, resolution=40)
     said = job.bake_warnings(preview, result)
     assert RESOLUTION_ADVICE not in said[0] and said[0].endswith(job.PREVIEW_ADVICE)
     assert said[1] == result.warnings[1]
