@@ -126,8 +126,10 @@ class StrainSolver:
     is still to go along a soft mode.
     direct_ratio : above ``linear.reuse_min_size`` unknowns, systems whose LU costs at most this many
     solves with its factors (in flops) get a fresh LU every iteration; a reused one needs
-    20-30 GMRES iterations per step and the factorization's dense kernels do several times
-    more flops per second than a triangular solve (0: always reuse);
+    16-30 GMRES iterations per step and a new factorization every second step or so, and the
+    factorization's dense kernels do about five times more flops per second than a
+    triangular solve (an LU of 104 solves' flops took 41 ms against 2.2 ms for a solve), so
+    a fresh LU is the cheaper up to about 180 (0: always reuse);
     grid_step : the continuation grid's first and smallest step in t (``continuation.MAX_STEP``
     by default; coarser is faster and may follow another path where the morph has several);
     max_step : its largest, taken where the path is smooth (with ``predictor="tangent"`` and
@@ -138,7 +140,7 @@ class StrainSolver:
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
                  gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=1.0,
                  predictor="tangent", krylov_restarts=2, refresh=20,
-                 step_stop=10.0, direct_ratio=100.0, grid_step=1.0 / 24, max_step=0.25):
+                 step_stop=10.0, direct_ratio=200.0, grid_step=1.0 / 24, max_step=0.25):
         if predictor not in ("tangent", "secant"):
             raise ValueError(f"predictor must be 'tangent' or 'secant', not {predictor!r}")
         self.predictor, self.step_stop = predictor, float(step_stop)
