@@ -7,15 +7,18 @@ target``, is first carried in a local frame of each vertex: M_i(t), the barycent
 frame field continuous across tet faces; the vertex gets ``t M_i(t) M_i(1)^-1 r_i``, zero at
 t = 0 and exactly the target at t = 1. That surface places the gradient-domain layer
 (``surface_layer``), which gives the surface its own interpolation of what the volume
-does not carry, with the volume's rotations. Its enclosed volume is the volume the tets carry
-(that of the embedded surface, moved by each tet's affine map: exactly its share of the tets'
-volumes) plus the residual's, ``t (V(target) - V(embedded fitted target))``: not the volume of
-the rigidly carried residual, which shrinks where the residual curls (a linear blend).
+does not carry, with the volume's rotations. Its enclosed volume is, with ``volume="linear"``
+(every part's volume changing at a steady rate), the straight line ``(1 - t) V(source) + t
+V(target)`` itself; otherwise the volume the tets carry (that of the embedded surface, moved by
+each tet's affine map: exactly its share of the tets' volumes) plus the residual's, ``t
+(V(target) - V(embedded fitted target))``: not the volume of the rigidly carried residual,
+which shrinks where the residual curls (a linear blend). Either way the tets' own volumes are
+what the solve gives; the layer places the surface's.
 
 Through several keys (``SurfaceMapper``) each key's residual and residual rotations and
 stretches are measured at that key and interpolated on the sequence's C1 spline in time
-(``splines.KeySpline``), and so is each key's residual volume; the straight line ``t`` above
-is that spline for two keys.
+(``splines.KeySpline``), and so is each key's residual volume, or with ``volume="linear"`` each
+key's own volume; the straight line ``t`` above is that spline for two keys.
 """
 
 import numpy as np
@@ -96,10 +99,13 @@ class SurfaceMapper:
     still : the frames are automatic (the solve holds what is identical in every key where it
     is): the surface vertices identical in every key then stay exactly where they are, the
     layer fitting the rest around them; otherwise those in tets identical in every key keep
-    the volume's answer.
+    the volume's answer. linear_volume : the enclosed volume follows ``spline`` through the
+    keys' own volumes (for ``volume="linear"``, where every part's volume changes at a steady
+    rate: (1 - t) V0 + t V1 for a pair) instead of the tets' volume plus the residual's.
     """
 
-    def __init__(self, keys, faces, tet_mesh, embedding, times, scale, spline, still=False):
+    def __init__(self, keys, faces, tet_mesh, embedding, times, scale, spline, still=False,
+                 linear_volume=False):
         tet_points, tets, key_tets = tet_mesh
         tet_index, bary = embedding
         self.keys, self.spline = keys, spline
@@ -147,6 +153,8 @@ class SurfaceMapper:
         stretch = [as_rows(S) for S in stretch]
         self.local, self.omega, self.stretch, self.residual_volume = (
             spline.curve(v) for v in (local, omega, stretch, volume))
+        self.key_volume = spline.curve([np.array([enclosed_volume(X, faces)]) for X in keys]) \
+            if linear_volume else None
 
     def map(self, i, tet_frame):
         """Surface frame i from the solved tet-vertex positions ``tet_frame`` (p, 3) at times[i];
@@ -154,7 +162,8 @@ class SurfaceMapper:
         t = self.times[i]
         x = self._embed @ np.asarray(tet_frame, float)
         if t != self.spline.times[0]:
-            volume = enclosed_volume(x, self.faces) + float(self.residual_volume(t)[0])
+            volume = float(self.key_volume(t)[0]) if self.key_volume is not None else \
+                enclosed_volume(x, self.faces) + float(self.residual_volume(t)[0])
             Vt = vertex_rotations(self.tet_points, self.tets, tet_frame)
             x += np.einsum("nij,nj->ni", self.field.vertices(Vt), self.local(t))
             x = self.layer.solve(self.field.face_rotations(Vt, rows=True), x, self.omega(t),

@@ -336,7 +336,8 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
     def map_back(tet_mesh, embedding, scale):
         key_s, times_s, _ = _normalized(key_times, times)
         return SurfaceMapper(keys, faces, tet_mesh, embedding, times_s, scale,
-                             KeySpline(key_s, monotone=tangents == "monotone"), still=anchors is None)
+                             KeySpline(key_s, monotone=tangents == "monotone"), still=anchors is None,
+                             linear_volume=volume == "linear")
 
     return S.run_stages(keys, faces, solve, map_back, anchors=anchors, resolution=resolution,
                         progress=progress, cancel=cancel, in_process=in_process,

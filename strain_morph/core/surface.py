@@ -129,7 +129,8 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
 
     def map_back(tet_mesh, embedding, scale):
         return SurfaceMapper([source, target], faces, tet_mesh, embedding, times, scale,
-                             KeySpline([0.0, 1.0]), still=anchors is None)
+                             KeySpline([0.0, 1.0]), still=anchors is None,
+                             linear_volume=volume == "linear")
 
     result = run_stages([source, target], faces, solve, map_back, anchors=anchors,
                         resolution=resolution, progress=progress, cancel=cancel,

@@ -78,6 +78,11 @@ def triangle_gradient(points, faces):
     return G, 0.5 * twice
 
 
+#: The layer's enclosed volume is met to this fraction of it, in at most this many steps.
+VOLUME_RTOL = 1e-6
+VOLUME_STEPS = 4
+
+
 class SurfaceLayer:
     """The gradient-domain layer of one surface morph (see the module docstring).
 
@@ -162,15 +167,20 @@ class SurfaceLayer:
             if self.held_at is not None:
                 x[self.held] = self.held_at
             x[free] = self._lu.solve(rhs[free] - self._coupling @ x[self.held])
-        # min energy subject to V(x) = V(prior): one Newton step x += lam K^-1 grad V leaves
-        # a relative volume error of about the square of the gap (a gap of 1% -> 1e-4 of it)
-        g = volume_gradient(x, self.faces)
+        # min energy subject to V(x) = volume: Newton steps x += lam K^-1 grad V, each leaving
+        # a relative volume error of about the square of the one before (a gap of 1% -> 1e-4
+        # of it), until it is below VOLUME_RTOL (two steps from a gap of a few percent)
         if volume is None:
             volume = enclosed_volume(prior, self.faces)
-        gap = float(volume) - float(np.vdot(x, g)) / 3.0  # x . grad V = 3 V
-        step = self._lu.solve(g[free])
-        curv = float(np.einsum("ij,ij->", g[free], step))
-        if curv > 0:
+        for _ in range(VOLUME_STEPS):
+            g = volume_gradient(x, self.faces)
+            gap = float(volume) - float(np.vdot(x, g)) / 3.0  # x . grad V = 3 V
+            if abs(gap) <= VOLUME_RTOL * abs(float(volume)):
+                break
+            step = self._lu.solve(g[free])
+            curv = float(np.einsum("ij,ij->", g[free], step))
+            if curv <= 0:
+                break
             x[free] += (gap / curv) * step
         return x
 

@@ -44,3 +44,20 @@ def test_the_surface_encloses_the_tets_volume_and_the_residuals_share(t):
     left_out = enclosed_volume(target, faces) - enclosed_volume(apply_embedding(*embedding, T, fitted), faces)
     assert left_out > 0.1 * enclosed_volume(S, faces)  # the test has a residual volume
     assert enclosed_volume(x, faces) == pytest.approx(carried + t * left_out, rel=1e-4)
+
+
+@pytest.mark.parametrize("t", [0.25, 0.5, 0.8])
+def test_with_linear_volume_the_surface_encloses_the_straight_line_between_the_keys(t):
+    """``linear_volume``: the enclosed volume is (1 - t) V0 + t V1 of the two keys' own
+    volumes, whatever the tets carry (here 10% more volume at the target than the tets)."""
+    P, T, S, faces, target = _bar()
+    fitted = bend(P, np.pi / 2)
+    embedding = embed_points(S, P, T)
+    mapper = SurfaceMapper([S, target], faces, (P, T, [P, fitted]), embedding, [t], 4.0,
+                           KeySpline([0.0, 1.0]), linear_volume=True)
+    mapper.map(0, bend(P, t * np.pi / 2))
+    x = mapper.finish()[0]
+    line = (1 - t) * enclosed_volume(S, faces) + t * enclosed_volume(target, faces)
+    assert enclosed_volume(x, faces) == pytest.approx(line, rel=2e-6)
+    carried = enclosed_volume(apply_embedding(*embedding, T, bend(P, t * np.pi / 2)), faces)
+    assert abs(carried - line) > 1e-3 * line     # not what the tets carry

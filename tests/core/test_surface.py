@@ -451,3 +451,22 @@ def test_map_back_beside_the_solve_runs_with_one_blas_thread_and_restores_it(cac
         assert blas_threads() == {2}
     else:
         pytest.fail("the callback's error did not reach the caller")
+
+
+def test_with_linear_volume_the_enclosed_volume_changes_at_a_steady_rate(tmp_path):
+    """volume="linear": every frame encloses (1 - t) V0 + t V1 (to the layer's 1e-6); with
+    the strain's own volume the bent, thickened ellipsoid swells part way instead."""
+    from strain_morph.core.surface_layer import enclosed_volume
+
+    P, F = ellipsoid()
+    Q = bent(P, np.pi / 2) * [1.0, 1.0, 1.3]
+    times = np.linspace(0.0, 1.0, 5)
+    V0, V1 = enclosed_volume(P, F), enclosed_volume(Q, F)
+    line = (1 - times) * V0 + times * V1
+    for volume in ("linear", "strain"):
+        r = core.morph_surface(P, Q, F, times, resolution=8, volume=volume, cache_dir=tmp_path)
+        off = np.abs(np.array([enclosed_volume(X, F) for X in r.frames]) / line - 1)
+        if volume == "linear":
+            assert off.max() < 2e-6
+        else:
+            assert off.max() > 1e-4                # fifty times the bound above

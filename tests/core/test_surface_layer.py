@@ -106,10 +106,11 @@ def test_triangle_frames_scale_like_lengths():
     assert np.allclose(F2, 3.0 * F1)
 
 
-@pytest.mark.parametrize("factor", [0.99, 1.01])
+@pytest.mark.parametrize("factor", [0.9, 0.99, 1.01, 1.1])
 def test_the_layer_encloses_the_volume_it_is_asked(factor):
-    """Given a volume, the layer's one Newton step on the constraint lands within about the
-    square of the relative gap (here 1e-4) of it; without one, the prior's."""
+    """Given a volume, the layer's Newton steps on the constraint (each leaving about the
+    square of the relative gap before it) land within 1e-6 of it, from a gap of 10% too;
+    without one, the prior's."""
     pts, faces = tube()
     eye = np.broadcast_to(np.eye(3), (len(faces), 3, 3))
     layer = SurfaceLayer(pts, bend(pts, np.pi / 2), faces, eye, 100.0)
@@ -117,5 +118,5 @@ def test_the_layer_encloses_the_volume_it_is_asked(factor):
     omega, stretch = 0.5 * layer.omega, 0.5 * (np.eye(3) + layer.stretch)
     V = enclosed_volume(prior, faces)
     x = layer.solve(eye, prior, omega, stretch, volume=factor * V)
-    assert enclosed_volume(x, faces) == pytest.approx(factor * V, rel=2e-4)
+    assert enclosed_volume(x, faces) == pytest.approx(factor * V, rel=1.5e-6)
     assert enclosed_volume(layer.solve(eye, prior, omega, stretch), faces) == pytest.approx(V, rel=1e-6)
