@@ -83,6 +83,23 @@ def _still(keys, tet_points, key_tets, tets, tet_index):
     return identical_vertices(keys[0], keys[1:]) & corners[tets[tet_index]].all(axis=1)
 
 
+#: A surface's volume counts as its own when moving it by its diagonal changes it by at most
+#: this fraction (an open surface's "enclosed" volume depends on where it is).
+OPEN_VOLUME_RTOL = 1e-4
+
+
+def closed_volume(points, faces):
+    """Whether the enclosed volume of the surface (points (n, 3), faces (f, 3)) is its own:
+    moving the surface by d changes it by d . M / 3, M the sum of the triangles' area vectors
+    (zero for a closed surface); True when that is at most ``OPEN_VOLUME_RTOL`` of the volume
+    for a move by the surface's diagonal."""
+    x = np.asarray(points, float)[faces]
+    M = 0.5 * np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]).sum(axis=0)
+    diagonal = float(np.linalg.norm(np.ptp(points, axis=0)))
+    return float(np.linalg.norm(M)) * diagonal / 3.0 <= OPEN_VOLUME_RTOL * abs(
+        enclosed_volume(points, faces))
+
+
 class SurfaceMapper:
     """The surface of a morph through K keys (two for a pair), one frame at a time.
 
@@ -101,7 +118,9 @@ class SurfaceMapper:
     layer fitting the rest around them; otherwise those in tets identical in every key keep
     the volume's answer. linear_volume : the enclosed volume follows ``spline`` through the
     keys' own volumes (for ``volume="linear"``, where every part's volume changes at a steady
-    rate: (1 - t) V0 + t V1 for a pair) instead of the tets' volume plus the residual's.
+    rate: (1 - t) V0 + t V1 for a pair) instead of the tets' volume plus the residual's, where
+    the surface is closed enough for its volume not to depend on where it is
+    (:func:`closed_volume`).
     """
 
     def __init__(self, keys, faces, tet_mesh, embedding, times, scale, spline, still=False,
@@ -153,8 +172,9 @@ class SurfaceMapper:
         stretch = [as_rows(S) for S in stretch]
         self.local, self.omega, self.stretch, self.residual_volume = (
             spline.curve(v) for v in (local, omega, stretch, volume))
+        closed = linear_volume and all(closed_volume(X, faces) for X in keys)
         self.key_volume = spline.curve([np.array([enclosed_volume(X, faces)]) for X in keys]) \
-            if linear_volume else None
+            if closed else None
 
     def map(self, i, tet_frame):
         """Surface frame i from the solved tet-vertex positions ``tet_frame`` (p, 3) at times[i];

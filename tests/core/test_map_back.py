@@ -61,3 +61,25 @@ def test_with_linear_volume_the_surface_encloses_the_straight_line_between_the_k
     assert enclosed_volume(x, faces) == pytest.approx(line, rel=2e-6)
     carried = enclosed_volume(apply_embedding(*embedding, T, bend(P, t * np.pi / 2)), faces)
     assert abs(carried - line) > 1e-3 * line     # not what the tets carry
+
+
+def test_an_open_surface_keeps_the_tets_volume_and_its_own_moves_with_it():
+    """An open surface's enclosed volume changes by d . M / 3 when moved by d (M the sum of
+    its area vectors), so it is not its own: ``closed_volume`` says so and the mapper keeps
+    the tets' volume plus the residual's; a closed one's is its own."""
+    from strain_morph.core.map_back import closed_volume
+
+    P, T, S, faces, target = _bar()
+    assert closed_volume(S, faces) and closed_volume(target, faces)
+    top = S[faces][:, :, 2].min(axis=1) > S[:, 2].max() - 1e-9     # the lid
+    lidless = faces[~top]
+    x = S[lidless]
+    M = 0.5 * np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]).sum(axis=0)
+    d = np.array([0.3, -0.2, 0.5])
+    moved = enclosed_volume(S + d, lidless) - enclosed_volume(S, lidless)
+    assert moved == pytest.approx(d @ M / 3.0, rel=1e-9) and abs(moved) > 1e-3
+    assert not closed_volume(S, lidless)
+    mapper = SurfaceMapper([S, target], lidless, (P, T, [P, bend(P, np.pi / 2)]),
+                           embed_points(S, P, T), [0.5], 4.0, KeySpline([0.0, 1.0]),
+                           linear_volume=True)
+    assert mapper.key_volume is None
