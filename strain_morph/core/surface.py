@@ -99,8 +99,9 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     ``result.anchors`` then holds three vertices on the part that deforms least, a start for
     setting A, B, C by hand;
     interpolation : "linear" | "length"; rigid : "slerp" | "paper"; volume : "linear" |
-    "strain" (see ``morph_tets``; the surface's enclosed volume is the tets' plus the share of
-    what they do not follow, ``map_back``);
+    "strain" (see ``morph_tets``; with "linear" a closed surface encloses the straight line
+    between the two volumes, otherwise the tets' volume plus the share of what they do not
+    follow, ``map_back``);
     resolution : tet edges along the bounding-box diagonal (default 20; the lattice's cube
     edge is diagonal / resolution);
     progress(fraction, message) covers every stage;
