@@ -25,6 +25,9 @@ from .records import basis_hash, check_name, key_names
 PREVIEW_RESOLUTION = 20
 PREVIEW_FRAMES = 5
 PREVIEW_SOLVER = {"ftol": 1e-6, "grid_step": 1.0 / 4}
+#: The preview's surface keeps the volume's rotations (no local/global rotation fits:
+#: ``core.morph_surface``'s ``rotation_fits``).
+PREVIEW_ROTATION_FITS = 0
 PREVIEW_SUFFIX = " Preview"
 
 
@@ -105,6 +108,8 @@ class MorphInputs:
             kwargs["solver_options"] = dict(self.solver_options)
         if self.mesher != DEFAULT_MESHER:
             kwargs["mesher"] = self.mesher
+        if self.preview:
+            kwargs["rotation_fits"] = PREVIEW_ROTATION_FITS
         return kwargs
 
 

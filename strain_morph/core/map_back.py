@@ -120,11 +120,12 @@ class SurfaceMapper:
     keys' own volumes (for ``volume="linear"``, where every part's volume changes at a steady
     rate: (1 - t) V0 + t V1 for a pair) instead of the tets' volume plus the residual's, where
     the surface is closed enough for its volume not to depend on where it is
-    (:func:`closed_volume`).
+    (:func:`closed_volume`). rotation_fits : the layer's (``surface_layer.SurfaceLayer``;
+    None: its default).
     """
 
     def __init__(self, keys, faces, tet_mesh, embedding, times, scale, spline, still=False,
-                 linear_volume=False):
+                 linear_volume=False, rotation_fits=None):
         tet_points, tets, key_tets = tet_mesh
         tet_index, bary = embedding
         self.keys, self.spline = keys, spline
@@ -158,7 +159,7 @@ class SurfaceMapper:
                 else:
                     held, held_at = _still(keys, tet_points, key_tets, tets, tet_index), None
                 layer = SurfaceLayer(source, X, faces, field.face_rotations(Vk), scale,
-                                     held=held, held_at=held_at)
+                                     held=held, held_at=held_at, rotation_fits=rotation_fits)
                 omega.append(layer.omega)
                 stretch.append(layer.stretch)
             else:

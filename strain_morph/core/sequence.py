@@ -301,7 +301,7 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
                    rigid="slerp", tangents="smooth", volume="linear", resolution=None,
                    progress=None, cancel=None,
                    in_process=False, cache_dir=None, solver_options=None,
-                   mesher=DEFAULT_MESHER):
+                   mesher=DEFAULT_MESHER, rotation_fits=None):
     """Morph a triangle surface through K keys (the same surface in K shapes), C1 in time.
 
     keys : (K, n, 3) or K (n, 3) arrays, K >= 2, the first the source; faces : (f, 3) int;
@@ -337,7 +337,7 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
         key_s, times_s, _ = _normalized(key_times, times)
         return SurfaceMapper(keys, faces, tet_mesh, embedding, times_s, scale,
                              KeySpline(key_s, monotone=tangents == "monotone"), still=anchors is None,
-                             linear_volume=volume == "linear")
+                             linear_volume=volume == "linear", rotation_fits=rotation_fits)
 
     return S.run_stages(keys, faces, solve, map_back, anchors=anchors, resolution=resolution,
                         progress=progress, cancel=cancel, in_process=in_process,

@@ -160,6 +160,8 @@ def polar_rotation(A, rows=False):
     Y, C = np.empty_like(X), C[:, :len(ok)]
     det, g, h, tmp = (np.empty(len(ok)) for _ in range(4))
     change = np.zeros(len(ok))
+    active = ok  # the matrices still iterating, X's columns
+    done = np.zeros(k, bool)
     for _ in range(12):
         _cofactor_rows(X, C, tmp)
         np.multiply(X[0], C[0], out=det)
@@ -178,12 +180,20 @@ def polar_rotation(A, rows=False):
         np.abs(C, out=C)
         C.max(axis=0, out=change)
         X, Y = Y, X
-        if np.all(change < 1e-12):
+        still = change >= 1e-12
+        if not np.any(still):
             break
+        if np.count_nonzero(still) <= len(still) // 2:
+            # most have converged (well-conditioned matrices take 3-4 steps, a few up to
+            # 8): keep those, iterate on the rest alone
+            R[:, active[~still]] = X[:, ~still]
+            done[active[~still]] = True
+            active, X, change = active[still], X[:, still], change[still]
+            Y, C = np.empty_like(X), np.empty_like(X)
+            det, g, h, tmp = (np.empty(len(active)) for _ in range(4))
     converged = change < 1e-10
-    done = np.zeros(k, bool)
-    done[ok[converged]] = True
-    R[:, done] = X[:, converged]
+    done[active[converged]] = True
+    R[:, active[converged]] = X[:, converged]
     if not np.all(done):
         U, _, Vt = np.linalg.svd(rows_in[:, ~done].T.reshape(-1, 3, 3))
         s = np.sign(det3(U @ Vt))

@@ -86,7 +86,8 @@ _DEFAULTS = SurfaceSettings()
 
 def morph_surface(source, target, faces, times, *, anchors=None, interpolation="linear",
                   rigid="slerp", volume="linear", resolution=None, progress=None, cancel=None,
-                  in_process=False, cache_dir=None, solver_options=None, mesher=DEFAULT_MESHER):
+                  in_process=False, cache_dir=None, solver_options=None, mesher=DEFAULT_MESHER,
+                  rotation_fits=None):
     """Morph a triangle surface from ``source`` to ``target`` through a tet mesh.
 
     source, target : (n, 3) float, the same surface (shared ``faces``) in two shapes;
@@ -112,7 +113,9 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     ``ftol`` for a quick preview;
     mesher : "lattice" (default: copies of the lattice cubes that hold the solid, one per
     piece of it, the same for the same input; ``core.lattice``) or "ftetwild" (fTetWild's tet
-    mesh, whose boundary follows the surface; different from run to run, cached).
+    mesh, whose boundary follows the surface; different from run to run, cached);
+    rotation_fits : the surface layer's local/global steps that fit its triangles' rotations
+    to the surface (None: ``surface_layer.ROTATION_FITS``; 0 for a quick preview).
 
     The stages are :func:`run_stages`'s, with the solve of ``morph_tets`` and the map back of
     ``map_back.SurfaceMapper``. Returns :class:`SurfaceMorphResult` with frames (k, n, 3)
@@ -131,7 +134,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     def map_back(tet_mesh, embedding, scale):
         return SurfaceMapper([source, target], faces, tet_mesh, embedding, times, scale,
                              KeySpline([0.0, 1.0]), still=anchors is None,
-                             linear_volume=volume == "linear")
+                             linear_volume=volume == "linear", rotation_fits=rotation_fits)
 
     result = run_stages([source, target], faces, solve, map_back, anchors=anchors,
                         resolution=resolution, progress=progress, cancel=cancel,

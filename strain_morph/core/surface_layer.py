@@ -25,7 +25,19 @@ solve's surface ``p(t)``::
 
 (A_f triangle areas, a_i vertex areas, s the size of the shape: the second term only
 fixes the placement and the shape's coarsest modes; everything finer comes from the
-gradients, whose rotations are the volume's). The enclosed volume is given by the caller
+gradients).
+
+The rotations ``Q_f(t) exp(t log dR_f)`` are each triangle's own: where the residual
+rotations of neighbouring triangles differ (a strongly stretched patch, whose polar rotations
+are far apart), the gradients at time t do not fit together, and the least-squares surface
+gives the edges between them lengths that dip and rise again on the way. So the rotations
+are then fitted to the surface as well: ``ROTATION_FITS`` local/global steps (Sorkine and
+Alexa 2007) keep the interpolated stretch ``U_f(t) = (1 - t) I + t dS_f`` and replace each
+rotation by the one nearest to the triangle's current frame map times ``U_f(t)^T`` (its
+edges and normal, :func:`triangle_frames`), then solve for the surface again. Each step
+brings the edge lengths nearer the interpolated stretch's; the volume's rotations are the
+start, so the large turns stay the volume's. At t = 0 and t = 1 the gradients fit together
+exactly and the steps change nothing. The enclosed volume is given by the caller
 (one Lagrange multiplier, one Newton step on the cubic constraint): the volume the tets
 carry plus the residual's share (``map_back``), or without one the volume of ``p(t)``; the
 layer adds surface detail and leaves the volume to the physics.
@@ -44,12 +56,22 @@ from scipy.spatial.transform import Rotation
 from .strain import as_rows, cross3, inv3, polar_rotation, rotation_rows, rows_product
 
 
-def triangle_frames(points, faces):
-    """Frame of every triangle: (f, 3, 3) with columns e1, e2, n / sqrt|n|.
+def triangle_frames(points, faces, rows=False):
+    """Frame of every triangle: (f, 3, 3) with columns e1, e2, n / sqrt|n| (``rows``: as rows
+    (9, f), ``strain.as_rows``).
 
     points : (n, 3); faces : (f, 3). e1, e2 are the edges from the first corner and
     n = e1 x e2 (so the third column scales like a length).
     """
+    if rows:
+        x = np.ascontiguousarray(np.asarray(points, float).T)
+        P = [x[:, faces[:, k]] for k in range(3)]
+        e1, e2 = P[1] - P[0], P[2] - P[0]
+        n = cross3(e1, e2, rows=True)
+        n /= np.sqrt(np.maximum(np.sqrt(np.einsum("ij,ij->j", n, n)), 1e-300))
+        out = np.empty((9, len(faces)))
+        out[0::3], out[1::3], out[2::3] = e1, e2, n  # row 3 i + j: component i of column j
+        return out
     P = points[faces]
     e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
     n = np.cross(e1, e2)
@@ -81,6 +103,10 @@ def triangle_gradient(points, faces):
 #: The layer's enclosed volume is met to this fraction of it, in at most this many steps.
 VOLUME_RTOL = 1e-6
 VOLUME_STEPS = 4
+#: Local/global steps that fit the triangles' rotations to the surface (module docstring),
+#: and the fraction of the volume met by the placements before the last of them.
+ROTATION_FITS = 2
+FIT_VOLUME_RTOL = 1e-4
 
 
 class SurfaceLayer:
@@ -89,12 +115,17 @@ class SurfaceLayer:
     source, target : (n, 3); faces : (f, 3); rotation_1 : (f, 3, 3), the volume's rotation
     of every triangle at t = 1; scale : the length above which the layer follows the volume
     solve's surface; held : (n,) bool, the vertices that keep ``held_at`` ((h, 3), their
-    positions in every frame) or, without it, the volume's answer.
+    positions in every frame) or, without it, the volume's answer; rotation_fits : the
+    local/global steps that fit the rotations to the surface (None: ``ROTATION_FITS``).
     """
 
-    def __init__(self, source, target, faces, rotation_1, scale, held=None, held_at=None):
+    def __init__(self, source, target, faces, rotation_1, scale, held=None, held_at=None,
+                 rotation_fits=None):
         self.source = np.asarray(source, float)
         self.faces = np.asarray(faces, np.int64)
+        self.rotation_fits = ROTATION_FITS if rotation_fits is None else int(rotation_fits)
+        # the source triangles' frames inverted, as rows: frame map = frames(x) @ this
+        self._frames0_inv = as_rows(inv3(triangle_frames(self.source, self.faces)))
         n = len(self.source)
         G, area = triangle_gradient(self.source, self.faces)
         self.G = G
@@ -144,14 +175,36 @@ class SurfaceLayer:
         """Surface (n, 3) with the triangle deformations ``rotation_t exp(omega_t) stretch_t``
         (the residual rotation vectors (f, 3) and stretches (f, 3, 3) interpolated to the
         frame's time by the caller), placed by ``prior`` (n, 3), enclosing ``volume`` (a
-        float; None: the volume ``prior`` encloses). ``rows``: the rotations and stretches
-        are given as rows (9, f) and the rotation vectors as rows (3, f) (``strain.as_rows``).
+        float; None: the volume ``prior`` encloses), the rotations then fitted to the surface
+        by ``rotation_fits`` local/global steps (module docstring). ``rows``: the rotations
+        and stretches are given as rows (9, f) and the rotation vectors as rows (3, f)
+        (``strain.as_rows``).
         """
         # the 3x3 products as rows (strain.as_rows): several times faster than np.matmul here
         if not rows:
             rotation_t, stretch_t = as_rows(rotation_t), as_rows(stretch_t)
             omega_t = np.ascontiguousarray(np.asarray(omega_t, float).T)
+        if volume is None:
+            volume = enclosed_volume(prior, self.faces)
         D = rows_product(rows_product(rotation_t, rotation_rows(omega_t, rows=True)), stretch_t)
+        fits = self.rotation_fits
+        # the placements before the last meet the volume more loosely: only their rotations
+        # are kept
+        x, push = self._place(D, prior, volume, rtol=FIT_VOLUME_RTOL if fits else VOLUME_RTOL)
+        for k in range(fits):
+            # the rotation nearest the frame map times U^T, then the surface for it
+            A = rows_product(triangle_frames(x, self.faces, rows=True), self._frames0_inv)
+            R = polar_rotation(rows_product(A, stretch_t, transpose_b=True), rows=True)
+            x, push = self._place(rows_product(R, stretch_t), prior, volume, push,
+                                  rtol=VOLUME_RTOL if k == fits - 1 else FIT_VOLUME_RTOL)
+        return x
+
+    def _place(self, D, prior, volume, push=None, rtol=VOLUME_RTOL):
+        """The surface (n, 3) whose triangles' gradients best fit the deformations D (rows
+        (9, f)) of the source's, placed by ``prior`` (n, 3), enclosing ``volume``; returns
+        (it, the move its volume constraint made). push : that move of a placement just
+        before, taken first (the constraint's multiplier changes little between the
+        rotation fits); rtol : the volume is met to this fraction of it."""
         # [f, d, c] = sum_e grad0[f, d, e] D[f, c, e], as rows 3 d + c
         grad = rows_product(self._grad0_rows, D, transpose_b=True)
         rhs = np.empty(np.shape(prior))
@@ -170,19 +223,20 @@ class SurfaceLayer:
         # min energy subject to V(x) = volume: Newton steps x += lam K^-1 grad V, each leaving
         # a relative volume error of about the square of the one before (a gap of 1% -> 1e-4
         # of it), until it is below VOLUME_RTOL (two steps from a gap of a few percent)
-        if volume is None:
-            volume = enclosed_volume(prior, self.faces)
+        unconstrained = x[free].copy()
+        if push is not None:
+            x[free] += push
         for _ in range(VOLUME_STEPS):
             g = volume_gradient(x, self.faces)
             gap = float(volume) - float(np.vdot(x, g)) / 3.0  # x . grad V = 3 V
-            if abs(gap) <= VOLUME_RTOL * abs(float(volume)):
+            if abs(gap) <= rtol * abs(float(volume)):
                 break
             step = self._lu.solve(g[free])
             curv = float(np.einsum("ij,ij->", g[free], step))
             if curv <= 0:
                 break
             x[free] += (gap / curv) * step
-        return x
+        return x, x[free] - unconstrained
 
 
 def enclosed_volume(points, faces):

@@ -3,8 +3,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from strain_morph.core.meshes import bend
-from strain_morph.core.surface_layer import (SurfaceLayer, enclosed_volume, triangle_frames,
-                                             triangle_gradient, volume_gradient)
+from strain_morph.core.strain import as_rows, inv3, polar_rotation
+from strain_morph.core.surface_layer import (ROTATION_FITS, SurfaceLayer, enclosed_volume,
+                                             triangle_frames, triangle_gradient, volume_gradient)
 
 
 def tube(n_len=24, n_around=12, length=6.0, radius=0.5):
@@ -120,3 +121,50 @@ def test_the_layer_encloses_the_volume_it_is_asked(factor):
     x = layer.solve(eye, prior, omega, stretch, volume=factor * V)
     assert enclosed_volume(x, faces) == pytest.approx(factor * V, rel=1.5e-6)
     assert enclosed_volume(layer.solve(eye, prior, omega, stretch), faces) == pytest.approx(V, rel=1e-6)
+
+
+def triangle_rotations(a, b, faces):
+    """The polar rotation of every triangle's frame map from shape a to shape b."""
+    return polar_rotation(triangle_frames(b, faces) @ inv3(triangle_frames(a, faces)))
+
+
+def test_triangle_frames_as_rows():
+    pts, faces = tube()
+    assert np.allclose(triangle_frames(pts, faces, rows=True), as_rows(triangle_frames(pts, faces)))
+
+
+def test_rotation_fits_keep_what_fits_together():
+    # a bend is isometric: the half-bent tube, given its own rotations, is what the layer
+    # returns with or without the rotation fits (they start where the gradients fit)
+    pts, faces = tube()
+    target, half = bend(pts, np.radians(150)), bend(pts, np.radians(75))
+    R1, Rh = triangle_rotations(pts, target, faces), triangle_rotations(pts, half, faces)
+    for fits in (0, ROTATION_FITS):
+        layer = SurfaceLayer(pts, target, faces, R1, 100.0, rotation_fits=fits)
+        x = layer.frame(0.5, Rh, half)
+        assert np.abs(edge_lengths(x, faces) / edge_lengths(half, faces) - 1).max() < 1e-3
+        assert np.allclose(layer.frame(1.0, R1, target), target, atol=1e-9)
+        assert np.allclose(layer.frame(0.0, np.broadcast_to(np.eye(3), R1.shape), pts), pts,
+                           atol=1e-9)
+
+
+def test_rotation_fits_take_the_rotations_from_the_surface():
+    # rotations off by a different random turn (up to about 60 degrees) on every triangle
+    # half way: their gradients do not fit together and the edges between them stretch and
+    # shrink; each local/global step brings the edge lengths nearer the bend's, which keeps
+    # them, and the volume stays the one asked
+    pts, faces = tube()
+    target, half = bend(pts, np.radians(150)), bend(pts, np.radians(75))
+    R1, Rh = triangle_rotations(pts, target, faces), triangle_rotations(pts, half, faces)
+    noise = Rotation.from_rotvec(np.random.default_rng(1).normal(size=(len(faces), 3))
+                                 * np.radians(25)).as_matrix()
+    errors = []
+    for fits in range(5):
+        layer = SurfaceLayer(pts, target, faces, R1, 100.0, rotation_fits=fits)
+        x = layer.frame(0.5, Rh @ noise, half)
+        errors.append(np.abs(edge_lengths(x, faces) / edge_lengths(half, faces) - 1).mean())
+        assert enclosed_volume(x, faces) == pytest.approx(enclosed_volume(half, faces), rel=1e-6)
+    assert np.all(np.diff(errors) < 0)
+    assert errors[0] > 0.05  # without the fits the noise shows
+    assert errors[4] < 0.3 * errors[0]
+    assert SurfaceLayer(pts, target, faces, R1, 100.0).rotation_fits == ROTATION_FITS >= 1
