@@ -30,7 +30,7 @@ does on the main thread for the camel as a Blender mesh: the panel's cheap signa
 the copy of the Basis and the triangles when the work starts.
 
 Usage: python bench/bench_preview.py [--resolutions 20] [--frames 5] [--ftol 1e-6] [--grid-step 0.25]
-       [--repeat 2] [--pair camel] [--mesher lattice|ftetwild] [--in-process] [--prepared] [--copy-out]
+       [--rotation-fits 0] [--repeat 2] [--pair camel] [--mesher lattice|ftetwild] [--in-process] [--prepared] [--copy-out]
        [--bake]
        [--reference 20] [--knobs] [--responsiveness]
 """
@@ -60,7 +60,7 @@ def cpu_seconds():
 
 
 def run(src, dst, faces, resolution, frames, ftol, in_process, prepared, grid_step=None,
-        mesher="ftetwild"):
+        mesher="ftetwild", rotation_fits=0):
     """One preview-like morph in a fresh cache: (wall s, own CPU s, child CPU s, result)."""
     options = dict({"ftol": ftol} if ftol else {}, **({"grid_step": grid_step} if grid_step else {}))
     options = options or None
@@ -72,7 +72,8 @@ def run(src, dst, faces, resolution, frames, ftol, in_process, prepared, grid_st
         t0 = time.perf_counter()
         r = core.morph_surface(src, dst, faces, np.linspace(0.0, 1.0, frames),
                                resolution=resolution, cache_dir=tmp, in_process=in_process,
-                               solver_options=options, mesher=mesher)
+                               solver_options=options, mesher=mesher,
+                               rotation_fits=rotation_fits)
         wall = time.perf_counter() - t0
         own1, child1 = cpu_seconds()
         return wall, own1 - own0, child1 - child0, r
@@ -228,6 +229,8 @@ def main(argv=None):
                     help="the solver's stop rule for the preview (0: the strict default)")
     ap.add_argument("--grid-step", type=float, default=0.25,
                     help="the continuation's grid step (the preview's 1/4; 0: the full bake's)")
+    ap.add_argument("--rotation-fits", type=int, default=0,
+                    help="the surface layer's rotation fits (the preview's 0)")
     ap.add_argument("--repeat", type=int, default=2, help="runs per resolution")
     ap.add_argument("--pair", choices=sorted(PAIRS), default="camel")
     ap.add_argument("--mesher", choices=core.MESHERS, default="lattice",
@@ -290,7 +293,7 @@ def main(argv=None):
     for res in a.resolutions:
         for k in range(a.repeat):
             total, own, child, r = run(src, dst, faces, res, a.frames, a.ftol, a.in_process,
-                                       a.prepared, a.grid_step, a.mesher)
+                                       a.prepared, a.grid_step, a.mesher, a.rotation_fits)
             parts = "  ".join(f"{name} {sec:.2f}" for name, sec in r.timings.items())
             its = sum(s["iterations"] for s in r.stats)
             off = ""

@@ -188,15 +188,15 @@ class SurfaceLayer:
             volume = enclosed_volume(prior, self.faces)
         D = rows_product(rows_product(rotation_t, rotation_rows(omega_t, rows=True)), stretch_t)
         fits = self.rotation_fits
-        # the placements before the last meet the volume more loosely: only their rotations
-        # are kept
+        # only the rotations of the placements before the last are kept: the first meets the
+        # volume loosely, those after it take its constraint's move over
         x, push = self._place(D, prior, volume, rtol=FIT_VOLUME_RTOL if fits else VOLUME_RTOL)
         for k in range(fits):
             # the rotation nearest the frame map times U^T, then the surface for it
             A = rows_product(triangle_frames(x, self.faces, rows=True), self._frames0_inv)
             R = polar_rotation(rows_product(A, stretch_t, transpose_b=True), rows=True)
             x, push = self._place(rows_product(R, stretch_t), prior, volume, push,
-                                  rtol=VOLUME_RTOL if k == fits - 1 else FIT_VOLUME_RTOL)
+                                  rtol=VOLUME_RTOL if k == fits - 1 else None)
         return x
 
     def _place(self, D, prior, volume, push=None, rtol=VOLUME_RTOL):
@@ -204,7 +204,8 @@ class SurfaceLayer:
         (9, f)) of the source's, placed by ``prior`` (n, 3), enclosing ``volume``; returns
         (it, the move its volume constraint made). push : that move of a placement just
         before, taken first (the constraint's multiplier changes little between the
-        rotation fits); rtol : the volume is met to this fraction of it."""
+        rotation fits); rtol : the volume is met to this fraction of it (None: the push
+        alone)."""
         # [f, d, c] = sum_e grad0[f, d, e] D[f, c, e], as rows 3 d + c
         grad = rows_product(self._grad0_rows, D, transpose_b=True)
         rhs = np.empty(np.shape(prior))
@@ -226,11 +227,11 @@ class SurfaceLayer:
         unconstrained = x[free].copy()
         if push is not None:
             x[free] += push
-        for _ in range(VOLUME_STEPS):
-            g = volume_gradient(x, self.faces)
-            gap = float(volume) - float(np.vdot(x, g)) / 3.0  # x . grad V = 3 V
+        for _ in range(VOLUME_STEPS if rtol is not None else 0):
+            gap = float(volume) - enclosed_volume(x, self.faces)
             if abs(gap) <= rtol * abs(float(volume)):
                 break
+            g = volume_gradient(x, self.faces)
             step = self._lu.solve(g[free])
             curv = float(np.einsum("ij,ij->", g[free], step))
             if curv <= 0:
