@@ -34,13 +34,13 @@ gives the edges between them lengths that dip and rise again on the way. So the 
 are then fitted to the surface as well: ``ROTATION_FITS`` local/global steps (Sorkine and
 Alexa 2007) keep the interpolated stretch ``U_f(t) = (1 - t) I + t dS_f`` and replace each
 rotation by the one nearest to the triangle's current frame map times ``U_f(t)^T`` (its
-edges and normal, :func:`triangle_frames`), then solve for the surface again. Each step
-brings the edge lengths nearer the interpolated stretch's; the volume's rotations are the
-start, so the large turns stay the volume's. At t = 0 and t = 1 the gradients fit together
-exactly and the steps change nothing. The enclosed volume is given by the caller
-(one Lagrange multiplier, one Newton step on the cubic constraint): the volume the tets
-carry plus the residual's share (``map_back``), or without one the volume of ``p(t)``; the
-layer adds surface detail and leaves the volume to the physics.
+edges and normal, :func:`triangle_frames`), then solve for the surface again. The volume's
+rotations are the start, so the large turns stay the volume's; on the cats and the camel (and
+in the tests) each step brought the edge lengths nearer the interpolated stretch's. At t = 0
+and t = 1 the gradients fit together exactly and the steps change nothing. The enclosed volume
+is given by the caller (one Lagrange multiplier, Newton steps on the cubic constraint to
+``VOLUME_RTOL`` of it): the straight line between the keys' volumes, or the volume the tets
+carry plus the residual's share (``map_back``), or without one the volume of ``p(t)``.
 Vertices ``held`` keep given positions (what is still: with automatic frames, the vertices
 identical in every key, where they are) or the volume's answer, x_i = p_i(t).
 One sparse factorization serves every frame. At t = 0 all D_f are the identity and
