@@ -53,7 +53,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial.transform import Rotation
 
-from .strain import as_rows, cross3, inv3, polar_rotation, rotation_rows, rows_product
+from .strain import as_rows, cross3, det3, inv3, polar_rotation, rotation_rows, rows_product
 
 
 def triangle_frames(points, faces, rows=False):
@@ -125,7 +125,14 @@ class SurfaceLayer:
         self.faces = np.asarray(faces, np.int64)
         self.rotation_fits = ROTATION_FITS if rotation_fits is None else int(rotation_fits)
         # the source triangles' frames inverted, as rows: frame map = frames(x) @ this
-        self._frames0_inv = as_rows(inv3(triangle_frames(self.source, self.faces)))
+        frames0 = triangle_frames(self.source, self.faces)
+        # triangles of zero area (a collapsed edge) have no frame to invert; they carry no
+        # weight in the fit, and keep the identity
+        det0 = np.abs(det3(frames0))
+        self.degenerate = ~(det0 > 1e-30 * max(float(det0.max(initial=0.0)), 1e-300))
+        frames0[self.degenerate] = np.eye(3)
+        self._frames0_inv_stack = inv3(frames0)
+        self._frames0_inv = as_rows(self._frames0_inv_stack)
         n = len(self.source)
         G, area = triangle_gradient(self.source, self.faces)
         self.G = G
@@ -155,9 +162,9 @@ class SurfaceLayer:
         """(omega (f, 3), stretch (f, 3, 3)): the residual rotation vector and stretch of every
         triangle in the shape ``target`` (n, 3) against the volume's triangle rotations there
         (f, 3, 3)."""
-        D = triangle_frames(np.asarray(target, float), self.faces) @ inv3(
-            triangle_frames(self.source, self.faces))
+        D = triangle_frames(np.asarray(target, float), self.faces) @ self._frames0_inv_stack
         rest = np.swapaxes(rotation, 1, 2) @ D
+        rest[self.degenerate] = np.eye(3)
         dR = polar_rotation(rest)
         return Rotation.from_matrix(dR).as_rotvec(), np.swapaxes(dR, 1, 2) @ rest
 

@@ -470,3 +470,25 @@ def test_with_linear_volume_the_enclosed_volume_changes_at_a_steady_rate(tmp_pat
             assert off.max() < 2e-6
         else:
             assert off.max() > 1e-4                # fifty times the bound above
+
+
+@pytest.mark.parametrize("collapsed", ["source", "target", "both"])
+def test_triangles_of_zero_area_are_morphed_through(collapsed):
+    # an edge collapsed to a point (two triangles of zero area, common in real meshes): the
+    # morph has finite frames, the keys at its ends and its volume on the straight line
+    from strain_morph.core.meshes import bend
+    from strain_morph.core.surface_layer import enclosed_volume
+
+    P, F = icosphere(3)
+    P = P * [2.0, 0.5, 0.5]
+    flat = P.copy()
+    flat[F[0, 1]] = flat[F[0, 0]]
+    src = flat if collapsed in ("source", "both") else P
+    dst = bend(flat if collapsed in ("target", "both") else P, np.pi / 2)
+    times = np.linspace(0.0, 1.0, 5)
+    r = core.morph_surface(src, dst, F, times)
+    assert np.isfinite(r.frames).all()
+    assert np.array_equal(r.frames[0], src) and np.array_equal(r.frames[-1], dst)
+    V = np.array([enclosed_volume(X, F) for X in r.frames])
+    line = (1 - times) * V[0] + times * V[-1]
+    assert np.abs(V / line - 1).max() < 1e-5
