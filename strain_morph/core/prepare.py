@@ -28,6 +28,7 @@ import numpy as np
 from . import surface as _surface
 from .cache import ContentCache
 from .tetrahedralize import DEFAULT_MESHER, check_resolution
+from .weld import Weld
 
 __all__ = ["prepare_surface", "lower_thread_priority", "LOW_PRIORITY"]
 
@@ -69,6 +70,9 @@ def prepare_surface(source, faces, *, target=None, resolution=None, cancel=None,
     source, target, faces, _ = _surface._check_input(
         source, target if given_target else source, faces, np.zeros(1))
     res = check_resolution(resolution)
+    # welded as the morph welds them (without a target: the copies in the source)
+    weld = Weld([source, target], faces)
+    (source, target), faces = weld.keys, weld.faces
     _surface._check_cancel(cancel)
     cache = ContentCache(cache_dir)
     lowered = []

@@ -38,6 +38,7 @@ from .rigid_frame import axis_angle_matrix, x_rotation
 from .splines import KeySpline, RotationSpline
 from .strain import leading_minors, not_metric, signed_volumes, volume_ratio
 from .tetrahedralize import DEFAULT_MESHER
+from .weld import Weld
 
 
 def check_keys(keys, key_times):
@@ -324,6 +325,10 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
         _, _, faces_k, times_k = S._check_input(source, X, faces, times)
     faces, times = faces_k, times_k
     _check_options(interpolation, rigid, tangents, volume)
+    if anchors is not None:
+        anchors = check_anchors(anchors, len(source), "surface vertex")
+    weld = Weld(keys, faces)  # copies of a vertex (a seam) morph as one
+    keys, faces, anchors = weld.keys, weld.faces, weld.welded(anchors)
 
     def solve(tets, key_tets, tet_anchors, frame_weights, progress, on_frame):
         return morph_tets_sequence(None, tets, key_tets, key_times, times, anchors=tet_anchors,
@@ -339,6 +344,8 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
                              KeySpline(key_s, monotone=tangents == "monotone"), still=anchors is None,
                              linear_volume=volume == "linear", rotation_fits=rotation_fits)
 
-    return S.run_stages(keys, faces, solve, map_back, anchors=anchors, resolution=resolution,
-                        progress=progress, cancel=cancel, in_process=in_process,
-                        cache_dir=cache_dir, mesher=mesher)
+    result = S.run_stages(keys, faces, solve, map_back, anchors=anchors, resolution=resolution,
+                          progress=progress, cancel=cancel, in_process=in_process,
+                          cache_dir=cache_dir, mesher=mesher)
+    result.frames, result.anchors = weld.unweld(result.frames), weld.original(result.anchors)
+    return result

@@ -41,6 +41,7 @@ from .strain import signed_volumes
 from .surface_reference import (anchor_tet_vertices, frame_weights, held_tet_vertices,
                                 surface_anchors)
 from .target_fit import FitSettings, fit_target
+from .weld import Weld
 from .tetrahedralize import (DEFAULT_MESHER, MESHERS, check_resolution, lattice_mesh,
                              tetrahedralize)
 
@@ -123,6 +124,10 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
     """
     source, target, faces, times = _check_input(source, target, faces, times)
     check_volume(volume)
+    if anchors is not None:
+        anchors = check_anchors(anchors, len(source), "surface vertex")
+    weld = Weld([source, target], faces)  # copies of a vertex (a seam) morph as one
+    (source, target), faces, anchors = weld.keys, weld.faces, weld.welded(anchors)
 
     def solve(tets, key_tets, tet_anchors, frame_weights, progress, on_frame):
         return morph_tets(key_tets[0], tets, key_tets[1], times, anchors=tet_anchors,
@@ -140,6 +145,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
                         resolution=resolution, progress=progress, cancel=cancel,
                         in_process=in_process, cache_dir=cache_dir, mesher=mesher)
     result.fit = result.fit[0]
+    result.frames, result.anchors = weld.unweld(result.frames), weld.original(result.anchors)
     return result
 
 

@@ -189,3 +189,29 @@ def test_api_bake_issues_what_the_panel_reports_as_warnings(pair, helpers, recor
     with warnings.catch_warnings():
         warnings.simplefilter("error", api.MorphWarning)
         api.bake(src, tgt, frames=3, frame_start=1)
+
+
+def test_a_mesh_split_along_a_seam_stays_shut(helpers):
+    # edges split into two copies of their vertices (a UV seam, an imported mesh): the copies
+    # are one point of the body and stay together on every frame, as shape keys keep them
+    import bmesh
+
+    mesh = helpers.bar_mesh("SeamedMesh")
+    bm = bmesh.new()
+    bm.from_mesh(mesh)
+    ring = [e for e in bm.edges if all(abs(v.co.z - 0.5) < 1e-6 for v in e.verts)]
+    bmesh.ops.split_edges(bm, edges=ring)
+    bm.to_mesh(mesh)
+    bm.free()
+    src = helpers.link("Seamed", mesh)
+    tgt_mesh = mesh.copy()
+    helpers.set_positions(tgt_mesh, helpers.bend(helpers.positions(mesh), math.radians(60)))
+    tgt = helpers.link("SeamedTarget", tgt_mesh)
+    rest = helpers.positions(mesh)
+    _, first, index = np.unique(rest, axis=0, return_index=True, return_inverse=True)
+    index = np.asarray(index).reshape(-1)
+    assert len(first) < len(rest)                  # the split made copies
+    api.bake(src, tgt, frames=5)
+    for frame in range(1, 6):
+        co = helpers.evaluated_positions(src, frame)
+        np.testing.assert_array_equal(co, co[first][index])

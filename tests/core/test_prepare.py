@@ -194,3 +194,14 @@ def test_a_target_of_another_size_is_a_morph_error(tmp_path):
     src, tgt, f = stretched()
     with pytest.raises(MorphError):
         core.prepare_surface(src, f, target=tgt[:-1], resolution=RES, cache_dir=tmp_path)
+
+
+def test_a_seamed_mesh_is_prepared_as_the_morph_welds_it(tmp_path, counted):
+    from test_surface import seamed
+
+    P, F, _ = seamed(2)
+    tgt = P * [1.1, 1.0, 0.9]
+    pts, tets = core.prepare_surface(P, F, target=tgt, resolution=RES, cache_dir=tmp_path)
+    r = core.morph_surface(P, tgt, F, np.linspace(0, 1, 3), resolution=RES, cache_dir=tmp_path)
+    assert counted == {"ftetwild": 0, "contacts": 1}
+    np.testing.assert_array_equal(r.tet_mesh[1], tets)

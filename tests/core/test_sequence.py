@@ -402,3 +402,14 @@ def test_through_keys_every_volume_ratio_follows_the_keys_spline():
         l, w = np.sqrt(s * c), np.sqrt(s)
         assert np.ptp(X[:, 0]) == pytest.approx(2 * l, rel=1e-6)
         assert np.ptp(X[:, 1]) == pytest.approx(w, rel=1e-6)
+
+
+def test_a_seam_stays_shut_through_keys():
+    from test_surface import seamed
+
+    P, F, copies = seamed(2)
+    keys = [P, bend(P, np.pi / 4), bend(P, np.pi / 2)]
+    r = core.morph_sequence(keys, F, [0.0, 0.5, 1.0], np.linspace(0.0, 1.0, 7), resolution=RES)
+    assert np.isfinite(r.frames).all()
+    assert np.array_equal(r.frames[:, copies[:, 0]], r.frames[:, copies[:, 1]])
+    assert np.array_equal(r.frames[3], keys[1])

@@ -492,3 +492,38 @@ def test_triangles_of_zero_area_are_morphed_through(collapsed):
     V = np.array([enclosed_volume(X, F) for X in r.frames])
     line = (1 - times) * V[0] + times * V[-1]
     assert np.abs(V / line - 1).max() < 1e-5
+
+
+def seamed(level=3):
+    """An elongated icosphere cut along a seam: the upper triangles use copies of the seam's
+    vertices. (points, faces, copies (s, 2): each seam vertex and its copy)."""
+    P, F = icosphere(level)
+    P = P * [2.0, 0.5, 0.5]
+    seam = np.flatnonzero(np.abs(P[:, 1]) < 0.05)
+    copy = np.full(len(P), -1)
+    copy[seam] = len(P) + np.arange(len(seam))
+    upper = P[F].mean(axis=1)[:, 2] > 0
+    F2 = F.copy()
+    F2[upper] = np.where(copy[F[upper]] >= 0, copy[F[upper]], F[upper])
+    return np.vstack([P, P[seam]]), F2, np.stack([seam, copy[seam]], axis=1)
+
+
+def test_a_seam_stays_shut():
+    # copies of a vertex (a mesh split along a seam) are one point of the body: they move
+    # together, and the morph is the one of the welded mesh
+    from strain_morph.core.meshes import bend
+    from strain_morph.core.weld import Weld
+
+    P, F, copies = seamed()
+    Q = bend(P, np.pi / 2)
+    times = np.linspace(0.0, 1.0, 5)
+    r = core.morph_surface(P, Q, F, times, anchors=(0, 1, int(copies[0, 1])))
+    assert np.array_equal(r.frames[:, copies[:, 0]], r.frames[:, copies[:, 1]])
+    w = Weld([P, Q], F)
+    welded = core.morph_surface(w.keys[0], w.keys[1], w.faces, times,
+                                anchors=w.welded((0, 1, int(copies[0, 1]))))
+    assert np.array_equal(r.frames, welded.frames[:, w.index])
+    assert r.anchors == (0, 1, int(copies[0, 0]))  # the first copy
+    auto = core.morph_surface(P, Q, F, times)
+    assert max(auto.anchors) < len(P) and np.array_equal(
+        auto.frames[:, copies[:, 0]], auto.frames[:, copies[:, 1]])

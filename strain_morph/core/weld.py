@@ -1,0 +1,62 @@
+"""Copies of one vertex: vertices at the same place in every key, welded for the morph.
+
+Meshes split along seams (UV seams, hard edges, imported files) hold several vertices at one
+place, each in the triangles of its own side. They are one point of the body: Blender's
+shape keys move them together, and so must the morph. Unwelded, each side's surface layer
+would place its copy from its own triangles alone, and the seam would open part way. So the
+morph runs on the surface with every set of copies welded into one vertex (exactly equal
+coordinates in every key: a copy, not a neighbour that happens to come close), and every copy
+gets its vertex's frames. Triangles that welding collapses (two corners copies of one vertex)
+have no area and are dropped.
+"""
+
+import numpy as np
+
+__all__ = ["Weld"]
+
+
+class Weld:
+    """The welded surface of K keys (each (n, 3)) with shared faces (f, 3).
+
+    keys : K (n', 3) welded keys; faces : (f', 3) their triangles; index : (n,) int, the
+    welded vertex of every original one; first : (n',) int, the first original vertex of every
+    welded one; any : whether anything was welded (else the keys and faces are the originals).
+    """
+
+    def __init__(self, keys, faces):
+        keys = [np.asarray(X, float) for X in keys]
+        faces = np.asarray(faces, np.int64)
+        n = len(keys[0])
+        coords = np.concatenate(keys, axis=1)                        # (n, 3 K)
+        _, first, index = np.unique(coords, axis=0, return_index=True, return_inverse=True)
+        index = np.asarray(index).reshape(-1)
+        self.any = len(first) < n
+        if not self.any:
+            self.keys, self.faces = keys, faces
+            self.index, self.first = np.arange(n), np.arange(n)
+            return
+        # welded vertices numbered in the order of their first copy
+        order = np.argsort(first)
+        renumber = np.empty(len(first), np.int64)
+        renumber[order] = np.arange(len(first))
+        self.index, self.first = renumber[index], first[order]
+        self.keys = [X[self.first] for X in keys]
+        F = self.index[faces]
+        whole = (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])
+        self.faces = F[whole]
+
+    def welded(self, vertices):
+        """The welded vertices of original ``vertices`` (a tuple of ints, or None)."""
+        if vertices is None or not self.any:
+            return vertices
+        return tuple(int(self.index[int(v)]) for v in vertices)
+
+    def original(self, vertices):
+        """The first original copy of each welded vertex in ``vertices`` (a tuple of ints)."""
+        if not self.any:
+            return vertices
+        return tuple(int(self.first[int(v)]) for v in vertices)
+
+    def unweld(self, frames):
+        """Frames (k, n', 3) of the welded surface as frames (k, n, 3) of the original one."""
+        return frames if not self.any else frames[:, self.index]
