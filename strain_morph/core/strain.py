@@ -151,12 +151,12 @@ def polar_rotation(A, rows=False):
     rows_in = A if rows else A.reshape(-1, 9).T
     k = rows_in.shape[1]
     R = np.empty((9, k))
-    scale = np.abs(rows_in).max(axis=0)
+    scale = np.maximum(rows_in.max(axis=0), -rows_in.min(axis=0))  # no (9, k) temporary
     C, tmp = np.empty((9, k)), np.empty(k)
     _cofactor_rows(rows_in, C, tmp)
     det = rows_in[0] * C[0] + rows_in[1] * C[1] + rows_in[2] * C[2]
     ok = np.flatnonzero(det > 1e-6 * scale**3)
-    X = rows_in[:, ok] / scale[ok]
+    X = rows_in / scale if len(ok) == k else rows_in[:, ok] / scale[ok]
     Y, C = np.empty_like(X), C[:, :len(ok)]
     det, g, h, tmp = (np.empty(len(ok)) for _ in range(4))
     change = np.zeros(len(ok))
