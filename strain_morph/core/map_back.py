@@ -7,8 +7,9 @@ target``, is first carried in a local frame of each vertex: M_i(t), the barycent
 frame field continuous across tet faces; the vertex gets ``t M_i(t) M_i(1)^-1 r_i``, zero at
 t = 0 and exactly the target at t = 1. That surface places the gradient-domain layer
 (``surface_layer``), which gives the surface its own interpolation of what the volume
-does not carry, with the volume's rotations. Its enclosed volume is, with ``volume="linear"``
-(every part's volume changing at a steady rate), the straight line ``(1 - t) V(source) + t
+does not carry, its rotations starting from the volume's and then fitted to the surface.
+Its enclosed volume is, with ``volume="linear"`` (every part's volume changing at a steady
+rate), the straight line ``(1 - t) V(source) + t
 V(target)`` itself; otherwise the volume the tets carry (that of the embedded surface, moved by
 each tet's affine map: exactly its share of the tets' volumes) plus the residual's, ``t
 (V(target) - V(embedded fitted target))``: not the volume of the rigidly carried residual,
