@@ -180,18 +180,20 @@ def polar_rotation(A, rows=False):
         np.abs(C, out=C)
         C.max(axis=0, out=change)
         X, Y = Y, X
-        still = change >= 1e-12
+        # quadratic convergence: X = R (I + E) becomes R (I + E^2 / 2 + ...), so a step that
+        # changed no entry by more than 1e-6 leaves X within about 1e-12 of R
+        still = change >= 1e-6
         if not np.any(still):
             break
         if np.count_nonzero(still) <= len(still) // 2:
             # most have converged (well-conditioned matrices take 3-4 steps, a few up to
-            # 8): keep those, iterate on the rest alone
+            # 7): keep those, iterate on the rest alone
             R[:, active[~still]] = X[:, ~still]
             done[active[~still]] = True
             active, X, change = active[still], X[:, still], change[still]
             Y, C = np.empty_like(X), np.empty_like(X)
             det, g, h, tmp = (np.empty(len(active)) for _ in range(4))
-    converged = change < 1e-10
+    converged = change < 1e-6
     done[active[converged]] = True
     R[:, active[converged]] = X[:, converged]
     if not np.all(done):

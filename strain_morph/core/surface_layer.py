@@ -102,7 +102,7 @@ def triangle_gradient(points, faces):
 
 #: The layer's enclosed volume is met to this fraction of it, in at most this many steps.
 VOLUME_RTOL = 1e-6
-VOLUME_STEPS = 4
+VOLUME_STEPS = 8
 #: Local/global steps that fit the triangles' rotations to the surface (module docstring),
 #: and the fraction of the volume met by the placements before the last of them.
 ROTATION_FITS = 2
@@ -193,28 +193,31 @@ class SurfaceLayer:
             omega_t = np.ascontiguousarray(np.asarray(omega_t, float).T)
         if volume is None:
             volume = enclosed_volume(prior, self.faces)
-        D = rows_product(rows_product(rotation_t, rotation_rows(omega_t, rows=True)), stretch_t)
+        # with D = R U the gradients are grad0 D^T = (grad0 U^T) R^T, and the rotation fits'
+        # matrices frames(x) frames0^-1 U^T: both products with U made once per frame
+        grad_u = rows_product(self._grad0_rows, stretch_t, transpose_b=True)
+        fit_u = rows_product(self._frames0_inv, stretch_t, transpose_b=True)
+        R = rows_product(rotation_t, rotation_rows(omega_t, rows=True))
         fits = self.rotation_fits
         # only the rotations of the placements before the last are kept: the first meets the
         # volume loosely, those after it take its constraint's move over
-        x, push = self._place(D, prior, volume, rtol=FIT_VOLUME_RTOL if fits else VOLUME_RTOL)
+        x, push, chord = self._place(rows_product(grad_u, R, transpose_b=True), prior, volume,
+                                     rtol=FIT_VOLUME_RTOL if fits else VOLUME_RTOL)
         for k in range(fits):
             # the rotation nearest the frame map times U^T, then the surface for it
-            A = rows_product(triangle_frames(x, self.faces, rows=True), self._frames0_inv)
-            R = polar_rotation(rows_product(A, stretch_t, transpose_b=True), rows=True)
-            x, push = self._place(rows_product(R, stretch_t), prior, volume, push,
-                                  rtol=VOLUME_RTOL if k == fits - 1 else None)
+            R = polar_rotation(rows_product(triangle_frames(x, self.faces, rows=True), fit_u),
+                               rows=True)
+            x, push, chord = self._place(rows_product(grad_u, R, transpose_b=True), prior, volume,
+                                         push, VOLUME_RTOL if k == fits - 1 else None, chord)
         return x
 
-    def _place(self, D, prior, volume, push=None, rtol=VOLUME_RTOL):
-        """The surface (n, 3) whose triangles' gradients best fit the deformations D (rows
-        (9, f)) of the source's, placed by ``prior`` (n, 3), enclosing ``volume``; returns
-        (it, the move its volume constraint made). push : that move of a placement just
-        before, taken first (the constraint's multiplier changes little between the
-        rotation fits); rtol : the volume is met to this fraction of it (None: the push
-        alone)."""
-        # [f, d, c] = sum_e grad0[f, d, e] D[f, c, e], as rows 3 d + c
-        grad = rows_product(self._grad0_rows, D, transpose_b=True)
+    def _place(self, grad, prior, volume, push=None, rtol=VOLUME_RTOL, chord=None):
+        """The surface (n, 3) whose triangles' gradients best fit ``grad`` (rows (9, f), entry
+        3 d + c the derivative along d of coordinate c: the source's gradients times the
+        deformations), placed by ``prior`` (n, 3), enclosing ``volume``; returns (it, the move
+        its volume constraint made). push : that move of a placement just before, taken first
+        (the constraint's multiplier changes little between the rotation fits); rtol : the
+        volume is met to this fraction of it (None: the push alone)."""
         rhs = np.empty(np.shape(prior))
         for c in range(3):
             rhs[:, c] = self._GtA_rows @ grad[c::3].ravel()
@@ -228,23 +231,31 @@ class SurfaceLayer:
             if self.held_at is not None:
                 x[self.held] = self.held_at
             x[free] = self._lu.solve(rhs[free] - self._coupling @ x[self.held])
-        # min energy subject to V(x) = volume: Newton steps x += lam K^-1 grad V, each leaving
-        # a relative volume error of about the square of the one before (a gap of 1% -> 1e-4
-        # of it), until it is below VOLUME_RTOL (two steps from a gap of a few percent)
+        # min energy subject to V(x) = volume: steps x += lam K^-1 grad V until the gap is
+        # below rtol. The direction K^-1 grad V (``chord``) is kept from step to step and from
+        # a placement to the next while each step leaves at most a tenth of the gap before it
+        # (grad V changes by a fraction of the moves: a gap of 1% leaves about 1e-4 of it),
+        # and made again at the current surface otherwise (Shamanskii's rule for Newton)
         unconstrained = x[free].copy()
         if push is not None:
             x[free] += push
+        last = np.inf
         for _ in range(VOLUME_STEPS if rtol is not None else 0):
             gap = float(volume) - enclosed_volume(x, self.faces)
             if abs(gap) <= rtol * abs(float(volume)):
                 break
-            g = volume_gradient(x, self.faces)
-            step = self._lu.solve(g[free])
-            curv = float(np.einsum("ij,ij->", g[free], step))
+            if abs(gap) > 0.1 * last:
+                chord = None
+            last = abs(gap)
+            if chord is None:
+                g = volume_gradient(x, self.faces)[free]
+                step = self._lu.solve(g)
+                chord = step, float(np.einsum("ij,ij->", g, step))
+            step, curv = chord
             if curv <= 0:
                 break
             x[free] += (gap / curv) * step
-        return x, x[free] - unconstrained
+        return x, x[free] - unconstrained, chord
 
 
 def enclosed_volume(points, faces):
