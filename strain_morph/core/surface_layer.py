@@ -215,9 +215,11 @@ class SurfaceLayer:
         """The surface (n, 3) whose triangles' gradients best fit ``grad`` (rows (9, f), entry
         3 d + c the derivative along d of coordinate c: the source's gradients times the
         deformations), placed by ``prior`` (n, 3), enclosing ``volume``; returns (it, the move
-        its volume constraint made). push : that move of a placement just before, taken first
-        (the constraint's multiplier changes little between the rotation fits); rtol : the
-        volume is met to this fraction of it (None: the push alone)."""
+        its volume constraint made, the constraint's direction). push : that move of a
+        placement just before, taken first (the constraint's multiplier changes little between
+        the rotation fits); rtol : the volume is met to this fraction of it (None: the push
+        alone); chord : the direction (K^-1 grad V (free, 3), grad V . K^-1 grad V) of a
+        placement before, or None."""
         rhs = np.empty(np.shape(prior))
         for c in range(3):
             rhs[:, c] = self._GtA_rows @ grad[c::3].ravel()
