@@ -108,31 +108,6 @@ def rows_product(A, B, transpose_b=False):
     return out
 
 
-def rotation_rows(omega, rows=False):
-    """The rotations exp([omega]x) of rotation vectors omega (k, 3) (axis times angle; with
-    ``rows`` as rows (3, k)) as rows (9, k) (:func:`as_rows`), through the unit quaternion
-    (cos(a/2), sin(a/2) omega / a), a = |omega|: ``R = (w^2 - |v|^2) I + 2 v v^T + 2 w [v]x``.
-    Plain numpy passes, which leave Python's lock to other threads between them (scipy's
-    ``Rotation`` holds it throughout)."""
-    omega = np.asarray(omega, float)
-    v = 0.5 * (omega if rows else np.ascontiguousarray(omega.T))     # (3, k): half angles
-    h = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    w = np.cos(h)
-    v *= np.divide(np.sin(h), h, out=np.ones_like(h), where=h > 0)   # sin(a/2) omega / a
-    R = np.empty((9, v.shape[1]))
-    diag = w * w - (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    for i in range(3):
-        for j in range(3):
-            np.multiply(v[i], v[j], out=R[3 * i + j])
-            R[3 * i + j] *= 2.0
-        R[4 * i] += diag
-    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):   # 2 w [v]x: R_ij -= 2 w v_k, R_ji += it
-        wv = 2.0 * w * v[k]
-        R[3 * i + j] -= wv
-        R[3 * j + i] += wv
-    return R
-
-
 def polar_rotation(A, rows=False):
     """The rotation nearest each 3x3 matrix: R (det +1) minimizing |A - R|_F; (..., 3, 3), or
     with ``rows`` matrices as rows (9, k) in and out (:func:`as_rows`).

@@ -51,9 +51,8 @@ reproduced exactly.
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.spatial.transform import Rotation
-
-from .strain import as_rows, cross3, det3, inv3, polar_rotation, rotation_rows, rows_product
+from .rotations import rotation_rows, rotation_vectors
+from .strain import as_rows, cross3, det3, from_rows, inv3, polar_rotation, rows_product
 
 
 def triangle_frames(points, faces, rows=False):
@@ -99,6 +98,9 @@ def triangle_gradient(points, faces):
     G = sp.csr_matrix((g.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * f, len(points)))
     return G, 0.5 * twice
 
+
+#: The rows (``strain.as_rows``) of the transposed matrices.
+_TRANSPOSED = [0, 3, 6, 1, 4, 7, 2, 5, 8]
 
 #: The layer's enclosed volume is met to this fraction of it, in at most this many steps.
 VOLUME_RTOL = 1e-6
@@ -162,11 +164,12 @@ class SurfaceLayer:
         """(omega (f, 3), stretch (f, 3, 3)): the residual rotation vector and stretch of every
         triangle in the shape ``target`` (n, 3) against the volume's triangle rotations there
         (f, 3, 3)."""
-        D = triangle_frames(np.asarray(target, float), self.faces) @ self._frames0_inv_stack
-        rest = np.swapaxes(rotation, 1, 2) @ D
-        rest[self.degenerate] = np.eye(3)
-        dR = polar_rotation(rest)
-        return Rotation.from_matrix(dR).as_rotvec(), np.swapaxes(dR, 1, 2) @ rest
+        D = rows_product(triangle_frames(np.asarray(target, float), self.faces, rows=True),
+                         self._frames0_inv)
+        rest = rows_product(as_rows(rotation)[_TRANSPOSED], D)
+        rest[:, self.degenerate] = as_rows(np.eye(3)[None])
+        dR = polar_rotation(rest, rows=True)
+        return rotation_vectors(dR, rows=True).T, from_rows(rows_product(dR[_TRANSPOSED], rest))
 
     def residual_angles(self):
         """(f,) degrees of the residual rotation of every triangle."""

@@ -104,21 +104,6 @@ def test_products_as_rows_match_matmul_and_round_trip():
     assert np.array_equal(from_rows(rows_product(rows, eye)), A)
 
 
-def test_rotation_rows_are_rodrigues_at_every_angle():
-    from strain_morph.core.strain import from_rows, rotation_rows
-
-    rng = np.random.default_rng(6)
-    omega = np.concatenate([rng.normal(size=(40, 3)), 1e-9 * rng.normal(size=(5, 3)),
-                            [[0.0, 0.0, 0.0], [np.pi, 0.0, 0.0], [0.0, 0.0, 3 * np.pi]]])
-    R = from_rows(rotation_rows(omega))
-    np.testing.assert_allclose(R, Rotation.from_rotvec(omega).as_matrix(), atol=1e-14)
-    np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape),
-                               atol=1e-14)
-    np.testing.assert_allclose(np.einsum("kij,kj->ki", R, omega), omega, atol=1e-14)  # the axis
-    assert np.array_equal(rotation_rows(np.ascontiguousarray(omega.T), rows=True),
-                          rotation_rows(omega))             # the vectors given as rows
-
-
 def test_polar_rotation_is_the_nearest_rotation_whatever_the_determinant():
     from strain_morph.core.strain import det3, polar_rotation
 
