@@ -96,7 +96,9 @@ class KeyCurve:
     def __call__(self, t):
         k, u = self.spline.segment(float(t))
         out = (1.0 - u) * self.values[k] + u * self.values[k + 1]
-        if 0.0 <= u <= 1.0:  # beyond the ends the end tangent is the chord: no correction
+        # beyond the ends the end tangent is the chord, and with two keys every tangent is:
+        # no correction
+        if 0.0 <= u <= 1.0 and len(self.values) > 2:
             out = out + self.spline.h[k] * (_h10(u) * self.start[k] + _h11(u) * self.end[k])
         return out
 
