@@ -38,8 +38,8 @@ edges and normal, :func:`triangle_frames`), then solve for the surface again. Th
 rotations are the start, so the large turns stay the volume's; on the cats and the camel (and
 in the tests) each step brought the edge lengths nearer the interpolated stretch's. At t = 0
 and t = 1 the gradients fit together exactly and the steps change nothing. The enclosed volume
-is given by the caller (one Lagrange multiplier, Newton steps on the cubic constraint to
-``VOLUME_RTOL`` of it): the straight line between the keys' volumes, or the volume the tets
+is given by the caller (one Lagrange multiplier, steps along K^-1 grad V on the cubic
+constraint to ``VOLUME_RTOL`` of it, the direction kept while it converges): the straight line between the keys' volumes, or the volume the tets
 carry plus the residual's share (``map_back``), or without one the volume of ``p(t)``.
 Vertices ``held`` keep given positions (what is still: with automatic frames, the vertices
 identical in every key, where they are) or the volume's answer, x_i = p_i(t).
@@ -240,7 +240,8 @@ class SurfaceLayer:
         # below rtol. The direction K^-1 grad V (``chord``) is kept from step to step and from
         # a placement to the next while each step leaves at most a tenth of the gap before it
         # (grad V changes by a fraction of the moves: a gap of 1% leaves about 1e-4 of it),
-        # and made again at the current surface otherwise (Shamanskii's rule for Newton)
+        # and made again at the current surface otherwise (a chord method with Shamanskii's
+        # refresh)
         unconstrained = x[free].copy()
         if push is not None:
             x[free] += push
