@@ -37,10 +37,13 @@ rotation by the one nearest to the triangle's current frame map times ``U_f(t)^T
 edges and normal, :func:`triangle_frames`), then solve for the surface again. The volume's
 rotations are the start, so the large turns stay the volume's; on the cats and the camel (and
 in the tests) each step brought the edge lengths nearer the interpolated stretch's. At t = 0
-and t = 1 the gradients fit together exactly and the steps change nothing. The enclosed volume
-is given by the caller (one Lagrange multiplier, steps along K^-1 grad V on the cubic
-constraint to ``VOLUME_RTOL`` of it, the direction kept while it converges): the straight line between the keys' volumes, or the volume the tets
-carry plus the residual's share (``map_back``), or without one the volume of ``p(t)``.
+and t = 1 the gradients fit together exactly and the steps change nothing. Every placement
+meets the enclosed volume (one Lagrange multiplier, steps along K^-1 grad V on the cubic
+constraint, the direction kept while it converges; ``FIT_VOLUME_RTOL`` of it before the last
+placement, ``VOLUME_RTOL`` at it), so the steps are a fixed-point iteration of the
+volume-constrained fit and more of them keep lowering its energy. The volume is given by the
+caller: the straight line between the keys' volumes, or the volume the tets carry plus the
+residual's share (``map_back``), or without one the volume of ``p(t)``.
 Vertices ``held`` keep given positions (what is still: with automatic frames, the vertices
 identical in every key, where they are) or the volume's answer, x_i = p_i(t).
 One sparse factorization serves every frame. At t = 0 all D_f are the identity and
@@ -106,7 +109,9 @@ _TRANSPOSED = [0, 3, 6, 1, 4, 7, 2, 5, 8]
 VOLUME_RTOL = 1e-6
 VOLUME_STEPS = 8
 #: Local/global steps that fit the triangles' rotations to the surface (module docstring),
-#: and the fraction of the volume met by the placements before the last of them.
+#: and the fraction of the volume met by the placements before the last one (every placement
+#: meets it: the steps are then a fixed-point iteration of the volume-constrained fit, and
+#: more of them keep lowering its energy).
 ROTATION_FITS = 2
 FIT_VOLUME_RTOL = 1e-4
 
@@ -202,8 +207,8 @@ class SurfaceLayer:
         fit_u = rows_product(self._frames0_inv, stretch_t, transpose_b=True)
         R = rows_product(rotation_t, rotation_rows(omega_t, rows=True))
         fits = self.rotation_fits
-        # only the rotations of the placements before the last are kept: the first meets the
-        # volume loosely, those after it take its constraint's move over
+        # only the rotations of the placements before the last are kept: they meet the volume
+        # to FIT_VOLUME_RTOL, each starting from the move of the one before
         x, push, chord = self._place(rows_product(grad_u, R, transpose_b=True), prior, volume,
                                      rtol=FIT_VOLUME_RTOL if fits else VOLUME_RTOL)
         for k in range(fits):
@@ -211,7 +216,8 @@ class SurfaceLayer:
             R = polar_rotation(rows_product(triangle_frames(x, self.faces, rows=True), fit_u),
                                rows=True)
             x, push, chord = self._place(rows_product(grad_u, R, transpose_b=True), prior, volume,
-                                         push, VOLUME_RTOL if k == fits - 1 else None, chord)
+                                         push, VOLUME_RTOL if k == fits - 1 else FIT_VOLUME_RTOL,
+                                         chord)
         return x
 
     def _place(self, grad, prior, volume, push=None, rtol=VOLUME_RTOL, chord=None):
@@ -221,8 +227,8 @@ class SurfaceLayer:
         its volume constraint made, the constraint's direction). push : that move of a
         placement just before, taken first (the constraint's multiplier changes little between
         the rotation fits); rtol : the volume is met to this fraction of it (None: the push
-        alone); chord : the direction (K^-1 grad V (free, 3), grad V . K^-1 grad V) of a
-        placement before, or None."""
+        alone); chord : the direction (K^-1 grad V (free, 3)) of a placement before and the
+        volume's slope along it, or None."""
         rhs = np.empty(np.shape(prior))
         for c in range(3):
             rhs[:, c] = self._GtA_rows @ grad[c::3].ravel()
@@ -238,21 +244,24 @@ class SurfaceLayer:
             x[free] = self._lu.solve(rhs[free] - self._coupling @ x[self.held])
         # min energy subject to V(x) = volume: steps x += lam K^-1 grad V until the gap is
         # below rtol. The direction K^-1 grad V (``chord``) is kept from step to step and from
-        # a placement to the next while each step leaves at most a tenth of the gap before it
-        # (grad V changes by a fraction of the moves: a gap of 1% leaves about 1e-4 of it),
-        # and made again at the current surface otherwise (a chord method with Shamanskii's
-        # refresh)
+        # a placement to the next, with the volume's slope along it from the last step
+        # (secant), while each step leaves at most a tenth of the gap before it (grad V changes
+        # by a fraction of the moves: a gap of 1% leaves about 1e-4 of it), and made again at
+        # the current surface otherwise (Shamanskii's refresh)
         unconstrained = x[free].copy()
         if push is not None:
             x[free] += push
-        last = np.inf
+        last, moved = np.inf, None
         for _ in range(VOLUME_STEPS if rtol is not None else 0):
             gap = float(volume) - enclosed_volume(x, self.faces)
             if abs(gap) <= rtol * abs(float(volume)):
                 break
             if abs(gap) > 0.1 * last:
                 chord = None
-            last = abs(gap)
+            elif moved is not None and (last_gap - gap) / moved > 0:
+                # the volume's slope along the direction, as the last step found it (secant)
+                chord = chord[0], (last_gap - gap) / moved
+            last, last_gap = abs(gap), gap
             if chord is None:
                 g = volume_gradient(x, self.faces)[free]
                 step = self._lu.solve(g)
@@ -260,7 +269,8 @@ class SurfaceLayer:
             step, curv = chord
             if curv <= 0:
                 break
-            x[free] += (gap / curv) * step
+            moved = gap / curv
+            x[free] += moved * step
         return x, x[free] - unconstrained, chord
 
 
