@@ -148,43 +148,44 @@ def test_rotation_fits_keep_what_fits_together():
                            atol=1e-9)
 
 
-def test_rotation_fits_converge_with_the_volume_met_at_every_placement():
-    # the local/global steps are a fixed-point iteration of the volume-constrained fit: with
-    # every placement meeting the volume, many steps keep lowering the edge-length error of
-    # rotations off by random turns (placements that only carried the first one's volume move
-    # over stalled from eight steps on)
+def noisy_half_bend(fits):
+    """The tube half bent by the layer with ``fits`` steps from rotations off by a different
+    random turn (about 25 degrees, up to about 60) on every triangle: (the mean relative
+    edge-length error against the bend, which keeps lengths; the enclosed volume over the
+    bend's)."""
     pts, faces = tube()
     target, half = bend(pts, np.radians(150)), bend(pts, np.radians(75))
     R1, Rh = triangle_rotations(pts, target, faces), triangle_rotations(pts, half, faces)
     noise = Rotation.from_rotvec(np.random.default_rng(1).normal(size=(len(faces), 3))
                                  * np.radians(25)).as_matrix()
-    errors = []
-    for fits in (8, 16, 32):
-        layer = SurfaceLayer(pts, target, faces, R1, 100.0, rotation_fits=fits)
-        x = layer.frame(0.5, Rh @ noise, half)
-        errors.append(np.abs(edge_lengths(x, faces) / edge_lengths(half, faces) - 1).mean())
-        assert enclosed_volume(x, faces) == pytest.approx(enclosed_volume(half, faces), rel=1e-6)
+    x = SurfaceLayer(pts, target, faces, R1, 100.0, rotation_fits=fits).frame(0.5, Rh @ noise, half)
+    return (np.abs(edge_lengths(x, faces) / edge_lengths(half, faces) - 1).mean(),
+            enclosed_volume(x, faces) / enclosed_volume(half, faces))
+
+
+def test_rotation_fits_take_the_rotations_from_the_surface():
+    # the noisy rotations' gradients do not fit together and the edges between them stretch
+    # and shrink; each local/global step brings the edge lengths nearer the bend's, and the
+    # volume stays the one asked
+    errors, volumes = zip(*[noisy_half_bend(fits) for fits in range(5)])
+    np.testing.assert_allclose(volumes, 1.0, rtol=1e-6)
+    assert np.all(np.diff(errors) < 0)
+    assert errors[0] > 0.05  # without the fits the noise shows
+    assert errors[4] < 0.3 * errors[0]
+
+
+def test_rotation_fits_converge_with_the_volume_met_at_every_placement():
+    # the local/global steps are a fixed-point iteration of the volume-constrained fit: with
+    # every placement meeting the volume, many steps keep lowering the error (placements that
+    # only carried the first one's volume move over stalled from eight steps on)
+    errors, volumes = zip(*[noisy_half_bend(fits) for fits in (8, 16, 32)])
+    np.testing.assert_allclose(volumes, 1.0, rtol=1e-6)
     assert np.all(np.diff(errors) < 0)
     assert errors[-1] < 0.8 * errors[0]
 
 
-def test_rotation_fits_take_the_rotations_from_the_surface():
-    # rotations off by a different random turn (up to about 60 degrees) on every triangle
-    # half way: their gradients do not fit together and the edges between them stretch and
-    # shrink; each local/global step brings the edge lengths nearer the bend's, which keeps
-    # them, and the volume stays the one asked
+def test_the_default_fits_the_rotations():
     pts, faces = tube()
-    target, half = bend(pts, np.radians(150)), bend(pts, np.radians(75))
-    R1, Rh = triangle_rotations(pts, target, faces), triangle_rotations(pts, half, faces)
-    noise = Rotation.from_rotvec(np.random.default_rng(1).normal(size=(len(faces), 3))
-                                 * np.radians(25)).as_matrix()
-    errors = []
-    for fits in range(5):
-        layer = SurfaceLayer(pts, target, faces, R1, 100.0, rotation_fits=fits)
-        x = layer.frame(0.5, Rh @ noise, half)
-        errors.append(np.abs(edge_lengths(x, faces) / edge_lengths(half, faces) - 1).mean())
-        assert enclosed_volume(x, faces) == pytest.approx(enclosed_volume(half, faces), rel=1e-6)
-    assert np.all(np.diff(errors) < 0)
-    assert errors[0] > 0.05  # without the fits the noise shows
-    assert errors[4] < 0.3 * errors[0]
-    assert SurfaceLayer(pts, target, faces, R1, 100.0).rotation_fits == ROTATION_FITS >= 1
+    R1 = triangle_rotations(pts, bend(pts, np.radians(150)), faces)
+    assert SurfaceLayer(pts, bend(pts, np.radians(150)), faces, R1, 100.0).rotation_fits \
+        == ROTATION_FITS >= 1
