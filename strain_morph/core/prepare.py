@@ -70,7 +70,8 @@ def prepare_surface(source, faces, *, target=None, resolution=None, cancel=None,
     source, target, faces, _ = _surface._check_input(
         source, target if given_target else source, faces, np.zeros(1))
     res = check_resolution(resolution)
-    # welded as the morph welds them (without a target: the copies in the source)
+    # welded and moved as the morph welds and moves them (without a target: the copies in the
+    # source)
     weld = Weld([source, target], faces)
     (source, target), faces = weld.keys, weld.faces
     _surface._check_cancel(cancel)
@@ -91,4 +92,4 @@ def prepare_surface(source, faces, *, target=None, resolution=None, cancel=None,
         _surface._check_cancel(cancel)
         _surface.fit_stage(source, target, tet_input, moved, tet_points, tets, cache=cache,
                            clock=_surface._Clock(), cancel=cancel, hosts=hosts)
-    return tet_points, tets
+    return weld.moved_back(tet_points), tets

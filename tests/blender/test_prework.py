@@ -197,7 +197,14 @@ def test_world_space_work_is_what_the_bake_needs(pair, ui):
                                                 resolution=RES)) == RES
     assert bpy.ops.strain_morph.bake(frames=3) == {'FINISHED'}
     assert len(ui.runs) == 1
-    src.location = (0.0, 0.0, 0.0)              # another world position: another volume mesh
+    src.location = (0.0, 0.0, 0.0)      # moved only: the morph is computed at the source's
+    bpy.context.view_layer.update()     # centre, so the work is the same and comes from the cache
+    draw_panel()
+    run_timer()
+    assert prework.current().state == prework.DONE and len(ui.runs) == 1
+    assert prework.current().matches(job.gather(src, tgt, frames=2, space='WORLD',
+                                                resolution=RES)) == RES
+    src.rotation_euler = (0.0, 0.0, 0.0)        # turned in the world: another volume mesh
     bpy.context.view_layer.update()
     draw_panel()
     run_timer()

@@ -245,6 +245,21 @@ def test_rigid_target_gives_rigid_frames(cache):
     assert np.abs(edge_lengths(0.5 * (P + Q), F) / l0 - 1).max() > 0.1
 
 
+def test_a_shape_far_from_the_origin_morphs_as_it_does_near_it(cache):
+    # the morph of a moved pair is the same morph moved: at a million units from the origin
+    # (a shape a few units across) the volumes, sums of triple products of coordinates, would
+    # cancel to noise if the morph were computed there
+    P, F = ellipsoid()
+    Q = bent(P, np.pi / 3)
+    times = np.linspace(0.0, 1.0, 5)
+    near = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache)
+    away = np.array([1e6, -3e5, 2e5])
+    far = core.morph_surface(P + away, Q + away, F, times, resolution=RES, cache_dir=cache)
+    assert np.abs(far.frames - away - near.frames).max() <= 1e-6 * diagonal(P)
+    assert np.array_equal(far.frames[0], P + away) and np.array_equal(far.frames[-1], Q + away)
+    np.testing.assert_allclose(far.tet_mesh[0] - away, near.tet_mesh[0], rtol=0, atol=1e-6)
+
+
 def test_open_mesh(cache):
     P, F = ellipsoid()
     keep = P[F].mean(axis=1)[:, 0] < 0.7  # cut a cap off: a hole at +x
