@@ -33,7 +33,7 @@ from .checks import check_anchors, check_points
 from .errors import MorphError
 from .interpolation import METHODS, SHEAR_AXES, check_volume, with_volume
 from .map_back import SurfaceMapper
-from .pipeline import _check_input as _check_tets_input, _orient, identical_vertices, morph_keys
+from .pipeline import _check_input as _check_tets_input, _orient, morph_keys
 from .rigid_frame import axis_angle_matrix, x_rotation
 from .splines import KeySpline, RotationSpline
 from .strain import leading_minors, not_metric, signed_volumes, volume_ratio
@@ -348,10 +348,5 @@ def morph_sequence(keys, faces, key_times, times, *, anchors=None, interpolation
                           progress=progress, cancel=cancel, in_process=in_process,
                           cache_dir=cache_dir, mesher=mesher)
     key_s, times_s, _ = _normalized(key_times, times)  # the keys' frames as the mapper has them
-    still = identical_vertices(weld.originals[0], weld.originals[1:]) if anchors is None else None
-    result.frames = weld.unweld(result.frames, [(times_s == t, k) for k, t in enumerate(key_s)],
-                                still)
-    result.anchors = weld.original(result.anchors)
-    result.tet_mesh = tuple(weld.moved_back(X) if k != 1 else X
-                            for k, X in enumerate(result.tet_mesh))
-    return result
+    return weld.unweld_result(result, [(times_s == t, k) for k, t in enumerate(key_s)],
+                              anchors is None)

@@ -36,7 +36,7 @@ from . import parallel
 from .map_back import SurfaceMapper
 from .parallel import parallel_map
 from .splines import KeySpline
-from .pipeline import MorphResult, _pieces, identical_vertices, morph_tets
+from .pipeline import MorphResult, _pieces, morph_tets
 from .strain import signed_volumes
 from .surface_reference import (anchor_tet_vertices, frame_weights, held_tet_vertices,
                                 surface_anchors)
@@ -145,13 +145,7 @@ def morph_surface(source, target, faces, times, *, anchors=None, interpolation="
                         resolution=resolution, progress=progress, cancel=cancel,
                         in_process=in_process, cache_dir=cache_dir, mesher=mesher)
     result.fit = result.fit[0]
-    # what is identical in both shapes stays exactly where it is with automatic frames
-    still = identical_vertices(weld.originals[0], weld.originals[1:]) if anchors is None else None
-    result.frames = weld.unweld(result.frames, ((times == 0.0, 0), (times == 1.0, 1)), still)
-    result.anchors = weld.original(result.anchors)
-    result.tet_mesh = tuple(weld.moved_back(X) if k != 1 else X
-                            for k, X in enumerate(result.tet_mesh))
-    return result
+    return weld.unweld_result(result, ((times == 0.0, 0), (times == 1.0, 1)), anchors is None)
 
 
 def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, progress=None,

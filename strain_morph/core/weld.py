@@ -18,6 +18,8 @@ times are the keys themselves.
 
 import numpy as np
 
+from .pipeline import identical_vertices
+
 __all__ = ["Weld"]
 
 
@@ -77,6 +79,19 @@ class Weld:
         for rows, k in at_keys:
             out[rows] = self.originals[k]
         return out
+
+    def unweld_result(self, result, at_keys, still):
+        """``result`` (the morph of the welded, moved keys; frames, anchors and tet mesh) for
+        the original surface, in place: frames unwelded and moved back, exact at ``at_keys``
+        (as :meth:`unweld`) and, with ``still``, at the vertices identical in every key (with
+        automatic frames the morph holds them where they are); anchors the original vertices;
+        the tet mesh (points, tets, fitted last key) moved back. Returns it."""
+        held = identical_vertices(self.originals[0], self.originals[1:]) if still else None
+        result.frames = self.unweld(result.frames, at_keys, held)
+        result.anchors = self.original(result.anchors)
+        tet_points, tets, key_tets = result.tet_mesh
+        result.tet_mesh = (self.moved_back(tet_points), tets, self.moved_back(key_tets))
+        return result
 
     def moved_back(self, points):
         """Points (..., 3) of the morph (tet meshes) where the original keys are."""
