@@ -90,6 +90,7 @@ def prepare_surface(source, faces, *, target=None, resolution=None, cancel=None,
         in_process=in_process, mesher=mesher)
     if given_target:
         _surface._check_cancel(cancel)
-        _surface.fit_stage(source, target, tet_input, moved, tet_points, tets, cache=cache,
+        _surface.fit_stage(source, target, tet_input, moved, tet_points, tets, faces=faces,
+                           cache=cache,
                            clock=_surface._Clock(), cancel=cancel, hosts=hosts)
     return weld.moved_back(tet_points), tets

@@ -40,7 +40,7 @@ from .pipeline import MorphResult, _pieces, morph_tets
 from .strain import signed_volumes
 from .surface_reference import (anchor_tet_vertices, frame_weights, held_tet_vertices,
                                 surface_anchors)
-from .target_fit import FitSettings, fit_target
+from .target_fit import FitSettings, fit_target, vertex_areas
 from .weld import Weld
 from .tetrahedralize import (DEFAULT_MESHER, MESHERS, check_resolution, lattice_mesh,
                              tetrahedralize)
@@ -191,7 +191,7 @@ def run_stages(keys, faces, solve, map_back, *, anchors=None, resolution=None, p
         progress=stage("tet"), cancel=cancel, in_process=in_process, mesher=mesher)
     _check_cancel(cancel)
 
-    key_fits = _fit_keys(keys, tet_input, moved, tet_points, tets, hosts, cache=cache,
+    key_fits = _fit_keys(keys, faces, tet_input, moved, tet_points, tets, hosts, cache=cache,
                          settings=settings, clock=clock, progress=stage("fit"), cancel=cancel)
     tet_index, bary = key_fits[-1][:2]
     key_tets = [tet_points] + [f[2] for f in key_fits]
@@ -328,7 +328,7 @@ def source_tet_mesh(source, faces, resolution, *, cache, warnings, settings=_DEF
     return tet_input, moved, tet_points, tets, hosts
 
 
-def _fit_keys(keys, tet_input, moved, tet_points, tets, hosts, *, cache, settings, clock,
+def _fit_keys(keys, faces, tet_input, moved, tet_points, tets, hosts, *, cache, settings, clock,
               progress, cancel):
     """:func:`fit_stage` for every key after the source, one after the other, with one
     embedding of the source for all: [(tet_index, bary, target_tets, fit figures)], one per key.
@@ -342,7 +342,7 @@ def _fit_keys(keys, tet_input, moved, tet_points, tets, hosts, *, cache, setting
             lambda f, msg, k=k: progress((k + min(max(float(f), 0.0), 1.0)) / count, msg))
         clocks.append(_Clock() if count > 1 else clock)
         out.append(fit_stage(keys[0], keys[k + 1], tet_input, moved, tet_points, tets,
-                             hosts=hosts, cache=cache, settings=settings, clock=clocks[-1], progress=part,
+                             faces=faces, hosts=hosts, cache=cache, settings=settings, clock=clocks[-1], progress=part,
                              cancel=cancel, embedding=embedding))
         _check_cancel(cancel)
     if count > 1:
@@ -375,14 +375,15 @@ class _Embedding:
         return self._value[0].copy(), self._value[1].copy()
 
 
-def fit_stage(source, target, tet_input, moved, tet_points, tets, *, cache, settings=_DEFAULTS,
-              clock, progress=None, cancel=None, embedding=None, hosts=None):
+def fit_stage(source, target, tet_input, moved, tet_points, tets, *, faces, cache,
+              settings=_DEFAULTS, clock, progress=None, cancel=None, embedding=None, hosts=None):
     """The embed and fit stages (cached together): the source in the tet mesh and the tet mesh
-    fitted to ``target`` (n, 3). The other inputs are :func:`source_tet_mesh`'s; embedding : an
+    fitted to ``target`` (n, 3), each vertex weighted by its share of the source surface
+    (faces (f, 3)). The other inputs are :func:`source_tet_mesh`'s; embedding : an
     :class:`_Embedding` of them shared by several keys' fits (None: one of its own, with
     ``hosts``).
     Returns (tet_index (n,), bary (n, 4), target_tets (p, 3), fit figures dict)."""
-    key = cache.key("fit", VERSION, settings, source, target, tet_input, tet_points, tets,
+    key = cache.key("fit", VERSION, settings, source, target, faces, tet_input, tet_points, tets,
                     np.full(1, -1) if hosts is None else np.asarray(hosts, np.int64))
     hit = cache.load(key, ("tet_index", "bary", "target_tets", "info"))
     if hit is None:
@@ -395,7 +396,8 @@ def fit_stage(source, target, tet_input, moved, tet_points, tets, *, cache, sett
                                       settings=settings.fit, progress=progress,
                                       cancel=cancel,
                                       pinned=held_tet_vertices(source, target, tet_index,
-                                                                tets, len(tet_points)))
+                                                                tets, len(tet_points)),
+                                      point_weights=vertex_areas(source, faces))
         cache.save(key, tet_index=tet_index, bary=bary, target_tets=target_tets,
                    info=np.array(json.dumps(fit)))
     else:

@@ -118,15 +118,36 @@ def _tet_neighbourhood(tets, mask_tets, p, rings):
     return sel > 0
 
 
-def _initial_rotations(src, dst, tet_index, bary, tets, p, vertex_adj, smoothing=6):
+def vertex_areas(points, faces):
+    """(n,) each vertex's share of the surface's area: a third of each triangle's area to each
+    of its corners (points (n, 3), faces (f, 3)); vertices in no triangle get 0."""
+    P = np.asarray(points, float)[faces]
+    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    return np.bincount(np.asarray(faces).ravel(), np.repeat(area / 3.0, 3), len(points))
+
+
+def _shares(point_weights, n):
+    """(n,) the points' weights scaled to a mean of 1 (all 1 without weights or with none
+    positive)."""
+    if point_weights is None:
+        return np.ones(n)
+    w = np.asarray(point_weights, float)
+    if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+        raise MorphError("point weights must be (n,) finite and non-negative")
+    total = float(w.sum())
+    return w * (n / total) if total > 0 else np.ones(n)
+
+
+def _initial_rotations(src, dst, tet_index, bary, tets, p, vertex_adj, shares, smoothing=6):
     """Per-tet rotation guesses by shape matching the surface points near each tet.
 
     Sums of (1, s, y, s y^T) over the surface points are gathered at the tet vertices
-    (weighted by barycentric coordinates), diffused over the vertex graph so the
+    (weighted by barycentric coordinates and the points' ``shares`` (n,) of the surface),
+    diffused over the vertex graph so the
     interior gets its neighbours' estimate, and turned into rotations (Kabsch).
     """
     n = len(src)
-    w = np.clip(np.asarray(bary, float), 0.0, None)
+    w = np.clip(np.asarray(bary, float), 0.0, None) * shares[:, None]
     S = csr_matrix((w.ravel(), (tets[tet_index].ravel(), np.repeat(np.arange(n), 4))), shape=(p, n))
     feats = np.concatenate([np.ones((n, 1)), src, dst, (src[:, :, None] * dst[:, None, :]).reshape(n, 9)], axis=1)
     acc = S @ feats  # (p, 16)
@@ -166,14 +187,17 @@ def _unfold_rotations(R, F, sign, inc):
 
 
 def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=None, progress=None,
-               cancel=None, pinned=None):
+               cancel=None, pinned=None, point_weights=None):
     """Target positions of all tet vertices: the embedded surface on the target, interior ARAP.
 
     tet_points : (p, 3) float, source tet vertices; tets : (m, 4) int;
     tet_index : (n,) int and bary : (n, 4) float, the embedding of the n surface vertices
     (it reproduces the source surface from tet_points); target_surface : (n, 3) float;
     settings : :class:`FitSettings` (default: its defaults); pinned : (p,) bool or None, tet
-    vertices kept exactly at their source positions (where the target surface is the source's).
+    vertices kept exactly at their source positions (where the target surface is the source's);
+    point_weights : (n,) float >= 0 or None, each surface point's share of the surface (the
+    vertex areas, :func:`vertex_areas`): the surface term is then an integral over the
+    surface, whatever its tessellation; None: every point counts the same.
     progress(fraction, message) is called once per iteration; cancel (threading.Event)
     is checked once per iteration and raises Cancelled.
 
@@ -224,9 +248,10 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=No
     # points far outside their tet (thin parts the tets do not cover) act on it with a long
     # lever: weight them down with the square of their extrapolation
     outside = np.clip(-bary.min(axis=1), 0.0, None)
-    weights = base / (1.0 + (cfg.outside_falloff * outside) ** 2)
+    shares = _shares(point_weights, n)
+    weights = base * shares / (1.0 + (cfg.outside_falloff * outside) ** 2)
     scale_energy = avol.sum()
-    R = _initial_rotations(src, Y, tet_index, bary, tets, p, adj)
+    R = _initial_rotations(src, Y, tet_index, bary, tets, p, adj, shares)
     relaxed = np.zeros(n, bool)
     total_iter = 0
     inverted_initial = None

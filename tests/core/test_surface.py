@@ -112,6 +112,35 @@ def diagonal(P):
     return float(np.linalg.norm(P.max(0) - P.min(0)))
 
 
+def refined(shapes, F, where):
+    """The faces ``where`` (f,) bool split in four at their edge midpoints, their neighbours in
+    two or three so that the surface stays conforming: the same surfaces (each of ``shapes``,
+    (n, 3) each) on more vertices, the first n the old ones. Returns (shapes, faces)."""
+    e = np.sort(np.stack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1), axis=2)  # (f, 3, 2)
+    ue, inv = np.unique(e.reshape(-1, 2), axis=0, return_inverse=True)
+    split = np.zeros(len(ue), bool)
+    split[inv.reshape(-1, 3)[where].ravel()] = True
+    mid = np.full(len(ue), -1)
+    mid[split] = len(shapes[0]) + np.arange(split.sum())
+    shapes = [np.concatenate([X, 0.5 * (X[ue[split, 0]] + X[ue[split, 1]])]) for X in shapes]
+    m = mid[inv.reshape(-1, 3)]  # (f, 3): midpoint of edge k (corner k to k + 1), or -1
+    out = [F[(m < 0).all(axis=1)]]
+    for r in range(3):  # turn each face so that its split edges come first
+        v = np.roll(F, -r, axis=1)
+        mm = np.roll(m, -r, axis=1)
+        a, b, c = v.T
+        ab, bc, ca = mm.T
+        one = (ab >= 0) & (bc < 0) & (ca < 0)
+        two = (ab >= 0) & (bc >= 0) & (ca < 0)
+        out += [np.stack([a, ab, c], 1)[one], np.stack([ab, b, c], 1)[one],
+                np.stack([a, ab, c], 1)[two], np.stack([ab, b, bc], 1)[two],
+                np.stack([ab, bc, c], 1)[two]]
+    a, b, c = F[(m >= 0).all(axis=1)].T
+    ab, bc, ca = m[(m >= 0).all(axis=1)].T
+    out += [np.stack(x, 1) for x in ([a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca])]
+    return shapes, np.concatenate(out)
+
+
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
     return tmp_path_factory.mktemp("tets")
@@ -258,6 +287,24 @@ def test_a_shape_far_from_the_origin_morphs_as_it_does_near_it(cache):
     assert np.abs(far.frames - away - near.frames).max() <= 1e-6 * diagonal(P)
     assert np.array_equal(far.frames[0], P + away) and np.array_equal(far.frames[-1], Q + away)
     np.testing.assert_allclose(far.tet_mesh[0] - away, near.tet_mesh[0], rtol=0, atol=1e-6)
+
+
+def test_the_same_surface_on_more_vertices_morphs_the_same(cache):
+    # the target fit weighs each vertex by its share of the surface: where a modeller put more
+    # vertices (here one half of the shape, refined twice: 16 times as dense), the fit is not
+    # pulled harder, and the old vertices move as they did (to 6.6e-4 of the diagonal; with
+    # every vertex weighing the same, 2.3e-3)
+    P, F = ellipsoid()
+    Q = bent(P, np.pi)
+    times = np.linspace(0.0, 1.0, 5)
+    coarse = core.morph_surface(P, Q, F, times, resolution=RES, cache_dir=cache)
+    (P2, Q2), F2 = refined([P, Q], F, P[F].mean(axis=1)[:, 0] < 0)
+    (P2, Q2), F2 = refined([P2, Q2], F2, P2[F2].mean(axis=1)[:, 0] < 0)
+    assert len(P2) > 4 * len(P)
+    assert enclosed_volume(P2, F2) == pytest.approx(enclosed_volume(P, F), rel=1e-12)
+    fine = core.morph_surface(P2, Q2, F2, times, resolution=RES, cache_dir=cache)
+    moved = np.linalg.norm(fine.frames[:, :len(P)] - coarse.frames, axis=2).max()
+    assert moved <= 1e-3 * diagonal(P)
 
 
 def test_open_mesh(cache):

@@ -10,7 +10,7 @@ from strain_morph.core import Cancelled
 from strain_morph.core import target_fit
 from strain_morph.core.meshes import box_tets
 from strain_morph.core.strain import signed_volumes, vertex_rotations
-from strain_morph.core.target_fit import fit_target, tet_rotations
+from strain_morph.core.target_fit import fit_target, tet_rotations, vertex_areas
 
 grid = box_tets  # structured tet mesh of a box (Kuhn subdivision)
 
@@ -95,6 +95,46 @@ def test_bent_bar_is_followed_closely_without_inversions():
     assert res.max() < 0.1 * moved
     # ... and the interior follows the bend too (ARAP, not just the constrained points)
     assert np.abs(X - bend(X0)).max() < 0.1 * moved
+
+
+def test_vertex_areas_are_a_third_of_each_triangle():
+    # a unit square in two triangles (area 1/2 each) and a loose vertex
+    P = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [5, 5, 5]], float)
+    F = np.array([[0, 1, 2], [0, 2, 3]])
+    np.testing.assert_allclose(vertex_areas(P, F), [1 / 3, 1 / 6, 1 / 3, 1 / 6, 0], atol=1e-15)
+    assert vertex_areas(P * 3, F).sum() == pytest.approx(9.0)
+
+
+def test_a_point_split_in_two_halves_fits_as_the_point():
+    # with weights, the surface term is an integral: a point counted twice with half its weight
+    # each is the same term, so the fit is the same (a tessellation that puts more vertices
+    # somewhere does not pull the fit there)
+    rng = np.random.default_rng(11)
+    X0, tets = grid((6, 2, 2), (3.0, 1.0, 1.0))
+    ti, b, src = random_embedding(X0, tets, 400, rng)
+    target = src * [1.3, 0.9, 1.0] + 0.2 * np.sin(src[:, [0]]) * [0.0, 1.0, 0.5]
+    w = rng.uniform(0.5, 2.0, len(src))
+    X, info = fit_target(X0, tets, ti, b, target, point_weights=w)
+    k = np.arange(0, 400, 3)  # every third point split in two
+    w2 = w.copy()
+    w2[k] /= 2
+    X2, info2 = fit_target(X0, tets, np.r_[ti, ti[k]], np.r_[b, b[k]], np.r_[target, target[k]],
+                           point_weights=np.r_[w2, w2[k]])
+    assert np.abs(X2 - X).max() < 1e-9
+    # without the weights the split points pull harder, and the fit moves
+    X3, _ = fit_target(X0, tets, np.r_[ti, ti[k]], np.r_[b, b[k]], np.r_[target, target[k]])
+    X4, _ = fit_target(X0, tets, ti, b, target)
+    assert np.abs(X3 - X4).max() > 1e-3
+
+
+@pytest.mark.parametrize("bad", [np.full(400, -1.0), np.full(3, 1.0), np.full(400, np.nan)])
+def test_bad_point_weights_are_refused(bad):
+    from strain_morph.core import MorphError
+    rng = np.random.default_rng(12)
+    X0, tets = grid((2, 2, 2), (1.0, 1.0, 1.0))
+    ti, b, src = random_embedding(X0, tets, 400, rng)
+    with pytest.raises(MorphError, match="point weights"):
+        fit_target(X0, tets, ti, b, src, point_weights=bad)
 
 
 def test_anderson_mixing_ends_nearer_the_fixed_point_in_fewer_iterations():
