@@ -43,6 +43,12 @@ SMOOTH_ERROR = 2.5e-6
 #: ``STEP_CHANGE`` times larger or smaller than the step before.
 STEP_AIM = 0.5
 STEP_CHANGE = 2.0
+#: A key the path's extrapolation misses by more than this fraction of the diagonal, and by
+#: more than the path moved in the grid step before, is not on the path's branch: the minimisers
+#: the march follows lead elsewhere (W stays above 0 there), and the frames reach the key by a
+#: jump, which a warning reports. A smooth path misses by a fraction of its steps (the steps'
+#: fourth power against their first).
+KEY_MISS = 1e-2
 
 
 def interpolation_error(miss, h_before, h):
@@ -211,6 +217,12 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
         if g in exact:  # W = 0 at the canonical key: the exact minimiser
             X = exact[g]
             info = exact_info(X)
+            if tangents and j >= 2:
+                _check_key(g, np.abs(X - guess).max() / solver.L,
+                           np.abs(path[j - 1][1] - path[j - 2][1]).max() / solver.L, warnings)
+            elif not tangents and len(history) >= 2:
+                _check_key(g, np.abs(X - _extrapolate(history, g)[0]).max() / solver.L,
+                           np.abs(history[-1][1] - history[-2][1]).max() / solver.L, warnings)
             history.append((g, X))
             del history[:-3]
             if tangents:
@@ -234,6 +246,19 @@ def march(solver, times, exact, strain_at, place, keep_branch, cancel, warnings,
     run([i for i in range(k) if times[i] >= 0], 1.0)
     run([i for i in range(k - 1, -1, -1) if times[i] < 0], -1.0)
     return out, stats
+
+
+def _check_key(t, miss, step, warnings):
+    """Warn when the path's extrapolation to the key at t missed it by ``miss`` (of the
+    diagonal) more than ``KEY_MISS`` and more than the path moved in its last ``step`` (of the
+    diagonal): a smooth path that turns fast misses by a fraction of its steps, a jump to
+    another shape by more than one."""
+    if miss > max(KEY_MISS, step):
+        warnings.append(
+            f"the frames reach the key at t = {t:.4g} by a jump of {100 * miss:.0f}% of the "
+            "shape's size: the interpolated strain has another shape there (a part bent or "
+            "folded the other way), which the frames before the key follow; a key in between "
+            "(a sequence through a shape half way) gives the morph a shape to pass through")
 
 
 def _extrapolate(history, t):

@@ -211,3 +211,23 @@ def test_a_hard_stretch_costs_about_one_failed_solve_per_sub_step():
                                     solver.grid_step, place, keep_branch, None, [])
     assert info["converged"] and info["substeps"] == 8 and X[0, 0] == solver.grid_step
     assert solver.solves == 4 + 6 * 3 + 1
+
+
+def test_a_key_off_the_paths_branch_is_reported_and_a_smooth_path_is_not(monkeypatch):
+    # a smooth morph reaches its key: no warning
+    rest, tets = ROD
+    target = bend(rest, np.pi / 2)
+    times = np.linspace(0.0, 1.0, 5)
+    assert morph_tets(rest, tets, target, times).warnings == []
+    # the same key with a strain field that leads only half way there (as where the
+    # interpolated strain has another shape at the key): the frames before it stay on their
+    # branch, the key is reached by a jump, and the warning says how large
+    from strain_morph.core import pipeline
+    interpolate = pipeline.interpolate_target
+    monkeypatch.setattr(pipeline, "interpolate_target",
+                        lambda strain, t, *a: interpolate(strain, 0.5 * t if t < 1 else t, *a))
+    r = morph_tets(rest, tets, target, times)
+    jumps = [w for w in r.warnings if "by a jump of" in w]
+    assert len(jumps) == 1 and "t = 1 " in jumps[0]
+    # (a tenth of the diagonal or more: a quarter of the bend is left at t = 1)
+    assert int(jumps[0].split("by a jump of ")[1].split("%")[0]) >= 10

@@ -431,6 +431,30 @@ def test_dirty_camel_morphs(cache):
     assert (folded > 0) == any("inverted" in w and S.RESOLUTION_ADVICE in w for w in r.warnings)
 
 
+def _off(path):
+    tok = Path(path).read_text().split()
+    nv, nf = int(tok[1]), int(tok[2])
+    pts = np.array(tok[4:4 + 3 * nv], float).reshape(nv, 3)
+    return pts, np.array(tok[4 + 3 * nv:4 + 3 * nv + 4 * nf], np.int64).reshape(nf, 4)[:, 1:]
+
+
+@pytest.mark.skipif(not (DATA / "cat").is_dir(), reason="needs ../shared/data")
+def test_a_target_the_path_does_not_lead_to_is_reported(cache):
+    # cat-5 -> cat-7: the interpolated strain has two shapes near the end (one from the
+    # source, one from the target, 20% of the diagonal apart from t = 0 to 1); the frames
+    # follow the source's and reach the target by a jump in the last frame, which is said
+    P, F = _off(DATA / "cat" / "cat-5.off")
+    Q, _ = _off(DATA / "cat" / "cat-7.off")
+    r = core.morph_surface(P, Q, F, np.linspace(0.0, 1.0, 31), resolution=20, cache_dir=cache)
+    assert sum("by a jump of" in w for w in r.warnings) == 1
+    step = np.linalg.norm(np.diff(r.frames, axis=0), axis=2).max(axis=1)
+    assert step[-1] > 2 * np.median(step)
+    # the cat's other pair gets there smoothly, and says nothing
+    Q0, _ = _off(DATA / "cat" / "cat-0.off")
+    assert core.morph_surface(P, Q0, F, np.linspace(0.0, 1.0, 31), resolution=20,
+                              cache_dir=cache).warnings == []
+
+
 def test_crushed_flags_tets_that_dip_far_below_both_ends():
     """A tet whose volume falls to a few percent half-way while both ends are
     healthy is crushed; one that shrinks steadily to a small target is not."""
