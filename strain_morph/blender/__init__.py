@@ -28,6 +28,7 @@ def register():
     properties.attach()
     panel.register_menus()
     bpy.app.handlers.load_pre.append(_stop_jobs_on_load)
+    prework.register()
     draw.register()
 
 
@@ -37,6 +38,7 @@ def unregister():
     modal.clear_all()
     job.stop_all()
     prework.shutdown()
+    prework.unregister()
     draw.unregister()
     if _stop_jobs_on_load in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.remove(_stop_jobs_on_load)

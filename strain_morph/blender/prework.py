@@ -16,9 +16,11 @@ Morph & Bake that follows finds the result in the cache, or waits for the runnin
 work instead of starting it a second time (:func:`handoff`).
 
 Off with the add-on preference *Prepare in the Background*, and in background
-mode (no timers run there). A change of the mesh that keeps its vertex count is
-not seen until the selection or a setting changes; the bake then simply builds
-its own volume mesh.
+mode (no timers run there). An edit of what the work read (the source's mesh or shape
+keys, the target's mesh, the target's placement when the bake works in world space) is
+seen by :func:`on_depsgraph_update`, which schedules the pair again: :func:`tick` reads it
+anew after the debounce and starts the work again only when the data differ (a frame
+change that only moves the bake's own keys reads the same Basis and starts nothing).
 """
 
 import threading
@@ -26,6 +28,7 @@ import time
 
 import bpy
 import numpy as np
+from bpy.app.handlers import persistent
 
 from .. import core
 from ..core.tetrahedralize import DEFAULT_RESOLUTION
@@ -159,6 +162,14 @@ class Prework:
                 and np.array_equal(inputs.faces, self.faces))
         return res if same else None
 
+    def reads(self, points, faces, target):
+        """Whether this work was started on exactly these source ``points``, ``faces`` and
+        ``target`` (None: no fit)."""
+        return (np.array_equal(points, self.points) and np.array_equal(faces, self.faces)
+                and ((target is None and self.target is None)
+                     or (target is not None and self.target is not None
+                         and np.array_equal(target, self.target))))
+
     def same_target(self, inputs):
         """Whether this work fits the target of ``inputs`` (so the bake finds the fit too)."""
         return self.target is not None and np.shape(inputs.target) == self.target.shape \
@@ -239,6 +250,12 @@ def _begin(sig, uid):
     faces = reading.triangles(source.data)
     if not np.isfinite(points).all() or len(faces) == 0:
         return None
+    work = _current
+    if work is not None and work.signature == sig and work.state in (RUNNING, DONE) \
+            and work.reads(points, faces, target):
+        return work  # seen again after an update that changed nothing it read
+    if work is not None and work.running:
+        work.cancel()
     from .prefs import cache_dir
 
     _current = Prework(sig, uid, points, faces, resolutions(sig[5]), cache_dir(),
@@ -285,6 +302,43 @@ def tick():
     if _current is not None and _current.running:
         return POLL
     return None
+
+
+@persistent
+def on_depsgraph_update(_scene, depsgraph):
+    """After a change in the scene: when it touched what the work at hand read (the source
+    object's geometry, which holds its shape keys; the target object's geometry, or its
+    placement when the bake works in world space), schedule the same pair again
+    (:func:`tick` reads it anew and starts only when it differs). Cheap: compares ids."""
+    global _pending
+    work = _current
+    if work is None or _pending is not None:
+        return
+    sig = work.signature
+    kind, which = sig[4]
+    target_uid = which if kind == "object" else None
+    for update in depsgraph.updates:
+        ob = update.id.original if isinstance(update.id, bpy.types.Object) else None
+        if ob is None:
+            continue
+        uid = ob.session_uid
+        if (uid == work.source_uid and update.is_updated_geometry) or (
+                uid == target_uid and (update.is_updated_geometry or
+                                       (sig[6] == 'WORLD' and update.is_updated_transform))):
+            _pending = (sig, work.source_uid, time.monotonic() + DEBOUNCE)
+            _register_timer(tick, DEBOUNCE)
+            return
+
+
+def register():
+    """Watch the scene for edits of what the work read."""
+    if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
+
+
+def unregister():
+    if on_depsgraph_update in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.remove(on_depsgraph_update)
 
 
 def stop():

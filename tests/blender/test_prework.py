@@ -4,6 +4,7 @@ pair that fits (blender/prework.py, panel.py, job.py, prefs.py)."""
 import types
 
 import bpy
+import numpy as np
 import pytest
 
 from strain_morph import api
@@ -51,6 +52,14 @@ def run_timer():
     while delay is not None:
         prework.current().join(delay)
         delay = prework.tick()
+
+
+def prepared(src):
+    """Show the pair at the preview's resolution and run its work to the end; the Prework."""
+    src.strain_morph.resolution = RES
+    draw_panel()
+    run_timer()
+    return prework.current()
 
 
 def start_work(src):
@@ -239,13 +248,45 @@ def test_the_fit_is_prepared_too(pair, helpers, ui, target_key):
     assert len(ui.runs) == 1 and len(ui.fits) == 1      # the bake started with the solve
 
 
-def test_a_target_changed_since_is_fitted_by_the_bake(pair, helpers, ui):
+def test_an_edit_of_the_target_is_fitted_before_the_click(pair, helpers, ui):
     src, tgt = pair
-    src.strain_morph.resolution = RES
-    draw_panel()
-    run_timer()
+    first = prepared(src)
     helpers.set_positions(tgt.data, helpers.bend(helpers.positions(src.data), 0.5))
-    draw_panel()                                # the same pair: nothing new starts
-    assert prework.tick() is None
+    draw_panel()                                # the panel alone sees the same pair
+    assert prework.tick() is None and len(ui.fits) == 1
+    bpy.context.view_layer.update()             # the scene's update sees the edit
+    run_timer()
+    assert prework.current() is not first and prework.current().state == prework.DONE
+    assert len(ui.runs) == 1 and len(ui.fits) == 2      # the source's stages from the cache
     assert bpy.ops.strain_morph.bake(frames=3) == {'FINISHED'}
-    assert len(ui.runs) == 1 and len(ui.fits) == 2
+    assert len(ui.runs) == 1 and len(ui.fits) == 2      # the bake started with the solve
+
+
+def test_an_edit_of_the_source_is_prepared_again(pair, helpers, ui):
+    src, _ = pair
+    prepared(src)
+    P = helpers.positions(src.data)
+    P[:, 2] *= 1.2
+    helpers.set_positions(src.data, P)
+    bpy.context.view_layer.update()
+    run_timer()
+    assert len(ui.runs) == 2 and prework.current().state == prework.DONE
+    np.testing.assert_allclose(prework.current().points, P, atol=1e-6)
+    assert bpy.ops.strain_morph.bake(frames=3) == {'FINISHED'}
+    assert len(ui.runs) == 2 and len(ui.fits) == 2
+
+
+def test_updates_that_change_nothing_it_read_start_nothing(pair, helpers, ui):
+    src, tgt = pair
+    work, timers = prepared(src), len(ui.timers)
+    src.location.x += 1.0                        # the morph is in the object's own space
+    bpy.context.view_layer.update()
+    assert len(ui.timers) == timers
+    assert bpy.ops.strain_morph.bake(frames=3) == {'FINISHED'}
+    for frame in (2, 3):                         # the bake's keys change the evaluated mesh
+        bpy.context.scene.frame_set(frame)
+    assert len(ui.timers) > timers               # seen, and scheduled to be read again
+    run_timer()                                  # read again: the same Basis and target
+    assert prework.current() is work and len(ui.runs) == 1 and len(ui.fits) == 1
+
+
