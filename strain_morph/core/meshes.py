@@ -132,6 +132,14 @@ def boundary_faces(tets):
     return F[np.sort(first[count == 1])].astype(np.int64)
 
 
+def vertex_areas(points, faces):
+    """(n,) each vertex's share of the surface's area: a third of each triangle's area to each
+    of its corners (points (n, 3), faces (f, 3)); vertices in no triangle get 0."""
+    P = np.asarray(points, float)[faces]
+    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    return np.bincount(np.asarray(faces).ravel(), np.repeat(area / 3.0, 3), len(points))
+
+
 def vertex_normals(points, faces):
     """Area-weighted unit vertex normals of a triangle surface.
 

@@ -91,6 +91,5 @@ def prepare_surface(source, faces, *, target=None, resolution=None, cancel=None,
     if given_target:
         _surface._check_cancel(cancel)
         _surface.fit_stage(source, target, tet_input, moved, tet_points, tets, faces=faces,
-                           cache=cache,
-                           clock=_surface._Clock(), cancel=cancel, hosts=hosts)
+                           cache=cache, clock=_surface._Clock(), cancel=cancel, hosts=hosts)
     return weld.moved_back(tet_points), tets

@@ -40,7 +40,8 @@ from .pipeline import MorphResult, _pieces, morph_tets
 from .strain import signed_volumes
 from .surface_reference import (anchor_tet_vertices, frame_weights, held_tet_vertices,
                                 surface_anchors)
-from .target_fit import FitSettings, fit_target, vertex_areas
+from .meshes import vertex_areas
+from .target_fit import FitSettings, fit_target
 from .weld import Weld
 from .tetrahedralize import (DEFAULT_MESHER, MESHERS, check_resolution, lattice_mesh,
                              tetrahedralize)
@@ -342,8 +343,8 @@ def _fit_keys(keys, faces, tet_input, moved, tet_points, tets, hosts, *, cache, 
             lambda f, msg, k=k: progress((k + min(max(float(f), 0.0), 1.0)) / count, msg))
         clocks.append(_Clock() if count > 1 else clock)
         out.append(fit_stage(keys[0], keys[k + 1], tet_input, moved, tet_points, tets,
-                             faces=faces, hosts=hosts, cache=cache, settings=settings, clock=clocks[-1], progress=part,
-                             cancel=cancel, embedding=embedding))
+                             faces=faces, hosts=hosts, cache=cache, settings=settings,
+                             clock=clocks[-1], progress=part, cancel=cancel, embedding=embedding))
         _check_cancel(cancel)
     if count > 1:
         clock.record({name: sum(c.laps.get(name, 0.0) for c in clocks) for name in ("embed", "fit")})

@@ -54,6 +54,7 @@ reproduced exactly.
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from .meshes import vertex_areas
 from .rotations import rotation_rows, rotation_vectors
 from .strain import as_rows, cross3, det3, from_rows, inv3, polar_rotation, rows_product
 
@@ -148,7 +149,7 @@ class SurfaceLayer:
         f = len(self.faces)
         by_derivative = (3 * np.arange(f)[None, :] + np.arange(3)[:, None]).ravel()
         self._GtA_rows = self.GtA.tocsc()[:, by_derivative].tocsr()
-        vertex_area = np.bincount(self.faces.ravel(), np.repeat(area / 3.0, 3), n)
+        vertex_area = vertex_areas(self.source, self.faces)
         self.mass = np.maximum(vertex_area, 1e-12 * max(area.max(), 1e-300)) / np.square(scale)
         K = (self.GtA @ G + sp.diags(self.mass)).tocsc()
         # held vertices (what is still) keep held_at (h, 3), or the volume's answer without it

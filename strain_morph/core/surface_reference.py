@@ -9,6 +9,7 @@ embedding (tet_index (n,), bary (n, 4)) carries each to the tet vertices.
 import numpy as np
 
 from .anchors import collinear, nearest_anchors
+from .meshes import vertex_areas
 from .pipeline import _pieces, identical_vertices
 
 __all__ = ["held_tet_vertices", "anchor_tet_vertices", "frame_weights", "surface_anchors"]
@@ -45,9 +46,7 @@ def frame_weights(keys, faces, tet_index, bary, tets, p):
     (of its vertices identical in every key, when they hold three off one line), carried to
     the tet vertices by the embedding (tet_index (n,), bary (n, 4))."""
     source = keys[0]
-    x = source[faces]
-    area = 0.5 * np.linalg.norm(np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), axis=1)
-    w = np.bincount(faces.ravel(), np.repeat(area / 3.0, 3), minlength=len(source))
+    w = vertex_areas(source, faces)
     same = identical_vertices(source, keys[1:])
     if np.count_nonzero(same & (w > 0)) >= 3 and not collinear(source[same & (w > 0)]):
         w = w * same

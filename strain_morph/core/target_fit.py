@@ -118,14 +118,6 @@ def _tet_neighbourhood(tets, mask_tets, p, rings):
     return sel > 0
 
 
-def vertex_areas(points, faces):
-    """(n,) each vertex's share of the surface's area: a third of each triangle's area to each
-    of its corners (points (n, 3), faces (f, 3)); vertices in no triangle get 0."""
-    P = np.asarray(points, float)[faces]
-    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
-    return np.bincount(np.asarray(faces).ravel(), np.repeat(area / 3.0, 3), len(points))
-
-
 def _shares(point_weights, n):
     """(n,) the points' weights scaled to a mean of 1 (all 1 without weights or with none
     positive)."""
@@ -196,7 +188,7 @@ def fit_target(tet_points, tets, tet_index, bary, target_surface, *, settings=No
     settings : :class:`FitSettings` (default: its defaults); pinned : (p,) bool or None, tet
     vertices kept exactly at their source positions (where the target surface is the source's);
     point_weights : (n,) float >= 0 or None, each surface point's share of the surface (the
-    vertex areas, :func:`vertex_areas`): the surface term is then an integral over the
+    vertex areas, ``meshes.vertex_areas``): the surface term is then an integral over the
     surface, whatever its tessellation; None: every point counts the same.
     progress(fraction, message) is called once per iteration; cancel (threading.Event)
     is checked once per iteration and raises Cancelled.

@@ -10,7 +10,8 @@ from strain_morph.core import Cancelled
 from strain_morph.core import target_fit
 from strain_morph.core.meshes import box_tets
 from strain_morph.core.strain import signed_volumes, vertex_rotations
-from strain_morph.core.target_fit import fit_target, tet_rotations, vertex_areas
+from strain_morph.core.meshes import vertex_areas
+from strain_morph.core.target_fit import fit_target, tet_rotations
 
 grid = box_tets  # structured tet mesh of a box (Kuhn subdivision)
 
