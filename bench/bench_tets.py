@@ -2,7 +2,7 @@
 solver's fast path against the previous one and a strict solve.
 
     python bench/bench_tets.py [--cases small,medium,large] [--no-previous] [--no-strict]
-                               [--fixed-grid] [--strict-dir DIR]
+                               [--fixed-grid] [--factors] [--strict-dir DIR]
 
 Cases (rods twisted by 180 degrees, as Fig. 4):
   small    80 vertices, 30 frames     paper: 3.4 s
@@ -16,7 +16,10 @@ one GMRES cycle per step, no refresh of stale factors, the decrement alone ends 
 and with a strict stop rule (``STRICT``, the reference). For each run: time, Newton
 iterations, factorizations and the distance to the strict frames (max over frames and
 vertices, divided by the bounding-box diagonal; 1e-4 is the bound a frame may move).
-``--fixed-grid`` adds today's solver on the grid t = j / 24 (``FIXED_GRID``). ``--strict-dir``
+``--fixed-grid`` adds today's solver on the grid t = j / 24 (``FIXED_GRID``); ``--factors``
+adds it with SuperLU's factors alone (``LU_ONLY``, the solver before CHOLMOD) and with CHOLMOD
+at any size (``CHOLMOD_ANY_SIZE``; by default only factorizations short enough not to hold
+Python's lock long are CHOLMOD's). ``--strict-dir``
 keeps the strict frames of each case in that directory and reads them from there on later runs
 (the strict solve of the 19k rod takes about 15 minutes); the file names the case, its frames and
 the strict options, and the run says when its frames were read.
@@ -43,6 +46,10 @@ PREVIOUS = dict(predictor="secant", krylov_restarts=1, refresh=0, step_stop=0.0,
                 xtol=1e-6)
 #: Today's solver on the continuation grid t = j / 24 it had before its steps followed the path.
 FIXED_GRID = dict(max_step=1.0 / 24)
+#: Today's solver with SuperLU's factors alone (no CHOLMOD), and with CHOLMOD at any size
+#: (``cholesky_max_flops`` unbounded: a script with no interface waiting on Python's lock).
+LU_ONLY = dict(cholesky=False)
+CHOLMOD_ANY_SIZE = dict(cholesky_max_flops=float("inf"))
 #: The reference: the previous path with a strict stop rule.
 STRICT = dict(PREVIOUS, ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200)
 
@@ -104,12 +111,15 @@ def main():
     ap.add_argument("--no-strict", action="store_true", help="skip the strict reference solve")
     ap.add_argument("--fixed-grid", action="store_true", help="also today's solver on the grid t = j / 24")
     ap.add_argument("--strict-dir", default=None, help="keep and reuse the strict frames here")
+    ap.add_argument("--factors", action="store_true",
+                    help="also today's solver with SuperLU alone and with CHOLMOD at any size")
     ap.add_argument("--verbose", action="store_true", help="print a line per frame")
     args = ap.parse_args()
     print(f"{'case':7} {'run':10} {'verts':>7} {'tets':>7} {'frames':>6} {'total s':>9} {'s/frame':>8} "
           f"{'x paper':>8} {'Newton it':>9} {'factor':>6} {'to strict':>10} {'min vol':>8}", flush=True)
     for name in args.cases.split(","):
         variants = [("new", None)] + ([("fixed grid", FIXED_GRID)] if args.fixed_grid else [])
+        variants += [("LU only", LU_ONLY), ("CHOLMOD any", CHOLMOD_ANY_SIZE)] if args.factors else []
         variants += [] if args.no_previous else [("previous", PREVIOUS)]
         variants += [] if args.no_strict else [("strict", STRICT)]
         runs = {}

@@ -76,7 +76,7 @@ def ext_venv(request) -> Path:
         stamp.write_text(want)
     probe = subprocess.run(
         [str(_venv_python(venv)), "-c",
-         "import importlib.util as u; print([n for n in ('scipy', 'pytetwild', 'threadpoolctl', 'strain_morph') "
+         "import importlib.util as u; print([n for n in ('scipy', 'pytetwild', 'threadpoolctl', 'cvxopt', 'strain_morph') "
          "if u.find_spec(n) is not None])"],
         capture_output=True, text=True, check=True, cwd=venv)
     assert probe.stdout.strip() == "[]", f"the test venv must not have these: {probe.stdout}"
@@ -180,6 +180,7 @@ BLENDER_SCRIPT = textwrap.dedent(r'''
         "scipy": importlib.util.find_spec("scipy") is not None,
         "pytetwild": importlib.util.find_spec("pytetwild") is not None,
         "threadpoolctl": importlib.util.find_spec("threadpoolctl") is not None,
+        "cvxopt": importlib.util.find_spec("cvxopt") is not None,
         "types": strain_names(),
     }
     prefs = bpy.context.preferences
@@ -196,9 +197,11 @@ BLENDER_SCRIPT = textwrap.dedent(r'''
     report["extensions_dir"] = bpy.utils.user_resource('EXTENSIONS')
     report["package_dir"] = os.path.join(repo_dir, "strain_morph")
 
-    import numpy, scipy, scipy.sparse.linalg, pytetwild, threadpoolctl
+    import numpy, scipy, scipy.sparse.linalg, pytetwild, threadpoolctl, cvxopt
     report["files"] = {"numpy": numpy.__file__, "scipy": scipy.__file__, "pytetwild": pytetwild.__file__,
-                       "threadpoolctl": threadpoolctl.__file__}
+                       "threadpoolctl": threadpoolctl.__file__, "cvxopt": cvxopt.__file__}
+    import importlib
+    report["cholesky"] = importlib.import_module(modname + ".core.cholesky").AVAILABLE
     report["versions"] = {"numpy": numpy.__version__, "scipy": scipy.__version__}
     report["registered"] = {"types": strain_names(), "ops": sorted(dir(bpy.ops.strain_morph))}
     report["object_props"] = hasattr(bpy.types.Object, "strain_morph")
@@ -271,7 +274,7 @@ BLENDER_SCRIPT = textwrap.dedent(r'''
         "package_dir_exists": os.path.exists(os.path.join(repo_dir, "strain_morph")),
         # Blender removes the wheels of an extension that no longer needs them.
         "wheel_packages_left": sorted(
-            name for name in ("scipy", "pytetwild")
+            name for name in ("scipy", "pytetwild", "cvxopt")
             if os.path.exists(os.path.join(os.path.dirname(os.path.dirname(report["files"][name])), name)))
             + (["threadpoolctl"] if os.path.exists(report["files"]["threadpoolctl"]) else []),
     }
@@ -312,13 +315,15 @@ def _under(path: str, root: str) -> bool:
 
 def test_install_enables_and_uses_bundled_wheels(blender_run, target):
     report, output = blender_run
-    assert report["before"] == {"scipy": False, "pytetwild": False, "threadpoolctl": False, "types": []}
+    assert report["before"] == {"scipy": False, "pytetwild": False, "threadpoolctl": False,
+                                "cvxopt": False, "types": []}
     assert report["install"] == ["FINISHED"], output[-3000:]
     assert report["enabled"] and report["in_sys_modules"]
     # Blender extracts the extension's wheels under <extensions>/.local/lib/pythonX.Y/site-packages.
     site = os.path.join(report["extensions_dir"], ".local")
-    for name in ("scipy", "pytetwild", "threadpoolctl"):
+    for name in ("scipy", "pytetwild", "threadpoolctl", "cvxopt"):
         assert _under(report["files"][name], site), f"{name} came from {report['files'][name]}, not {site}"
+    assert report["cholesky"]  # the engine factors with CHOLMOD from the bundled cvxopt
     # numpy is Blender's own, never bundled.
     assert not _under(report["files"]["numpy"], report["extensions_dir"])
     locked_scipy = {w["version"] for w in fetch_wheels.read_lock()["wheel"]

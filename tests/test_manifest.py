@@ -132,7 +132,7 @@ def test_each_target_has_one_wheel_per_package_per_platform(manifest, lock):
     for target in lock["target"]:
         for platform in manifest["platforms"]:
             names = [w["name"] for w in lock["wheel"] if w["target"] == target["name"] and w["platform"] == platform]
-            assert sorted(names) == ["pytetwild", "scipy", "threadpoolctl"], (target["name"], platform, names)
+            assert sorted(names) == ["cvxopt", "pytetwild", "scipy", "threadpoolctl"], (target["name"], platform, names)
 
 
 def test_wheel_platform_tags_match_their_platform_only(blender_ext, manifest, lock):
@@ -237,6 +237,6 @@ def test_staging_skips_tests_caches_and_dev_files(tmp_path):
 def test_lock_selection_by_platform_and_target(lock):
     sel = fetch_wheels.select(lock, platforms=["linux-x64"], targets=["blender4.2-5.0"])
     assert [t["name"] for t in sel["target"]] == ["blender4.2-5.0"]
-    assert sorted(w["name"] for w in sel["wheel"]) == ["pytetwild", "scipy", "threadpoolctl"]
+    assert sorted(w["name"] for w in sel["wheel"]) == ["cvxopt", "pytetwild", "scipy", "threadpoolctl"]
     with pytest.raises(fetch_wheels.WheelError, match="unknown platform"):
         fetch_wheels.select(lock, platforms=["linux-arm64"])

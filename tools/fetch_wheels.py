@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Download exactly the wheels pinned in ``tools/wheels.lock`` into ``./wheels/``.
 
-The extension bundles scipy, pytetwild and threadpoolctl as unmodified PyPI wheels, one
-per Blender platform and per Python that Blender ships (3.11 for Blender 4.2-5.0,
-3.13 for Blender 5.1 and later; threadpoolctl's one pure-Python wheel serves all of them).
+The extension bundles scipy, pytetwild, threadpoolctl and cvxopt (for its CHOLMOD) as
+unmodified PyPI wheels, one per Blender platform and per Python that Blender ships (3.11 for
+Blender 4.2-5.0, 3.13 for Blender 5.1 and later; threadpoolctl's one pure-Python wheel serves
+all of them).
 numpy is never bundled: Blender ships it.
 
 Usage::
@@ -67,7 +68,8 @@ TARGETS = (
         python="3.11",
         abi="cp311",
         numpy=("1.24.3", "1.26.4"),
-        pins=(("scipy", "1.15.3"), ("pytetwild", "0.2.3"), ("threadpoolctl", "3.8.0")),
+        pins=(("scipy", "1.15.3"), ("pytetwild", "0.2.3"), ("threadpoolctl", "3.8.0"),
+              ("cvxopt", "1.3.3")),
     ),
     Target(
         name="blender5.1-up",
@@ -76,7 +78,8 @@ TARGETS = (
         python="3.13",
         abi="cp313",
         numpy=("2.3.4",),
-        pins=(("scipy", "1.17.1"), ("pytetwild", "0.2.3"), ("threadpoolctl", "3.8.0")),
+        pins=(("scipy", "1.17.1"), ("pytetwild", "0.2.3"), ("threadpoolctl", "3.8.0"),
+              ("cvxopt", "1.3.3")),
     ),
 )
 

@@ -20,14 +20,30 @@ at the first factorization only: minimum degree on K + K^T, or, for large system
 too costly to repeat, geometric nested dissection (``nested_dissection``, from the rest
 positions) where that fills less;
 later ones factor the matrix permuted by it, which saves SuperLU a quarter of its time.
+
+Where CHOLMOD is installed (``cholesky``), the factors after the first are its supernodal
+Cholesky factors in double precision instead of LUs, fresh or reused: about three times faster
+to make than a double-precision LU (twice than a single-precision one) and faster to solve
+with, the same steps to rounding. A Newton matrix that is not positive definite (the exact
+Hessian far from a minimum) gets its LU as before. CHOLMOD (through cvxopt) holds Python's
+lock while it works, so systems whose factorization would hold it long
+(:data:`CHOLESKY_MAX_FLOPS`) keep SuperLU's LU.
 """
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from . import cholesky
 from .nested_dissection import nested_dissection
 from .strain import inv3, neighbourhood_rotations
+
+
+#: The largest Cholesky factorization (in flops) made by CHOLMOD, which holds Python's lock
+#: while it factors (cvxopt does not release it): 3e8 flops take 35-45 ms here, so that on a
+#: machine half as fast the interface still redraws within 0.1 s and the threads that map the
+#: surface back wait as briefly. Larger systems keep SuperLU, which releases the lock.
+CHOLESKY_MAX_FLOPS = 3e8
 
 
 def factor_cost(lu):
@@ -116,7 +132,8 @@ class LinearSolver:
     """
 
     def __init__(self, tets, vol, n, fixed, *, reuse, krylov_max, krylov_rtol, gmres_rtol,
-                 factor_dtype, krylov_restarts, refresh, direct_ratio, points=None):
+                 factor_dtype, krylov_restarts, refresh, direct_ratio, points=None,
+                 use_cholesky=True, cholesky_max_flops=None):
         self.tets, self.vol, self.n, self.fixed = tets, vol, n, fixed
         self.points = points
         self.reuse, self.factor_dtype = reuse, factor_dtype
@@ -125,6 +142,10 @@ class LinearSolver:
         self.reuse_min_size = 3000  # below this a fresh LU is cheaper than Krylov iterations
         self.direct_ratio = float(direct_ratio)
         self._direct = None  # decided at the first factorization of a large system
+        # double-precision factors by CHOLMOD where it is installed (cholesky.py)
+        self._cholesky = None if use_cholesky and cholesky.AVAILABLE else False
+        self.cholesky_max_flops = (CHOLESKY_MAX_FLOPS if cholesky_max_flops is None
+                                   else float(cholesky_max_flops))
         self._ordering = None  # the fill-reducing ordering, from the first factorization
         self._first_cost = None  # its factor_cost
         self.lu = None
@@ -133,26 +154,66 @@ class LinearSolver:
 
     def _factor(self, K, F, dtype=np.float64):
         # K is symmetric, so its CSR arrays are also its CSC arrays
-        Kc = sp.csc_matrix((K.data.astype(dtype), K.indices, K.indptr), shape=K.shape)
+        def Kc():
+            return sp.csc_matrix((K.data.astype(dtype), K.indices, K.indptr), shape=K.shape)
+
         if self._ordering is None:
-            self.lu, self._ordering = OrderedLU.first(Kc)
+            self.lu, self._ordering = OrderedLU.first(Kc())
             large = K.shape[0] > self.reuse_min_size
             self._first_cost = factor_cost(self.lu) if large else None
-            if large and self.points is not None and self._first_cost > self.direct_ratio:
+            if large and self._cholesky is not False:
+                # CHOLMOD holds Python's lock while it factors: only factorizations short
+                # enough for the interface and the map-back threads not to notice (a Cholesky
+                # factorization takes about half the flops of the LU)
+                lu_flops = self._first_cost * 2.0 * (self.lu.L.nnz + self.lu.U.nnz)
+                if 0.5 * lu_flops > self.cholesky_max_flops:
+                    self._cholesky = False
+            if (large and self.points is not None and self._first_cost > self.direct_ratio
+                    and self._cholesky is False):
                 # an LU too costly to repeat every iteration (a thick mesh): nested
                 # dissection may fill less than minimum degree there (on thin animals it
-                # fills twice as much, and is not tried)
+                # fills twice as much, and is not tried; with CHOLMOD, LUs are rare after
+                # the first)
                 vertices = nested_dissection(self.points, self.tets)
                 order = (3 * vertices[:, None] + np.arange(3)).ravel()
-                best = OrderedLU.fills_least(Kc, (self.lu, self._ordering), (order,))
+                best = OrderedLU.fills_least(Kc(), (self.lu, self._ordering), (order,))
                 if best[0] is not self.lu:
                     self.lu, self._ordering = best
                     self._first_cost = factor_cost(self.lu)
         else:
-            self.lu = OrderedLU.ordered(Kc, self._ordering)
+            # a Cholesky factor (double precision, faster than a single-precision LU) or an LU
+            self.lu = self._cholesky_of(K)
+            dtype = np.float64 if self.lu is not None else dtype
+            if self.lu is None:
+                self.lu = OrderedLU.ordered(Kc(), self._ordering)
         self._lu_dtype, self._lu_of = dtype, K
         self._F_ref_inv = inv3(F)
         self.factorizations += 1
+
+    def _cholesky_of(self, Kc):
+        """The Cholesky factor of Kc (CSC or symmetric CSR, the mesh's pattern), or None: CHOLMOD is not
+        installed or not used, or Kc is not positive definite."""
+        if self._cholesky is False:
+            return None
+        if self._cholesky is None:
+            self._cholesky = cholesky.SparseCholesky(Kc)
+        try:
+            return self._cholesky.factor(Kc)
+        except cholesky.NotPositiveDefinite:
+            return None
+
+    def _direct_solve(self, K, F, rhs):
+        """K^-1 rhs with the double-precision factors of K (made unless at hand); a Cholesky
+        factor whose solve fails its backward-error check is replaced by an LU."""
+        if self._lu_of is not K or self._lu_dtype != np.float64:
+            self._factor(K, F)
+        try:
+            return self.lu.solve(rhs)
+        except cholesky.NotPositiveDefinite:
+            Kc = sp.csc_matrix((K.data, K.indices, K.indptr), shape=K.shape)
+            self.lu = OrderedLU.ordered(Kc, self._ordering)
+            self.factorizations += 1
+            return self.lu.solve(rhs)
 
     def turns(self, F):
         """Per-vertex rotations (n, 3, 3) from the factored state to the deformation gradients
@@ -174,9 +235,7 @@ class LinearSolver:
         if self._direct is None and not (self.reuse and K.shape[0] > self.reuse_min_size):
             self._direct = True
         if self._direct:
-            if self._lu_of is not K or self._lu_dtype != np.float64:
-                self._factor(K, F)
-            return self.lu.solve(rhs), 0
+            return self._direct_solve(K, F, rhs), 0
         if self._direct is None:
             self._factor(K, F, self.factor_dtype)
             self._direct = self._first_cost <= self.direct_ratio

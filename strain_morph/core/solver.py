@@ -30,8 +30,9 @@ makes the matrix positive semi-definite. The six gauge constraints of 5.1
 are identity rows. Assembly is one vectorised pass over all elements into the
 CSR layout of the 3x3 vertex blocks, built once (``block_pattern``).
 
-Linear solves (``linear_solve``): a fresh sparse LU where that is cheap, else GMRES
-preconditioned by reused single-precision factors turned by each vertex's rotation.
+Linear solves (``linear_solve``): fresh sparse factors (CHOLMOD's Cholesky where it is
+installed and the system is not large, else an LU) where that is cheap, else GMRES
+preconditioned by reused factors turned by each vertex's rotation.
 
 Path tangents (:meth:`tangent`): along the path of minima X(t) the gradient stays
 zero, so K dX/dt = -d phi/dt, one more solve with the last matrix of a frame.
@@ -133,14 +134,19 @@ class StrainSolver:
     grid_step : the continuation grid's first and smallest step in t (``continuation.MAX_STEP``
     by default; coarser is faster and may follow another path where the morph has several);
     max_step : its largest, taken where the path is smooth (with ``predictor="tangent"`` and
-    direct linear solves, see :attr:`direct`; not less than ``grid_step``).
+    direct linear solves, see :attr:`direct`; not less than ``grid_step``);
+    cholesky : factor with CHOLMOD where it is installed (``linear_solve``; False: SuperLU
+    alone, the same steps to rounding); cholesky_max_flops : the largest Cholesky
+    factorization it makes (None: ``linear_solve.CHOLESKY_MAX_FLOPS``; ``math.inf`` where
+    nothing waits on Python's lock, a script with no interface).
     """
 
     def __init__(self, rest, tets, fixed, *, xtol=1e-7, ftol=1e-10, wtol=0.0, max_iter=30,
                  modes=("newton", "projected"), reuse=True, krylov_max=40, krylov_rtol=1e-3,
                  gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=1.0,
                  predictor="tangent", krylov_restarts=2, refresh=20,
-                 step_stop=10.0, direct_ratio=200.0, grid_step=1.0 / 24, max_step=0.25):
+                 step_stop=10.0, direct_ratio=200.0, grid_step=1.0 / 24, max_step=0.25,
+                 cholesky=True, cholesky_max_flops=None):
         if predictor not in ("tangent", "secant"):
             raise ValueError(f"predictor must be 'tangent' or 'secant', not {predictor!r}")
         self.predictor, self.step_stop = predictor, float(step_stop)
@@ -170,7 +176,7 @@ class StrainSolver:
             self.tets, self.vol, n, self.fixed, reuse=reuse, krylov_max=krylov_max,
             krylov_rtol=krylov_rtol, gmres_rtol=gmres_rtol, factor_dtype=factor_dtype,
             krylov_restarts=krylov_restarts, refresh=refresh, direct_ratio=direct_ratio,
-            points=self.rest)
+            points=self.rest, use_cholesky=cholesky, cholesky_max_flops=cholesky_max_flops)
         self._last = None  # (F, K) of the last matrix assembled by solve()
         self._factored_before = -1  # factorizations when the last solve() began
         self._work = None

@@ -68,7 +68,7 @@ def triangle_frames(points, faces, rows=False):
     """
     if rows:
         x = np.ascontiguousarray(np.asarray(points, float).T)
-        P = [x[:, faces[:, k]] for k in range(3)]
+        P = [x.take(faces[:, k], axis=1) for k in range(3)]
         e1, e2 = P[1] - P[0], P[2] - P[0]
         n = cross3(e1, e2, rows=True)
         n /= np.sqrt(np.maximum(np.sqrt(np.einsum("ij,ij->j", n, n)), 1e-300))
@@ -279,7 +279,7 @@ def enclosed_volume(points, faces):
     """Signed volume enclosed by a triangle surface (n, 3), (f, 3): a float (the corners'
     coordinates gathered as contiguous rows (3, f))."""
     x = np.ascontiguousarray(np.asarray(points, float).T)
-    P = [x[:, faces[:, k]] for k in range(3)]
+    P = [x.take(faces[:, k], axis=1) for k in range(3)]
     return float(np.vdot(P[0], cross3(P[1], P[2], rows=True))) / 6.0
 
 
@@ -288,7 +288,7 @@ def volume_gradient(points, faces):
     d/dx_a of x_a . (x_b x x_c) is x_b x x_c, cyclically; the corners' coordinates as
     contiguous rows (3, f) and one ``bincount`` per corner and axis."""
     x = np.ascontiguousarray(np.asarray(points, float).T)            # (3, n)
-    P = [x[:, faces[:, k]] for k in range(3)]                          # (3, f) per corner
+    P = [x.take(faces[:, k], axis=1) for k in range(3)]                          # (3, f) per corner
     crosses = [cross3(P[(k + 1) % 3], P[(k + 2) % 3], rows=True) for k in range(3)]
     n = x.shape[1]
     g = np.empty((n, 3))

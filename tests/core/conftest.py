@@ -1,12 +1,21 @@
 """Fixtures of the engine's tests."""
 
 import pytest
+from threadpoolctl import threadpool_info
 
 
-def blas_threads():
-    """The thread counts of the BLAS libraries loaded in this process (a set)."""
-    from threadpoolctl import threadpool_info
-    return {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
+def blas_threads(libraries=None):
+    """The thread counts of the BLAS libraries loaded in this process (a set); ``libraries``:
+    of those (file paths) alone."""
+    return {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"
+            and (libraries is None or lib["filepath"] in libraries)}
+
+
+def _settable():
+    """The BLAS libraries (file paths) that now run two threads: those whose thread count
+    threadpoolctl set (a library built single-threaded, as cvxopt's, keeps one)."""
+    return {lib["filepath"] for lib in threadpool_info()
+            if lib["user_api"] == "blas" and lib["num_threads"] == 2}
 
 
 @pytest.fixture
@@ -22,8 +31,9 @@ def two_blas_threads():
 
     limits = parallel.on_blas_thread(threadpool_limits, 2, "blas")
     try:
-        if blas_threads() != {2}:
+        settable = _settable()
+        if not settable:
             pytest.skip("no BLAS library whose threads threadpoolctl can set")
-        yield blas_threads
+        yield lambda: blas_threads(settable)
     finally:
         parallel.on_blas_thread(limits.restore_original_limits)

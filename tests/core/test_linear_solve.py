@@ -55,13 +55,18 @@ def _block_system(shape):
     return sp.kron(L, sp.eye(3)).tocsr(), P, T
 
 
-@pytest.mark.parametrize("direct_ratio, tried", [(100.0, False), (0.5, True)])
-def test_nested_dissection_only_where_the_lu_is_costly(monkeypatch, direct_ratio, tried):
+@pytest.mark.parametrize("direct_ratio, use_cholesky, tried",
+                         [(100.0, False, False), (0.5, False, True), (0.5, True, False)])
+def test_nested_dissection_only_where_the_lu_is_costly(monkeypatch, direct_ratio, use_cholesky,
+                                                       tried):
     """A thin bar's minimum-degree LU is cheap: it is factored afresh every time and nested
     dissection is not computed; where the LU costs more solves than ``direct_ratio`` it is
-    tried (and the ordering that fills least kept). Either way the system is solved."""
-    from strain_morph.core import linear_solve
+    tried (and the ordering that fills least kept), unless CHOLMOD makes the factors after the
+    first. Either way the system is solved."""
+    from strain_morph.core import cholesky, linear_solve
     from strain_morph.core.linear_solve import LinearSolver
+    if use_cholesky and not cholesky.AVAILABLE:
+        pytest.skip("cvxopt is not installed")
     K, P, T = _block_system((40, 6, 6))
     assert K.shape[0] > 3000
     calls = []
@@ -71,8 +76,8 @@ def test_nested_dissection_only_where_the_lu_is_costly(monkeypatch, direct_ratio
     solver = LinearSolver(T, np.ones(len(T)), len(P), np.zeros(0, np.int64), reuse=True,
                           krylov_max=40, krylov_rtol=1e-3, gmres_rtol=1e-10,
                           factor_dtype=np.float32, krylov_restarts=2, refresh=20,
-                          direct_ratio=direct_ratio, points=P)
+                          direct_ratio=direct_ratio, points=P, use_cholesky=use_cholesky)
     b = np.random.default_rng(0).normal(size=K.shape[0])
     x, _ = solver.solve(K, b, np.broadcast_to(np.eye(3), (len(T), 3, 3)).copy())
-    assert bool(calls) == tried and solver.direct == (not tried)
+    assert bool(calls) == tried and solver.direct == (direct_ratio > 1.0)
     np.testing.assert_allclose(K @ x, b, atol=1e-6 * np.linalg.norm(b))

@@ -104,9 +104,9 @@ def test_parallel_map_runs_with_one_blas_thread(two_blas_threads, monkeypatch):
 def test_without_threadpoolctl_blas_keeps_its_threads_and_work_runs(two_blas_threads, monkeypatch):
     import sys
 
-    from threadpoolctl import threadpool_info
+    blas_threads = two_blas_threads
     monkeypatch.setitem(sys.modules, "threadpoolctl", None)   # the package's import fails
     monkeypatch.setattr(parallel, "workers", lambda: 2)
     with parallel.single_threaded_blas():
-        assert {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"} == {2}
+        assert blas_threads() == {2}
     assert parallel.parallel_map(lambda i: i + 1, 3) == [1, 2, 3]

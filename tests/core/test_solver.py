@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from strain_morph.core import Cancelled, MorphError
-from strain_morph.core.linear_solve import factor_cost
 from strain_morph.core.meshes import box_tets, twist
 from strain_morph.core.meshes import orient_tets
 from strain_morph.core.solver import StrainSolver
@@ -148,7 +147,7 @@ def test_cheap_factorization_is_solved_directly():
     X_d, info_d = direct.solve(target, P)
     X_c, info_c = chosen.solve(target, P)
     X_r, info_r = reused.solve(target, P)
-    assert factor_cost(chosen.linear.lu) <= chosen.linear.direct_ratio
+    assert chosen.direct
     assert info_c.iterations == info_d.iterations and info_c.krylov_iterations == 0
     assert np.abs(X_c - X_d).max() <= 1e-12 * np.ptp(P)
     assert info_r.krylov_iterations > 0
