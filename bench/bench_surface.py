@@ -14,7 +14,12 @@ mapped back on other threads while the solve goes on; the same frames but for th
 printed as their distance). Last, "fTetWild first": the same call with ``mesher="ftetwild"``
 and an empty cache of its own (fTetWild's tet mesh instead of the default lattice).
 
-Usage: python bench/bench_surface.py [--frames 30] [--resolution R] [--pair cat]
+``--factors`` adds the cached call with SuperLU's factors alone (``bench_tets.LU_ONLY``, the
+solver before CHOLMOD), its solve time and its frames' distance to the cached call's.
+``--pair cat`` is cat-5 -> cat-0 (7,207 vertices), ``--pair cat07`` cat-0 -> cat-7 (the tail
+curls up).
+
+Usage: python bench/bench_surface.py [--frames 30] [--resolution R] [--pair cat|cat07] [--factors]
 """
 
 import argparse
@@ -32,9 +37,10 @@ sys.path.insert(0, str(ROOT / "bench"))
 from strain_morph import core  # noqa: E402
 from strain_morph.core import parallel  # noqa: E402
 from bench_quality import read_pair  # noqa: E402
-from bench_tets import FIXED_GRID, PREVIOUS, STRICT  # noqa: E402
+from bench_tets import FIXED_GRID, LU_ONLY, PREVIOUS, STRICT  # noqa: E402
 
-PAIRS = {"camel": ("camel/camel-01.off", "camel/camel-05.off"), "cat": ("cat/cat-5.off", "cat/cat-0.off")}
+PAIRS = {"camel": ("camel/camel-01.off", "camel/camel-05.off"), "cat": ("cat/cat-5.off", "cat/cat-0.off"),
+         "cat07": ("cat/cat-0.off", "cat/cat-7.off")}
 
 
 def main(argv=None):
@@ -45,6 +51,8 @@ def main(argv=None):
     ap.add_argument("--cache-dir", default=None,
                     help="use (and fill) this cache instead of a fresh temporary one")
     ap.add_argument("--verbose", action="store_true", help="print progress messages")
+    ap.add_argument("--factors", action="store_true",
+                    help="also the cached call with SuperLU's factors alone (no CHOLMOD)")
     ap.add_argument("--no-compare", action="store_true",
                     help="skip the previous solver path, the strict solve and fTetWild")
     ap.add_argument("--save", default=None,
@@ -69,6 +77,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         cache = a.cache_dir or tmp
         variants = [("first", None), ("cached", None), ("1 thread", None)]
+        variants += [("LU only", LU_ONLY)] if a.factors else []
         variants += [] if a.no_compare else [("fixed grid", FIXED_GRID), ("previous", PREVIOUS),
                                              ("strict", STRICT)]
         threads = parallel.workers()
@@ -95,6 +104,15 @@ def main(argv=None):
         gap = float(np.linalg.norm(one.frames - runs["cached"].frames, axis=2).max()) / diag
         print(f"frames on one thread against {threads}: {gap:.1e} of the diagonal apart (with "
               "several threads BLAS runs one thread, so the last bits of a sum may differ)")
+        if "LU only" in runs:
+            q = runs["LU only"]
+            gap = float(np.linalg.norm(q.frames - runs["cached"].frames, axis=2).max()) / diag
+            print(f"solve with SuperLU alone: {q.timings['solve']:.2f} s against "
+                  f"{runs['cached'].timings['solve']:.2f} s with CHOLMOD (x"
+                  f"{q.timings['solve'] / runs['cached'].timings['solve']:.2f}), "
+                  f"{sum(s['iterations'] for s in q.stats)} Newton iterations against "
+                  f"{sum(s['iterations'] for s in runs['cached'].stats)}; frames {gap:.1e} of the "
+                  "diagonal apart")
         if "strict" in runs:
             print(f"{'solve':10s} {'time s':>8} {'Newton it':>9} {'factor':>6} {'to strict':>10}")
             for label in ("cached", "fixed grid", "previous", "strict"):

@@ -246,23 +246,26 @@ class StrainSolver:
         GS = self.G @ S
         GFi = self.G @ inv3(F) if self.volume_weight else None  # d log det F / dx_k
         phi = self._gradient(F, GS, r, GFi)
+        rows = 7 if self.volume_weight else 6
         if self._work is None:  # reused buffers: fresh 100 MB arrays cost page faults every call
-            self._work = (np.empty((6, 4, 3, m)), np.empty((m, 6, 12)), np.empty((m, 12, 12)),
+            self._work = (np.empty((6, 4, 3, m)), np.empty((m, rows, 12)), np.empty((m, 12, 12)),
                           np.empty((m, 12, 12)))
         Bs, B, Ke, tmp = self._work
         strain_jacobian(F, self.sG, out=Bs)  # eq. (8), scaled by sqrt(V_e), element axis last
-        B[...] = np.moveaxis(Bs.reshape(6, 12, m), -1, 0)  # (m, 6, 12), contiguous for matmul
-        np.matmul(np.swapaxes(B, 1, 2), B, out=Ke)  # Gauss-Newton part (m, 12, 12)
+        B[:, :6] = np.moveaxis(Bs.reshape(6, 12, m), -1, 0)  # (m, 6, 12), contiguous for matmul
         if self.volume_weight:  # beta V_e [b b^T + (log J - log J*) d2 log J], b = G F^-1
-            rb = r[:, 6]
             b = GFi.reshape(m, 12)
-            np.multiply(b[:, :, None], b[:, None, :], out=tmp)  # b b^T
-            if mode == "newton":  # d2 log J / dx_ka dx_lb = -(G F^-1)_la (G F^-1)_kb: b b^T, a <-> b
-                Ke.reshape(m, 4, 3, 4, 3)[...] -= (
-                    (self.volume_weight * self.vol * rb)[:, None, None, None, None]
-                    * tmp.reshape(m, 4, 3, 4, 3).transpose(0, 1, 4, 3, 2))
-            tmp *= (self.volume_weight * self.vol)[:, None, None]
-            Ke += tmp
+            # a seventh row sqrt(beta V_e) b: B^T B then carries beta V_e b b^T as well
+            np.multiply(np.sqrt(self.volume_weight * self.vol)[:, None], b, out=B[:, 6])
+        np.matmul(np.swapaxes(B, 1, 2), B, out=Ke)  # Gauss-Newton part (m, 12, 12)
+        if self.volume_weight and mode == "newton":
+            # d2 log J / dx_ka dx_lc = -(G F^-1)_kc (G F^-1)_la: the entry [k, a, l, c] of
+            # -beta V_e (log J - log J*) b_kc b_la, one broadcast product
+            bt = GFi.reshape(m, 4, 3)
+            scaled = (self.volume_weight * self.vol * r[:, 6])[:, None, None] * bt
+            np.multiply(bt[:, :, None, None, :], scaled.transpose(0, 2, 1)[:, None, :, :, None],
+                        out=tmp.reshape(m, 4, 3, 4, 3))
+            Ke -= tmp
         if mode != "gauss-newton":
             if mode == "projected":
                 GS = self.G @ psd_part(S)
