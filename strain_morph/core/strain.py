@@ -123,7 +123,7 @@ def polar_rotation(A, rows=False):
     # entries as 9 rows (9, k): each step of the iteration is then a few elementwise passes
     # into buffers reused from step to step, several times faster than on the strided
     # (k, 3, 3) layout or with fresh arrays (large temporaries cost page faults)
-    rows_in = A if rows else A.reshape(-1, 9).T
+    rows_in = A if rows else np.ascontiguousarray(A.reshape(-1, 9).T)
     k = rows_in.shape[1]
     R = np.empty((9, k))
     scale = np.maximum(rows_in.max(axis=0), -rows_in.min(axis=0))  # no (9, k) temporary
