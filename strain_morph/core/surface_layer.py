@@ -228,8 +228,10 @@ class SurfaceLayer:
         its volume constraint made, the constraint's direction). push : that move of a
         placement just before, taken first (the constraint's multiplier changes little between
         the rotation fits); rtol : the volume is met to this fraction of it (None: the push
-        alone); chord : the direction (K^-1 grad V (free, 3)) of a placement before and the
-        volume's slope along it, or None."""
+        alone); chord : the direction (K^-1 grad V, (n, 3), zero at the held vertices) of a
+        placement before and the volume's slope along it, or None. The move and the direction
+        are whole (n, 3) arrays, zero at the held vertices, so that adding them is one
+        contiguous pass."""
         rhs = np.empty(np.shape(prior))
         for c in range(3):
             rhs[:, c] = self._GtA_rows @ grad[c::3].ravel()
@@ -242,16 +244,17 @@ class SurfaceLayer:
             x = np.array(prior, float)
             if self.held_at is not None:
                 x[self.held] = self.held_at
-            x[free] = self._lu.solve(rhs[free] - self._coupling @ x[self.held])
+            x[free] = self._lu.solve(rhs.take(free, axis=0)
+                                     - self._coupling @ x.take(self.held, axis=0))
         # min energy subject to V(x) = volume: steps x += lam K^-1 grad V until the gap is
         # below rtol. The direction K^-1 grad V (``chord``) is kept from step to step and from
         # a placement to the next, with the volume's slope along it from the last step
         # (secant), while each step leaves at most a tenth of the gap before it (grad V changes
         # by a fraction of the moves: a gap of 1% leaves about 1e-4 of it), and made again at
         # the current surface otherwise (Shamanskii's refresh)
-        unconstrained = x[free].copy()
+        unconstrained = x.copy()
         if push is not None:
-            x[free] += push
+            x += push
         last, moved = np.inf, None
         for _ in range(VOLUME_STEPS if rtol is not None else 0):
             gap = float(volume) - enclosed_volume(x, self.faces)
@@ -264,15 +267,18 @@ class SurfaceLayer:
                 chord = chord[0], (last_gap - gap) / moved
             last, last_gap = abs(gap), gap
             if chord is None:
-                g = volume_gradient(x, self.faces)[free]
-                step = self._lu.solve(g)
-                chord = step, float(np.einsum("ij,ij->", g, step))
+                g = volume_gradient(x, self.faces)
+                g = g if self.held is None else g.take(free, axis=0)
+                solved = self._lu.solve(g)
+                step = np.zeros_like(x)
+                step[free] = solved
+                chord = step, float(np.einsum("ij,ij->", g, solved))
             step, curv = chord
             if curv <= 0:
                 break
             moved = gap / curv
-            x[free] += moved * step
-        return x, x[free] - unconstrained, chord
+            x += moved * step
+        return x, x - unconstrained, chord
 
 
 def enclosed_volume(points, faces):
