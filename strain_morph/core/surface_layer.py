@@ -282,11 +282,14 @@ class SurfaceLayer:
 
 
 def enclosed_volume(points, faces):
-    """Signed volume enclosed by a triangle surface (n, 3), (f, 3): a float (the corners'
-    coordinates gathered as contiguous rows (3, f))."""
-    x = np.ascontiguousarray(np.asarray(points, float).T)
-    P = [x.take(faces[:, k], axis=1) for k in range(3)]
-    return float(np.vdot(P[0], cross3(P[1], P[2], rows=True))) / 6.0
+    """Signed volume enclosed by a triangle surface (n, 3), (f, 3): a float, the sum of the
+    triple products a . (b x c) of the corners over 6 (each coordinate gathered on its own:
+    one-dimensional gathers are several times faster than gathering rows)."""
+    x = np.asarray(points, float)
+    columns = [np.ascontiguousarray(x[:, d]) for d in range(3)]
+    a, b, c = ([col.take(faces[:, k]) for col in columns] for k in range(3))
+    return float(a[0] @ (b[1] * c[2] - b[2] * c[1]) + a[1] @ (b[2] * c[0] - b[0] * c[2])
+                 + a[2] @ (b[0] * c[1] - b[1] * c[0])) / 6.0
 
 
 def volume_gradient(points, faces):
