@@ -89,23 +89,24 @@ class MorphInputs:
     tangents: str = "smooth"
     volume: str = "linear"
 
-    def morph(self, progress=None, cancel=None):
+    def morph(self, progress=None, cancel=None, solver_options=None):
         """Run the engine on these inputs: ``core.morph_surface``, or ``core.morph_sequence``
-        through ``keys``."""
+        through ``keys``; ``solver_options`` are added to the inputs' own."""
         if self.keys is not None:
             return core.morph_sequence(self.keys, self.faces, self.key_times, self.times,
                                        tangents=self.tangents, progress=progress,
-                                       cancel=cancel, **self.solve_kwargs())
+                                       cancel=cancel, **self.solve_kwargs(solver_options))
         return core.morph_surface(self.source, self.target, self.faces, self.times,
-                                  progress=progress, cancel=cancel, **self.solve_kwargs())
+                                  progress=progress, cancel=cancel,
+                                  **self.solve_kwargs(solver_options))
 
-    def solve_kwargs(self):
+    def solve_kwargs(self, solver_options=None):
         kwargs = dict(anchors=self.anchors, interpolation=self.interpolation, rigid=self.rigid,
                       volume=self.volume, resolution=self.resolution)
         if self.cache_dir:
             kwargs["cache_dir"] = self.cache_dir
-        if self.solver_options:
-            kwargs["solver_options"] = dict(self.solver_options)
+        if self.solver_options or solver_options:
+            kwargs["solver_options"] = dict(self.solver_options or {}, **(solver_options or {}))
         if self.mesher != DEFAULT_MESHER:
             kwargs["mesher"] = self.mesher
         if self.preview:

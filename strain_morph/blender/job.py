@@ -24,6 +24,10 @@ from .. import core
 from ..core.surface import RESOLUTION_ADVICE
 from ..core.tetrahedralize import DEFAULT_RESOLUTION
 
+#: Solver options of a solve on the calling thread: nothing else waits on Python's lock then,
+#: so the solver's factorizations are CHOLMOD's at any size (``core.linear_solve``).
+SYNCHRONOUS_SOLVER = {"cholesky_max_flops": float("inf")}
+
 RUNNING = "RUNNING"
 DONE = "DONE"
 ERROR = "ERROR"
@@ -49,7 +53,7 @@ def chosen_anchors(result):
 def solve_anchors_blocking(inputs):
     """The engine's automatic A, B, C for ``inputs`` (from :func:`gather_for_anchors`)."""
     result = core.morph_surface(inputs.source, inputs.target, inputs.faces, inputs.times,
-                                **inputs.solve_kwargs())
+                                **inputs.solve_kwargs(SYNCHRONOUS_SOLVER))
     return chosen_anchors(result)
 
 
@@ -79,7 +83,7 @@ def solve_blocking(inputs, *, out=None):
             last[0], last[1] = message, now
 
     wait_for_prework(inputs, progress)
-    result = inputs.morph(progress=progress)
+    result = inputs.morph(progress=progress, solver_options=SYNCHRONOUS_SOLVER)
     print("Strain Morph: 100.0%  solved", file=out, flush=True)
     return check_result(inputs, result)
 

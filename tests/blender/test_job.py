@@ -42,6 +42,8 @@ def test_worker_runs_off_the_main_thread_and_result_is_baked(pair, helpers, monk
     longest, _ = helpers.drive(j)
     assert j.poll() == job.DONE
     assert fake.calls[0]["thread"] == "strain-morph-solve"
+    # beside the interface the solver keeps its bound on CHOLMOD's factorizations
+    assert "solver_options" not in fake.calls[0]
     assert longest < 0.1
     reports = Reports()
     result, keys = job.finish(j, reports)
@@ -191,7 +193,8 @@ def test_operator_falls_back_to_panel_settings(pair, helpers, monkeypatch):
     p.name = "Grow"
     bpy.ops.strain_morph.bake()
     assert fake.calls[-1] == dict(anchors=(0, 9, 20), interpolation="length", rigid="paper",
-                                  volume="strain", resolution=300, thread="MainThread")
+                                  volume="strain", resolution=300, thread="MainThread",
+                                  solver_options=job.SYNCHRONOUS_SOLVER)  # on this thread
     assert bake.bakes(src) == ["Grow"] and len(bake.key_names(src, "Grow")) == 3
     # explicit operator arguments win, and are stored for the next bake
     bpy.ops.strain_morph.bake(frames=2, anchors=(1, 2, 30), interpolation="LINEAR")

@@ -7,6 +7,7 @@ import pytest
 
 from strain_morph import api, core
 from strain_morph.blender import inputs as inputs_module
+from strain_morph.blender import job
 from test_ui import draw_panel, labels, operators_drawn
 
 PREVIEW = inputs_module.PREVIEW_FRAMES
@@ -45,7 +46,8 @@ def test_preview_is_coarse_labelled_and_keeps_the_full_settings(pair, helpers, s
     assert src.strain_morph.bakes["Morph Preview"].preview
     (call,) = solves
     assert call["frames"] == PREVIEW and call["resolution"] == RES
-    assert call["solver_options"] == inputs_module.PREVIEW_SOLVER
+    # on the calling thread the factorizations are CHOLMOD's at any size
+    assert call["solver_options"] == dict(inputs_module.PREVIEW_SOLVER, **job.SYNCHRONOUS_SOLVER)
     assert "mesher" not in call                       # the default lattice, coarser
     # played over the frames the full bake will take, ending exactly at the target
     assert slider_keys(src, "Morph Preview") == [[1.0, 0.0], [30.0, 1.0]]
@@ -64,7 +66,8 @@ def test_full_bake_replaces_its_preview(pair, helpers, solves):
     before = helpers.snapshot()
     api.bake(src, tgt, name="Morph", frames=6, resolution=RES, preview=True)
     keys = api.bake(src, tgt, name="Morph", frames=6, resolution=RES)
-    assert [c.get("solver_options") for c in solves] == [inputs_module.PREVIEW_SOLVER, None]
+    assert [c.get("solver_options") for c in solves] == [
+        dict(inputs_module.PREVIEW_SOLVER, **job.SYNCHRONOUS_SOLVER), job.SYNCHRONOUS_SOLVER]
     assert [c.get("mesher") for c in solves] == [None, None]        # both the default lattice
     assert api.bakes(src) == ["Morph"]
     assert not src.strain_morph.bakes["Morph"].preview
