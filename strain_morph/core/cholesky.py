@@ -36,8 +36,10 @@ AVAILABLE = _cholmod is not None
 BACKWARD_ERROR = 1e-10
 
 
-class NotPositiveDefinite(ArithmeticError):
-    """The matrix has no Cholesky factor (or its factor does not solve it)."""
+class NotPositiveDefinite(ArithmeticError, RuntimeError):
+    """The matrix has no Cholesky factor (or its factor does not solve it). A RuntimeError as
+    well, as SuperLU's error for a singular matrix is: a solver that handles that one (a
+    step it cannot take) handles this one too."""
 
 
 class SparseCholesky:
@@ -89,7 +91,8 @@ class _Factor:
     def __init__(self, F, K):
         self._F, self._K = F, K
         # a bound on the max norm of K: its largest entry times its longest row
-        self._norm = float(np.abs(K.data).max(initial=0.0)) * float(np.diff(K.indptr).max(initial=0))
+        self._norm = (float(np.abs(K.data).max(initial=0.0))
+                      * float(np.diff(K.indptr).max(initial=0)))
 
     def solve(self, b):
         b = np.asarray(b, float)
@@ -100,7 +103,8 @@ class _Factor:
             raise NotPositiveDefinite(str(e)) from None
         x = np.array(X).reshape(b.shape)
         r = self._K @ x - b
-        bound = BACKWARD_ERROR * (self._norm * np.abs(x).max(initial=0.0) + np.abs(b).max(initial=0.0))
+        bound = BACKWARD_ERROR * (self._norm * np.abs(x).max(initial=0.0)
+                                  + np.abs(b).max(initial=0.0))
         if not np.abs(r).max(initial=0.0) <= bound:
             raise NotPositiveDefinite("the Cholesky factor does not solve the matrix")
         return x

@@ -191,8 +191,8 @@ class LinearSolver:
         self.factorizations += 1
 
     def _cholesky_of(self, Kc):
-        """The Cholesky factor of Kc (CSC or symmetric CSR, the mesh's pattern), or None: CHOLMOD is not
-        installed or not used, or Kc is not positive definite."""
+        """The Cholesky factor of Kc (CSC or symmetric CSR, the mesh's pattern), or None:
+        CHOLMOD is not installed or not used, or Kc is not positive definite."""
         if self._cholesky is False:
             return None
         if self._cholesky is None:
