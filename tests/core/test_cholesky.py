@@ -117,11 +117,9 @@ def test_only_factorizations_that_hold_the_interpreter_briefly_are_cholmods(max_
     """CHOLMOD holds Python's lock while it factors: a system whose Cholesky factorization
     would take more than ``cholesky_max_flops`` keeps SuperLU's LU. Either way it is solved."""
     from strain_morph.core.linear_solve import LinearSolver
-    P, T = box_tets((40, 6, 6), (40 / 6.0, 1.0, 1.0))
+    from test_linear_solve import _block_system
+    K, P, T = _block_system((40, 6, 6))
     n = len(P)
-    rows, cols = np.repeat(T, 4, axis=1).ravel(), np.tile(T, (1, 4)).ravel()
-    A = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
-    K = sp.kron(sp.diags(np.asarray(A.sum(axis=1)).ravel() + 1.0) - A, sp.eye(3)).tocsr()
     solver = LinearSolver(T, np.ones(len(T)), n, np.zeros(0, np.int64), reuse=True,
                           krylov_max=40, krylov_rtol=1e-3, gmres_rtol=1e-10,
                           factor_dtype=np.float32, krylov_restarts=2, refresh=20,
