@@ -17,8 +17,8 @@ and with a strict stop rule (``STRICT``, the reference). For each run: time, New
 iterations, factorizations and the distance to the strict frames (max over frames and
 vertices, divided by the bounding-box diagonal; 1e-4 is the bound a frame may move).
 ``--fixed-grid`` adds today's solver on the grid t = j / 24 (``FIXED_GRID``); ``--factors``
-adds it with SuperLU's factors alone (``LU_ONLY``, the solver before CHOLMOD) and with CHOLMOD
-at any size (``CHOLMOD_ANY_SIZE``; by default only factorizations short enough not to hold
+adds it with SuperLU's factors alone (``LU_ONLY``, the solver before CHOLMOD) and as it runs
+beside Blender's interface (``BESIDE_INTERFACE``: only factorizations short enough not to hold
 Python's lock long are CHOLMOD's). ``--strict-dir``
 keeps the strict frames of each case in that directory and reads them from there on later runs
 (the strict solve of the 19k rod takes about 15 minutes); the file names the case, its frames and
@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from strain_morph.core import morph_tets
+from strain_morph.core.linear_solve import CHOLESKY_MAX_FLOPS
 from strain_morph.core.meshes import box_tets, twist
 
 CASES = {
@@ -46,10 +47,10 @@ PREVIOUS = dict(predictor="secant", krylov_restarts=1, refresh=0, step_stop=0.0,
                 xtol=1e-6)
 #: Today's solver on the continuation grid t = j / 24 it had before its steps followed the path.
 FIXED_GRID = dict(max_step=1.0 / 24)
-#: Today's solver with SuperLU's factors alone (no CHOLMOD), and with CHOLMOD at any size
-#: (``cholesky_max_flops`` unbounded: a script with no interface waiting on Python's lock).
+#: Today's solver with SuperLU's factors alone (no CHOLMOD), and with the bound on CHOLMOD's
+#: factorizations that a bake beside Blender's interface has (CHOLMOD holds Python's lock).
 LU_ONLY = dict(cholesky=False)
-CHOLMOD_ANY_SIZE = dict(cholesky_max_flops=float("inf"))
+BESIDE_INTERFACE = dict(cholesky_max_flops=CHOLESKY_MAX_FLOPS)
 #: The reference: the previous path with a strict stop rule.
 STRICT = dict(PREVIOUS, ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200)
 
@@ -112,14 +113,14 @@ def main():
     ap.add_argument("--fixed-grid", action="store_true", help="also today's solver on the grid t = j / 24")
     ap.add_argument("--strict-dir", default=None, help="keep and reuse the strict frames here")
     ap.add_argument("--factors", action="store_true",
-                    help="also today's solver with SuperLU alone and with CHOLMOD at any size")
+                    help="also today's solver with SuperLU alone and as beside an interface")
     ap.add_argument("--verbose", action="store_true", help="print a line per frame")
     args = ap.parse_args()
     print(f"{'case':7} {'run':10} {'verts':>7} {'tets':>7} {'frames':>6} {'total s':>9} {'s/frame':>8} "
           f"{'x paper':>8} {'Newton it':>9} {'factor':>6} {'to strict':>10} {'min vol':>8}", flush=True)
     for name in args.cases.split(","):
         variants = [("new", None)] + ([("fixed grid", FIXED_GRID)] if args.fixed_grid else [])
-        variants += [("LU only", LU_ONLY), ("CHOLMOD any", CHOLMOD_ANY_SIZE)] if args.factors else []
+        variants += [("LU only", LU_ONLY), ("interface", BESIDE_INTERFACE)] if args.factors else []
         variants += [] if args.no_previous else [("previous", PREVIOUS)]
         variants += [] if args.no_strict else [("strict", STRICT)]
         runs = {}

@@ -140,8 +140,7 @@ def bake(source, target=None, *, target_key=None, name=_bake.DEFAULT_NAME, frame
         result = _job.solve_blocking(inputs)
     else:
         _job.wait_for_prework(inputs, progress)
-        result = _job.check_result(inputs, inputs.morph(progress=progress,
-                                                        solver_options=_job.SYNCHRONOUS_SOLVER))
+        result = _job.check_result(inputs, inputs.morph(progress=progress))
     keys = _bake.write_bake(source, inputs, result)
     for w in _job.bake_warnings(inputs, result):
         _warnings.warn(w, MorphWarning, stacklevel=2)

@@ -10,7 +10,6 @@ exit with status 1 (2 for bad arguments, 130 when interrupted).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
@@ -232,11 +231,9 @@ def run(args, stderr=None):
         keys.append(target)
     times = np.linspace(key_times[0], end, args.frames)
     bar = None if args.quiet else ProgressBar(stderr)
-    # nothing here waits on Python's lock while the solver factors: CHOLMOD at any size
     options = dict(anchors=tuple(args.anchors) if args.anchors else None,
                    interpolation=args.interpolation, rigid=args.rigid, volume=args.volume,
-                   resolution=args.resolution, mesher=args.mesher, progress=bar,
-                   solver_options={"cholesky_max_flops": math.inf})
+                   resolution=args.resolution, mesher=args.mesher, progress=bar)
     try:
         if len(keys) == 2:
             span = key_times[1] - key_times[0]

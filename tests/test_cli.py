@@ -95,8 +95,9 @@ def test_options_are_passed_through(pair, tmp_path, fake_morph, capsys):
     assert call["interpolation"] == "length" and call["rigid"] == "paper"
     assert call["volume"] == "strain" and call["mesher"] == "ftetwild"
     assert call["anchors"] == (0, 3, 5) and call["resolution"] == 12.5
-    # no interface waits on the command line: the solver's factorizations by CHOLMOD at any size
-    assert call["solver_options"] == {"cholesky_max_flops": float("inf")}
+    # no interface waits on the command line: the solver keeps its own options (no bound on
+    # CHOLMOD's factorizations)
+    assert "solver_options" not in call
     code, *_ = run_main([s, t, "--out", tmp_path / "y.pc2", "-q"], capsys)
     call = fake_morph[1]
     assert call["interpolation"] == "linear" and call["rigid"] == "slerp"

@@ -201,7 +201,14 @@ BLENDER_SCRIPT = textwrap.dedent(r'''
     report["files"] = {"numpy": numpy.__file__, "scipy": scipy.__file__, "pytetwild": pytetwild.__file__,
                        "threadpoolctl": threadpoolctl.__file__, "cvxopt": cvxopt.__file__}
     import importlib
-    report["cholesky"] = importlib.import_module(modname + ".core.cholesky").AVAILABLE
+    chol = importlib.import_module(modname + ".core.cholesky")
+    report["cholesky"] = chol.AVAILABLE
+    # a factor made in a child process (as beside the interface): its interpreter finds the
+    # bundled cvxopt too
+    K = scipy.sparse.diags([-numpy.ones(49), 2.5 * numpy.ones(50), -numpy.ones(49)], [-1, 0, 1]).tocsc()
+    b = numpy.arange(50.0)
+    x = chol.SparseCholesky(K, child=True).factor(K).solve(b)
+    report["cholesky_child"] = float(numpy.abs(K @ x - b).max())
     report["versions"] = {"numpy": numpy.__version__, "scipy": scipy.__version__}
     report["registered"] = {"types": strain_names(), "ops": sorted(dir(bpy.ops.strain_morph))}
     report["object_props"] = hasattr(bpy.types.Object, "strain_morph")
@@ -324,6 +331,7 @@ def test_install_enables_and_uses_bundled_wheels(blender_run, target):
     for name in ("scipy", "pytetwild", "threadpoolctl", "cvxopt"):
         assert _under(report["files"][name], site), f"{name} came from {report['files'][name]}, not {site}"
     assert report["cholesky"]  # the engine factors with CHOLMOD from the bundled cvxopt
+    assert report["cholesky_child"] < 1e-12  # and in a child process, with the same wheels
     # numpy is Blender's own, never bundled.
     assert not _under(report["files"]["numpy"], report["extensions_dir"])
     locked_scipy = {w["version"] for w in fetch_wheels.read_lock()["wheel"]

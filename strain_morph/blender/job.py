@@ -21,12 +21,14 @@ import bpy
 import numpy as np
 
 from .. import core
+from ..core.linear_solve import CHOLESKY_MAX_FLOPS
 from ..core.surface import RESOLUTION_ADVICE
 from ..core.tetrahedralize import DEFAULT_RESOLUTION
 
-#: Solver options of a solve on the calling thread: nothing else waits on Python's lock then,
-#: so the solver's factorizations are CHOLMOD's at any size (``core.linear_solve``).
-SYNCHRONOUS_SOLVER = {"cholesky_max_flops": float("inf")}
+#: Solver options of a solve in a worker thread beside the interface, which must keep redrawing:
+#: CHOLMOD holds Python's lock while it factors, so large factorizations are made in a child
+#: process there (``core.linear_solve``). A solve on the calling thread has no such bound.
+INTERFACE_SOLVER = {"cholesky_max_flops": CHOLESKY_MAX_FLOPS}
 
 RUNNING = "RUNNING"
 DONE = "DONE"
@@ -53,7 +55,7 @@ def chosen_anchors(result):
 def solve_anchors_blocking(inputs):
     """The engine's automatic A, B, C for ``inputs`` (from :func:`gather_for_anchors`)."""
     result = core.morph_surface(inputs.source, inputs.target, inputs.faces, inputs.times,
-                                **inputs.solve_kwargs(SYNCHRONOUS_SOLVER))
+                                **inputs.solve_kwargs())
     return chosen_anchors(result)
 
 
@@ -83,7 +85,7 @@ def solve_blocking(inputs, *, out=None):
             last[0], last[1] = message, now
 
     wait_for_prework(inputs, progress)
-    result = inputs.morph(progress=progress, solver_options=SYNCHRONOUS_SOLVER)
+    result = inputs.morph(progress=progress)
     print("Strain Morph: 100.0%  solved", file=out, flush=True)
     return check_result(inputs, result)
 
@@ -130,7 +132,8 @@ class Job:
             if self.prework is not None:
                 work, resolution, fit = self.prework
                 work.wait(resolution, fit=fit, cancel=self._cancel, progress=self._progress)
-            result = inputs.morph(progress=self._progress, cancel=self._cancel)
+            result = inputs.morph(progress=self._progress, cancel=self._cancel,
+                                  solver_options=INTERFACE_SOLVER)
             result = check_result(inputs, result)
             if self.kind == ANCHORS:
                 result = chosen_anchors(result)

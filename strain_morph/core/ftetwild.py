@@ -26,6 +26,7 @@ import time
 import numpy as np
 
 from .errors import Cancelled, MorphError
+from .parallel import python_executable
 
 __all__ = ["run_ftetwild", "run_in_process", "run_child", "expected_seconds", "require_pytetwild"]
 
@@ -172,15 +173,6 @@ def expected_seconds(n_faces, resolution):
     return 2.0 + 0.6e-3 * n_faces + 0.03 * resolution ** 2
 
 
-def _python_executable():
-    """The interpreter to start the child with: ``sys.executable`` when it is a Python binary
-    (in Blender 2.91+ it is Blender's bundled Python, not Blender itself), else None."""
-    exe = sys.executable
-    if exe and os.path.basename(exe).lower().startswith("python") and os.path.isfile(exe):
-        return exe
-    return None
-
-
 def run_child(points, faces, params, report, cancel, expected, say):
     """fTetWild in a child process, polled: progress while waiting, ``cancel`` kills it.
 
@@ -198,7 +190,7 @@ def run_child(points, faces, params, report, cancel, expected, say):
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
         child_params = dict(params, quiet=False, loglevel=6)   # stage lines for the progress
-        python = _python_executable()
+        python = python_executable()
         if python is None:
             say(f"sys.executable ({sys.executable}) is not a Python interpreter; "
                 "running fTetWild in this process (it cannot be cancelled mid-way)")

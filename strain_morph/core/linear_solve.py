@@ -26,8 +26,10 @@ Cholesky factors in double precision instead of LUs, fresh or reused: about thre
 to make than a double-precision LU (twice than a single-precision one) and faster to solve
 with, the same steps to rounding. A Newton matrix that is not positive definite (the exact
 Hessian far from a minimum) gets its LU as before. CHOLMOD (through cvxopt) holds Python's
-lock while it works, so systems whose factorization would hold it long
-(:data:`CHOLESKY_MAX_FLOPS`) keep SuperLU's LU.
+lock while it works: beside an interface that must keep redrawing, systems whose factorization
+would hold it long (``cholesky_max_flops``, :data:`CHOLESKY_MAX_FLOPS` for an interface) are
+factored and solved in a child process that holds their factors (``cholesky_child``; a
+millisecond more per request), and get SuperLU's LU where no child can run CHOLMOD.
 """
 
 import numpy as np
@@ -39,10 +41,11 @@ from .nested_dissection import nested_dissection
 from .strain import inv3, neighbourhood_rotations
 
 
-#: The largest Cholesky factorization (in flops) made by CHOLMOD, which holds Python's lock
-#: while it factors (cvxopt does not release it): 3e8 flops take 35-45 ms here, so that on a
-#: machine half as fast the interface still redraws within 0.1 s and the threads that map the
-#: surface back wait as briefly. Larger systems keep SuperLU, which releases the lock.
+#: The largest Cholesky factorization (in flops) to make by CHOLMOD in this process while an
+#: interface waits on Python's lock (cvxopt does not release it while it factors): 3e8 flops
+#: take 35-45 ms here, so that on a machine half as fast the interface still redraws within
+#: 0.1 s. Larger systems are then factored in a child process. Without an interface there is
+#: no bound.
 CHOLESKY_MAX_FLOPS = 3e8
 
 
@@ -144,10 +147,12 @@ class LinearSolver:
         self._direct = None  # decided at the first factorization of a large system
         # double-precision factors by CHOLMOD where it is installed (cholesky.py)
         self._cholesky = None if use_cholesky and cholesky.AVAILABLE else False
-        self.cholesky_max_flops = (CHOLESKY_MAX_FLOPS if cholesky_max_flops is None
+        self.cholesky_max_flops = (np.inf if cholesky_max_flops is None
                                    else float(cholesky_max_flops))
         self._ordering = None  # the fill-reducing ordering, from the first factorization
         self._first_cost = None  # its factor_cost
+        self._dissected = None  # the nested dissection order, where it is weighed
+        self._cholesky_child = False  # CHOLMOD in a child process (its factorizations long)
         self.lu = None
         self._lu_dtype = self._F_ref_inv = self._lu_of = None
         self.factorizations = 0
@@ -162,24 +167,24 @@ class LinearSolver:
             large = K.shape[0] > self.reuse_min_size
             self._first_cost = factor_cost(self.lu) if large else None
             if large and self._cholesky is not False:
-                # CHOLMOD holds Python's lock while it factors: only factorizations short
-                # enough for the interface and the map-back threads not to notice (a Cholesky
-                # factorization takes about half the flops of the LU)
+                # CHOLMOD holds Python's lock while it factors: beside an interface, only
+                # factorizations short enough for it not to notice (a Cholesky factorization
+                # takes about half the flops of the LU)
                 lu_flops = self._first_cost * 2.0 * (self.lu.L.nnz + self.lu.U.nnz)
-                if 0.5 * lu_flops > self.cholesky_max_flops:
-                    self._cholesky = False
-            if (large and self.points is not None and self._first_cost > self.direct_ratio
-                    and self._cholesky is False):
-                # an LU too costly to repeat every iteration (a thick mesh): nested
+                self._cholesky_child = 0.5 * lu_flops > self.cholesky_max_flops
+            if large and self.points is not None and self._first_cost > self.direct_ratio:
+                # factors too costly to repeat every iteration (a thick mesh): nested
                 # dissection may fill less than minimum degree there (on thin animals it
-                # fills twice as much, and is not tried; with CHOLMOD, LUs are rare after
-                # the first)
-                vertices = nested_dissection(self.points, self.tets)
-                order = (3 * vertices[:, None] + np.arange(3)).ravel()
-                best = OrderedLU.fills_least(Kc(), (self.lu, self._ordering), (order,))
-                if best[0] is not self.lu:
-                    self.lu, self._ordering = best
-                    self._first_cost = factor_cost(self.lu)
+                # fills twice as much, and is not tried). CHOLMOD weighs it against its own
+                # minimum degree (the 19k rod: a third less fill, factorizations twice as
+                # fast); for SuperLU the better of the two is kept here
+                self._dissected = self._dissection()
+                if self._cholesky is False:
+                    best = OrderedLU.fills_least(Kc(), (self.lu, self._ordering),
+                                                 (self._dissected,))
+                    if best[0] is not self.lu:
+                        self.lu, self._ordering = best
+                        self._first_cost = factor_cost(self.lu)
         else:
             # a Cholesky factor (double precision, faster than a single-precision LU) or an LU
             self.lu = self._cholesky_of(K)
@@ -196,11 +201,21 @@ class LinearSolver:
         if self._cholesky is False:
             return None
         if self._cholesky is None:
-            self._cholesky = cholesky.SparseCholesky(Kc)
+            try:
+                self._cholesky = cholesky.SparseCholesky(Kc, self._dissected,
+                                                         child=self._cholesky_child)
+            except cholesky.CholeskyFailed:  # no child process can run CHOLMOD: LUs
+                self._cholesky = False
+                return None
         try:
             return self._cholesky.factor(Kc)
-        except cholesky.NotPositiveDefinite:
+        except cholesky.CholeskyFailed:
             return None
+
+    def _dissection(self):
+        """The dof order (3n,) of geometric nested dissection of the rest mesh."""
+        vertices = nested_dissection(self.points, self.tets)
+        return (3 * vertices[:, None] + np.arange(3)).ravel()
 
     def _direct_solve(self, K, F, rhs):
         """K^-1 rhs with the double-precision factors of K (made unless at hand); a Cholesky
@@ -209,7 +224,7 @@ class LinearSolver:
             self._factor(K, F)
         try:
             return self.lu.solve(rhs)
-        except cholesky.NotPositiveDefinite:
+        except cholesky.CholeskyFailed:
             Kc = sp.csc_matrix((K.data, K.indices, K.indptr), shape=K.shape)
             self.lu = OrderedLU.ordered(Kc, self._ordering)
             self.factorizations += 1

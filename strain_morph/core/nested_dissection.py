@@ -6,8 +6,10 @@ the other (the smaller of the two layers). Number the two parts first,
 each ordered the same way recursively, and the separator last: eliminating a part then never
 fills in across the cut (George 1973; Gilbert, Miller and Teng 1998 for the geometric cut).
 On large, thick meshes this gives less fill than minimum degree (a 12^3 grid of tets: a sixth
-less; the 19,125-vertex rod of the benchmarks: 6% less, its factorizations 13% faster); on
-thin ones minimum degree can be much better, so the solver keeps whichever fills less.
+less; the 19,125-vertex rod of the benchmarks: 6% less than SuperLU's, its LUs 13% faster, and
+30% less than CHOLMOD's, 27 against 38 million entries, its Cholesky factorizations twice as
+fast); on thin ones minimum degree can be much better, so the solver keeps whichever fills
+less.
 """
 
 import numpy as np

@@ -12,6 +12,7 @@ the whole process, and threadpoolctl (from 3.7) lets only one Python thread at a
 """
 
 import os
+import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
@@ -21,6 +22,16 @@ _aside_lock = threading.Lock()
 _blas_lock = threading.Lock()
 _blas = {"users": 0, "limits": None}  # callers inside single_threaded_blas; the limits to undo
 _blas_thread = None  # the thread that sets and undoes BLAS limits, made on first use
+
+
+def python_executable():
+    """The interpreter to start a child process with (the same ``sys.path`` passed on):
+    ``sys.executable`` when it is a Python binary (in Blender 2.91+ it is Blender's bundled
+    Python, not Blender itself), else None."""
+    exe = sys.executable
+    if exe and os.path.basename(exe).lower().startswith("python") and os.path.isfile(exe):
+        return exe
+    return None
 
 
 def workers():

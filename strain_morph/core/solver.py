@@ -31,7 +31,8 @@ are identity rows. Assembly is one vectorised pass over all elements into the
 CSR layout of the 3x3 vertex blocks, built once (``block_pattern``).
 
 Linear solves (``linear_solve``): fresh sparse factors (CHOLMOD's Cholesky where it is
-installed and the system is not large, else an LU) where that is cheap, else GMRES
+installed, beside an interface in a child process where its factorization is long; else an
+LU) where that is cheap, else GMRES
 preconditioned by reused factors turned by each vertex's rotation.
 
 Path tangents (:meth:`tangent`): along the path of minima X(t) the gradient stays
@@ -137,8 +138,9 @@ class StrainSolver:
     direct linear solves, see :attr:`direct`; not less than ``grid_step``);
     cholesky : factor with CHOLMOD where it is installed (``linear_solve``; False: SuperLU
     alone, the same steps to rounding); cholesky_max_flops : the largest Cholesky
-    factorization it makes (None: ``linear_solve.CHOLESKY_MAX_FLOPS``; ``math.inf`` where
-    nothing waits on Python's lock, a script with no interface).
+    factorization it makes in this process, larger ones in a child process (None: no bound;
+    ``linear_solve.CHOLESKY_MAX_FLOPS`` beside an interface that waits on Python's lock, which
+    CHOLMOD holds while it works).
     """
 
     def __init__(self, rest, tets, fixed, *, xtol=1e-7, ftol=1e-10, wtol=0.0, max_iter=30,

@@ -42,8 +42,9 @@ def test_worker_runs_off_the_main_thread_and_result_is_baked(pair, helpers, monk
     longest, _ = helpers.drive(j)
     assert j.poll() == job.DONE
     assert fake.calls[0]["thread"] == "strain-morph-solve"
-    # beside the interface the solver keeps its bound on CHOLMOD's factorizations
-    assert "solver_options" not in fake.calls[0]
+    # beside the interface the solver bounds CHOLMOD's factorizations
+    assert fake.calls[0]["solver_options"] == job.INTERFACE_SOLVER
+    assert job.INTERFACE_SOLVER == {"cholesky_max_flops": core.linear_solve.CHOLESKY_MAX_FLOPS}
     assert longest < 0.1
     reports = Reports()
     result, keys = job.finish(j, reports)
@@ -193,8 +194,7 @@ def test_operator_falls_back_to_panel_settings(pair, helpers, monkeypatch):
     p.name = "Grow"
     bpy.ops.strain_morph.bake()
     assert fake.calls[-1] == dict(anchors=(0, 9, 20), interpolation="length", rigid="paper",
-                                  volume="strain", resolution=300, thread="MainThread",
-                                  solver_options=job.SYNCHRONOUS_SOLVER)  # on this thread
+                                  volume="strain", resolution=300, thread="MainThread")
     assert bake.bakes(src) == ["Grow"] and len(bake.key_names(src, "Grow")) == 3
     # explicit operator arguments win, and are stored for the next bake
     bpy.ops.strain_morph.bake(frames=2, anchors=(1, 2, 30), interpolation="LINEAR")

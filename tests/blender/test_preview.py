@@ -46,8 +46,8 @@ def test_preview_is_coarse_labelled_and_keeps_the_full_settings(pair, helpers, s
     assert src.strain_morph.bakes["Morph Preview"].preview
     (call,) = solves
     assert call["frames"] == PREVIEW and call["resolution"] == RES
-    # on the calling thread the factorizations are CHOLMOD's at any size
-    assert call["solver_options"] == dict(inputs_module.PREVIEW_SOLVER, **job.SYNCHRONOUS_SOLVER)
+    # on the calling thread no bound on CHOLMOD's factorizations: the preview's options alone
+    assert call["solver_options"] == inputs_module.PREVIEW_SOLVER
     assert "mesher" not in call                       # the default lattice, coarser
     # played over the frames the full bake will take, ending exactly at the target
     assert slider_keys(src, "Morph Preview") == [[1.0, 0.0], [30.0, 1.0]]
@@ -66,8 +66,7 @@ def test_full_bake_replaces_its_preview(pair, helpers, solves):
     before = helpers.snapshot()
     api.bake(src, tgt, name="Morph", frames=6, resolution=RES, preview=True)
     keys = api.bake(src, tgt, name="Morph", frames=6, resolution=RES)
-    assert [c.get("solver_options") for c in solves] == [
-        dict(inputs_module.PREVIEW_SOLVER, **job.SYNCHRONOUS_SOLVER), job.SYNCHRONOUS_SOLVER]
+    assert [c.get("solver_options") for c in solves] == [inputs_module.PREVIEW_SOLVER, None]
     assert [c.get("mesher") for c in solves] == [None, None]        # both the default lattice
     assert api.bakes(src) == ["Morph"]
     assert not src.strain_morph.bakes["Morph"].preview
@@ -146,14 +145,14 @@ def test_preview_button_has_its_own_tooltip():
 
 
 def test_preview_through_the_job_runner(pair, helpers, solves):
-    from strain_morph.blender import job
-
     src, tgt = pair
     j = job.start(job.gather(src, tgt, frames=20, resolution=RES, preview=True))
     helpers.drive(j)
     result, keys = job.finish(j, lambda *a: None)
     assert result == {'FINISHED'} and len(keys) == PREVIEW
     assert api.bakes(src) == ["Morph Preview"] and solves[0]["frames"] == PREVIEW
+    # beside the interface: the preview's options and the bound on CHOLMOD's factorizations
+    assert solves[0]["solver_options"] == dict(inputs_module.PREVIEW_SOLVER, **job.INTERFACE_SOLVER)
     assert "frames 1-20" in src.strain_morph.bakes["Morph Preview"].info
 
 

@@ -38,6 +38,34 @@ def test_factor_solves_like_a_direct_solve_for_one_and_several_right_hand_sides(
     np.testing.assert_allclose(K @ X, B, rtol=0, atol=1e-12 * np.abs(B).max())
 
 
+def _factor_entries(factor):
+    from cvxopt import cholmod
+    return len(cholmod.getfactor(factor._backend._factors[factor._key]).V)
+
+
+def test_an_order_given_is_weighed_against_minimum_degree():
+    """On a thick box of tets (10^3 cells) geometric nested dissection fills less than
+    CHOLMOD's minimum degree and is kept; a random order fills far more and is not used: the
+    factor is then minimum degree's, entry for entry as without an order."""
+    from strain_morph.core.nested_dissection import nested_dissection
+    P, T = box_tets((10, 10, 10), (1.0, 1.0, 1.0))
+    n = len(P)
+    rows, cols = np.repeat(T, 4, axis=1).ravel(), np.tile(T, (1, 4)).ravel()
+    A = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    K = sp.kron(sp.diags(np.asarray(A.sum(axis=1)).ravel() + 1.0) - A, sp.eye(3)).tocsc()
+    vertices = nested_dissection(P, T)
+    orders = {"own": None, "nested": (3 * vertices[:, None] + np.arange(3)).ravel(),
+              "random": np.random.default_rng(4).permutation(3 * n)}
+    b = np.random.default_rng(3).standard_normal(3 * n)
+    entries = {}
+    for name, order in orders.items():
+        factor = cholesky.SparseCholesky(K, order).factor(K)
+        np.testing.assert_allclose(K @ factor.solve(b), b, atol=1e-10 * np.abs(b).max())
+        entries[name] = _factor_entries(factor)
+    assert entries["nested"] < 0.9 * entries["own"]
+    assert entries["random"] == entries["own"]
+
+
 def test_factors_of_one_pattern_stay_apart_and_released_ones_are_reused():
     """CHOLMOD factors in place: two live factors of the same pattern each solve their own
     matrix, and a factor no longer referenced gives its storage to the next one."""
@@ -48,12 +76,12 @@ def test_factors_of_one_pattern_stay_apart_and_released_ones_are_reused():
     f1, f2 = analysis.factor(K1), analysis.factor(K2)
     np.testing.assert_allclose(K1 @ f1.solve(b), b, atol=1e-10 * np.abs(b).max())
     np.testing.assert_allclose(K2 @ f2.solve(b), b, atol=1e-10 * np.abs(b).max())
-    free = len(analysis._free)
+    free = len(analysis._backend._free)
     del f1
     gc.collect()
-    assert len(analysis._free) == free + 1
+    assert len(analysis._backend._free) == free + 1
     f3 = analysis.factor(K1)
-    assert len(analysis._free) == free
+    assert len(analysis._backend._free) == free
     np.testing.assert_allclose(K1 @ f3.solve(b), b, atol=1e-10 * np.abs(b).max())
     np.testing.assert_allclose(K2 @ f2.solve(b), b, atol=1e-10 * np.abs(b).max())
 
@@ -112,22 +140,86 @@ def test_an_indefinite_newton_matrix_is_solved_by_lu():
     np.testing.assert_allclose(K @ x, phi, rtol=0, atol=1e-10 * np.abs(phi).max())
 
 
-@pytest.mark.parametrize("max_flops, kind", [(1.0, OrderedLU), (np.inf, cholesky._Factor)])
-def test_only_factorizations_that_hold_the_interpreter_briefly_are_cholmods(max_flops, kind):
-    """CHOLMOD holds Python's lock while it factors: a system whose Cholesky factorization
-    would take more than ``cholesky_max_flops`` keeps SuperLU's LU. Either way it is solved."""
+def _bar_solver(max_flops):
     from strain_morph.core.linear_solve import LinearSolver
     from test_linear_solve import _block_system
     K, P, T = _block_system((40, 6, 6))
-    n = len(P)
-    solver = LinearSolver(T, np.ones(len(T)), n, np.zeros(0, np.int64), reuse=True,
+    solver = LinearSolver(T, np.ones(len(T)), len(P), np.zeros(0, np.int64), reuse=True,
                           krylov_max=40, krylov_rtol=1e-3, gmres_rtol=1e-10,
                           factor_dtype=np.float32, krylov_restarts=2, refresh=20,
                           direct_ratio=1e9, points=P, cholesky_max_flops=max_flops)
-    F = np.broadcast_to(np.eye(3), (len(T), 3, 3)).copy()
-    b = np.random.default_rng(0).normal(size=K.shape[0])
-    for _ in range(2):  # the first factorization chooses; the second is CHOLMOD's or an LU
-        x, _ = solver.solve(K, b, F)
+    return solver, K, np.broadcast_to(np.eye(3), (len(T), 3, 3)).copy()
+
+
+def test_long_factorizations_are_made_in_a_child_process_with_the_same_answer():
+    """CHOLMOD holds Python's lock while it factors: a system whose Cholesky factorization
+    would take more than ``cholesky_max_flops`` is factored in a child process; the answer
+    is the same as in this process."""
+    from strain_morph.core.cholesky_child import CholeskyProcess
+    b = np.random.default_rng(0).normal(size=3 * 41 * 7 * 7)
+    answers = {}
+    for max_flops, backend in [(1.0, CholeskyProcess), (np.inf, cholesky._InProcess)]:
+        solver, K, F = _bar_solver(max_flops)
+        for _ in range(2):  # the first factorization chooses; the second is CHOLMOD's
+            x, _ = solver.solve(K, b, F)
+            K = K.copy()
+        assert isinstance(solver.lu, cholesky._Factor) and isinstance(solver.lu._backend, backend)
+        np.testing.assert_allclose(K @ x, b, atol=1e-10 * np.linalg.norm(b))
+        answers[backend] = x
+    np.testing.assert_allclose(*answers.values(), rtol=0, atol=1e-12 * np.abs(b).max())
+
+
+def test_a_factorization_in_a_child_process_leaves_the_lock_free():
+    """While the child factors, a thread of this process keeps running: its longest wait is a
+    small part of the factorization (in this process, cvxopt holds the lock and the thread
+    waits for the whole factorization)."""
+    import threading
+    import time
+    from test_linear_solve import _block_system
+    K, P, T = _block_system((40, 16, 16))
+    for child in (True, False):
+        analysis = cholesky.SparseCholesky(K, child=child)
+        analysis.factor(K)  # warm: the child's first factorization is not what is measured
+        backend, values = analysis._backend, K.data[analysis._source]
+        wait, stop = [0.0, None], threading.Event()
+
+        def count():
+            while not stop.is_set():
+                now = time.perf_counter()
+                if wait[1] is not None:
+                    wait[0] = max(wait[0], now - wait[1])
+                wait[1] = now
+
+        thread = threading.Thread(target=count)
+        thread.start()
+        try:
+            time.sleep(0.01)
+            wait[0] = 0.0
+            start = time.perf_counter()
+            backend.release(backend.factor(values))
+            took, longest = time.perf_counter() - start, wait[0]
+        finally:
+            stop.set()
+            thread.join()
+        if child:
+            assert longest < 0.5 * took
+        else:
+            assert longest > 0.8 * took
+
+
+def test_a_child_process_that_is_gone_leaves_the_lu():
+    """The child killed between factorizations: its factor fails with CholeskyFailed, and the
+    linear solver solves with an LU instead."""
+    solver, K, F = _bar_solver(1.0)
+    b = np.random.default_rng(1).normal(size=K.shape[0])
+    for _ in range(2):
+        solver.solve(K, b, F)
         K = K.copy()
-    assert isinstance(solver.lu, kind)
+    backend = solver.lu._backend
+    with pytest.raises(cholesky.CholeskyFailed):
+        backend._proc.kill()
+        backend._proc.wait()
+        solver.lu.solve(b)
+    x, _ = solver.solve(K, b, F)  # a new matrix: the factor the child no longer has fails
+    assert isinstance(solver.lu, OrderedLU)
     np.testing.assert_allclose(K @ x, b, atol=1e-10 * np.linalg.norm(b))

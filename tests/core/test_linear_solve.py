@@ -56,28 +56,40 @@ def _block_system(shape):
 
 
 @pytest.mark.parametrize("direct_ratio, use_cholesky, tried",
-                         [(100.0, False, False), (0.5, False, True), (0.5, True, False)])
+                         [(100.0, False, False), (0.5, False, True), (0.5, True, True)])
 def test_nested_dissection_only_where_the_lu_is_costly(monkeypatch, direct_ratio, use_cholesky,
                                                        tried):
     """A thin bar's minimum-degree LU is cheap: it is factored afresh every time and nested
     dissection is not computed; where the LU costs more solves than ``direct_ratio`` it is
-    tried (and the ordering that fills least kept), unless CHOLMOD makes the factors after the
-    first. Either way the system is solved."""
+    tried: for SuperLU the ordering that fills least is kept, and CHOLMOD is given it to weigh
+    against its own. Either way the system is solved."""
     from strain_morph.core import cholesky, linear_solve
     from strain_morph.core.linear_solve import LinearSolver
     if use_cholesky and not cholesky.AVAILABLE:
         pytest.skip("cvxopt is not installed")
     K, P, T = _block_system((40, 6, 6))
     assert K.shape[0] > 3000
-    calls = []
+    calls, given = [], []
     real = linear_solve.nested_dissection
     monkeypatch.setattr(linear_solve, "nested_dissection",
                         lambda *a, **k: calls.append(1) or real(*a, **k))
+    real_cholesky = cholesky.SparseCholesky
+    monkeypatch.setattr(cholesky, "SparseCholesky",
+                        lambda K, order=None, **kw: given.append(order) or real_cholesky(K, order, **kw))
     solver = LinearSolver(T, np.ones(len(T)), len(P), np.zeros(0, np.int64), reuse=True,
                           krylov_max=40, krylov_rtol=1e-3, gmres_rtol=1e-10,
                           factor_dtype=np.float32, krylov_restarts=2, refresh=20,
                           direct_ratio=direct_ratio, points=P, use_cholesky=use_cholesky)
     b = np.random.default_rng(0).normal(size=K.shape[0])
-    x, _ = solver.solve(K, b, np.broadcast_to(np.eye(3), (len(T), 3, 3)).copy())
+    F = np.broadcast_to(np.eye(3), (len(T), 3, 3)).copy()
+    x, _ = solver.solve(K, b, F)
     assert bool(calls) == tried and solver.direct == (direct_ratio > 1.0)
     np.testing.assert_allclose(K @ x, b, atol=1e-6 * np.linalg.norm(b))
+    solver.factor_at(K * 1.5, F)  # a second factorization: CHOLMOD's, given the dissection
+    if use_cholesky:
+        (order,) = given
+        assert sorted(order) == list(range(K.shape[0])) and not np.array_equal(order, np.arange(K.shape[0]))
+    else:
+        assert given == []
+    x, _ = solver.solve(K * 1.5, b, F)
+    np.testing.assert_allclose(1.5 * (K @ x), b, atol=1e-6 * np.linalg.norm(b))
