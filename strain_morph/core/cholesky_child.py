@@ -137,6 +137,7 @@ class CholeskyProcess:
         weakref.finalize(self, _stop, self._proc)
         self._lock = threading.Lock()
         self._keys = 0
+        self._released = []  # keys of factors no longer referenced
         self.n = int(n)
         self._reply()  # the child's import of cvxopt
         ints = [np.asarray(rows, np.int64), np.asarray(cols, np.int64)]
@@ -164,13 +165,9 @@ class CholeskyProcess:
         return x.reshape(b.shape).copy()
 
     def release(self, key):
-        """Give the storage of the factor ``key`` to the next factorization."""
-        if self._proc.poll() is None:
-            try:
-                with self._lock:
-                    self._send(b"r", key, b"")
-            except ChildFailed:  # the child is gone, and its factors with it
-                pass
+        """Give the storage of the factor ``key`` to the next factorization: sent with the next
+        request (a finalizer may call this at any moment, even during a request)."""
+        self._released.append(key)
 
     def _send(self, cmd, key, body):
         try:
@@ -181,6 +178,8 @@ class CholeskyProcess:
 
     def _request(self, cmd, key, body):
         with self._lock:
+            while self._released:
+                self._send(b"r", self._released.pop(), b"")
             self._send(cmd, key, body)
             return self._reply()
 
