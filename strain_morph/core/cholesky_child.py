@@ -8,7 +8,7 @@ surface morph) keep working. Each request sends what changed (the matrix's value
 right-hand side) and costs about a millisecond more than the work itself, so this is for the
 large factorizations only.
 
-The child runs the same interpreter with the same ``sys.path`` (:func:`.parallel.python_executable`)
+The child runs the same interpreter with the same ``sys.path`` (:func:`.parallel.python_executable`, no console window)
 and imports numpy and cvxopt only, not this package (Blender imports it under a name a plain
 interpreter cannot). It analyses the pattern once (with the caller's fill-reducing order,
 weighed against CHOLMOD's own), keeps each numeric factor under a key until it is released,
@@ -25,7 +25,7 @@ import weakref
 
 import numpy as np
 
-from .parallel import python_executable
+from .parallel import child_flags, python_executable
 
 __all__ = ["CholeskyProcess", "ChildFailed"]
 
@@ -131,7 +131,7 @@ class CholeskyProcess:
         try:
             self._proc = subprocess.Popen([python, "-c", _CHILD_CODE], stdin=subprocess.PIPE,
                                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                          env=env, bufsize=0)
+                                          env=env, bufsize=0, creationflags=child_flags())
         except OSError as exc:
             raise ChildFailed(f"could not start a child process ({exc})") from None
         weakref.finalize(self, _stop, self._proc)

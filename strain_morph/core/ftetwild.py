@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from .errors import Cancelled, MorphError
-from .parallel import python_executable
+from .parallel import child_flags, python_executable
 
 __all__ = ["run_ftetwild", "run_in_process", "run_child", "expected_seconds", "require_pytetwild"]
 
@@ -202,7 +202,8 @@ def run_child(points, faces, params, report, cancel, expected, say):
                     [python, "-c", _CHILD_CODE, src, dst, json.dumps(child_params),
                      str(CHILD_NICENESS)],
                     stdin=subprocess.DEVNULL, stdout=logf, stderr=errf, env=env,
-                    cwd=tmp)   # fTetWild drops debug files (__tracked_surface.stl) in its cwd
+                    cwd=tmp,   # fTetWild drops debug files (__tracked_surface.stl) in its cwd
+                    creationflags=child_flags())
             except OSError as exc:
                 say(f"could not start a child process for fTetWild ({exc}); "
                     "running it in this process (it cannot be cancelled mid-way)")

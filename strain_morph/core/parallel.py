@@ -12,6 +12,7 @@ the whole process, and threadpoolctl (from 3.7) lets only one Python thread at a
 """
 
 import os
+import subprocess
 import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -22,6 +23,12 @@ _aside_lock = threading.Lock()
 _blas_lock = threading.Lock()
 _blas = {"users": 0, "limits": None}  # callers inside single_threaded_blas; the limits to undo
 _blas_thread = None  # the thread that sets and undoes BLAS limits, made on first use
+
+
+def child_flags():
+    """``creationflags`` for a child process: on Windows no console window of its own (Blender
+    is a windowed program, and a console would flash up for every child); 0 elsewhere."""
+    return getattr(subprocess, "CREATE_NO_WINDOW", 0)
 
 
 def python_executable():

@@ -110,3 +110,31 @@ def test_without_threadpoolctl_blas_keeps_its_threads_and_work_runs(two_blas_thr
     with parallel.single_threaded_blas():
         assert blas_threads() == {2}
     assert parallel.parallel_map(lambda i: i + 1, 3) == [1, 2, 3]
+
+
+def test_child_processes_get_no_console_window_on_windows(monkeypatch):
+    """Both children (fTetWild's and CHOLMOD's) are started with ``CREATE_NO_WINDOW`` where
+    subprocess has it (Windows: Blender is a windowed program), with 0 elsewhere."""
+    import subprocess
+
+    import numpy as np
+
+    from strain_morph.core import cholesky_child, ftetwild
+
+    flags = []
+
+    def refuse(*args, creationflags=None, **kwargs):
+        flags.append(creationflags)
+        raise OSError("not started in this test")
+
+    monkeypatch.setattr(subprocess, "Popen", refuse)
+    assert parallel.child_flags() == getattr(subprocess, "CREATE_NO_WINDOW", 0)
+    monkeypatch.setattr(subprocess, "CREATE_NO_WINDOW", 0x08000000, raising=False)
+    monkeypatch.setattr(ftetwild, "require_pytetwild", lambda: None)
+    monkeypatch.setattr(ftetwild, "run_in_process", lambda *a: "in process")
+    said = []
+    points, faces = np.eye(3), np.array([[0, 1, 2]])
+    assert ftetwild.run_child(points, faces, {}, lambda *a: None, None, 1.0, said.append) == "in process"
+    with pytest.raises(cholesky_child.ChildFailed):
+        cholesky_child.CholeskyProcess(np.zeros(1), np.zeros(1), 1)
+    assert flags == [0x08000000, 0x08000000] and said
