@@ -1,11 +1,17 @@
-"""How soon a cancel lands, and how freely the caller's thread runs while fTetWild works.
+"""How soon a cancel lands, and how freely the caller's thread runs while fTetWild and the
+solver work.
 
-    .venv/bin/python bench/bench_cancel.py [--resolution 100]
+    .venv/bin/python bench/bench_cancel.py [--resolution 100] [--solve-resolution 20]
 
 fTetWild holds the GIL, so it runs in a child process: the caller's thread (Blender's UI)
 must keep ticking (the longest gap between 10 ms sleeps is printed) and a cancel must
 kill the child at once. Then ``core.morph_surface`` is cancelled in each phase (tet mesh,
-target fit, solve) and the time from the cancel to ``Cancelled`` is printed.
+target fit, solve) and the time from the cancel to ``Cancelled`` is printed. Last, a thick
+solid (a cube stretched to twice its height, ``--solve-resolution``) is morphed in a worker
+thread, as the modal bake does, while the caller sleeps 10 ms at a time: the longest gap and
+the total, with the bake's solver options beside the interface (CHOLMOD's large
+factorizations in a child process), with CHOLMOD in this process at any size (the default
+without an interface: cvxopt holds the GIL while it factors) and with SuperLU alone.
 """
 
 import argparse
@@ -89,13 +95,50 @@ def phases(cache):
                 print(f"{phase:5}: Cancelled {(time.monotonic() - set_at[0]) * 1e3:.0f} ms after the cancel")
 
 
+def solve_gaps(resolution):
+    from strain_morph.core.linear_solve import CHOLESKY_MAX_FLOPS
+    interface = {"cholesky_max_flops": CHOLESKY_MAX_FLOPS}  # the modal bake's job.INTERFACE_SOLVER
+    v = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    f = ConvexHull(v).simplices.copy()
+    centre = v.mean(axis=0)
+    for k, tri in enumerate(f):
+        if np.cross(v[tri[1]] - v[tri[0]], v[tri[2]] - v[tri[0]]) @ (v[tri[0]] - centre) < 0:
+            f[k] = tri[[0, 2, 1]]
+    target = v * [1.0, 1.0, 2.0]
+    for label, options in [("beside the interface", interface),
+                           ("CHOLMOD in this process", {}), ("SuperLU alone", {"cholesky": False})]:
+        outcome = {}
+
+        def work():
+            with tempfile.TemporaryDirectory() as fresh:
+                t0 = time.monotonic()
+                r = core.morph_surface(v, target, f, np.linspace(0, 1, 31), resolution=resolution,
+                                       cache_dir=fresh, solver_options=options)
+                outcome["took"], outcome["tets"] = time.monotonic() - t0, len(r.tet_mesh[0])
+
+        th = threading.Thread(target=work)
+        th.start()
+        gaps, last = [], time.monotonic()
+        while th.is_alive():
+            time.sleep(0.01)
+            now = time.monotonic()
+            gaps.append(now - last)
+            last = now
+        th.join()
+        print(f"cube, resolution {resolution:g} ({outcome['tets']} tet vertices), {label}: "
+              f"{outcome['took']:.2f} s, longest gap in the caller {max(gaps) * 1e3:.0f} ms, 99th "
+              f"percentile {np.percentile(gaps, 99) * 1e3:.0f} ms (10 ms sleeps)")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--resolution", type=float, default=100.0)
+    ap.add_argument("--solve-resolution", type=float, default=20.0)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as cache:
         child_process(args.resolution, cache)
         phases(cache)
+    solve_gaps(args.solve_resolution)
 
 
 if __name__ == "__main__":
