@@ -58,12 +58,29 @@ def factor_cost(lu):
     return factor / (2.0 * (L.nnz + U.nnz))
 
 
+def factor_cost_bound(lu, relax):
+    """A lower bound on :func:`factor_cost` from the number of entries SuperLU stores
+    (``lu.nnz``; nothing built). For factors of a symmetric pattern without pivoting (as
+    :class:`OrderedLU` makes them) the counts below L's diagonal and right of U's are the same
+    per column, b_j, and sum(b_j^2) >= (sum b_j)^2 / n. The stored entries include the
+    explicit zeros of relaxed supernodes (at most ``relax - 1`` per column of L and of U),
+    which are taken off."""
+    n = lu.shape[0]
+    entries = max(float(lu.nnz) - 2.0 * n * (relax - 1), 2.0 * n)
+    below = 0.5 * entries - n
+    return (2.0 * below * below / n + below) / (2.0 * float(lu.nnz))
+
+
 class OrderedLU:
     """A sparse LU of K (n x n, CSC) with a fixed symmetric ordering: ``solve(b)`` is K^-1 b.
 
     ``order`` (n,) : the ordering (from :meth:`first`); ``pattern`` : the permuted pattern
     and where each of its entries comes from in K's data (from :meth:`first`).
     """
+
+    #: SuperLU's relaxation of supernodes (its default; given so that
+    #: :func:`factor_cost_bound` knows it)
+    RELAX = 10
 
     def __init__(self, lu, order=None):
         self.lu, self.order = lu, order
@@ -80,7 +97,8 @@ class OrderedLU:
 
     @staticmethod
     def _splu(Kc, spec):
-        return spla.splu(Kc, permc_spec=spec, diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        return spla.splu(Kc, permc_spec=spec, diag_pivot_thresh=0.0, relax=OrderedLU.RELAX,
+                         options={"SymmetricMode": True})
 
     @classmethod
     def first(cls, Kc, orders=()):
@@ -165,12 +183,12 @@ class LinearSolver:
         if self._ordering is None:
             self.lu, self._ordering = OrderedLU.first(Kc())
             large = K.shape[0] > self.reuse_min_size
-            self._first_cost = factor_cost(self.lu) if large else None
+            self._first_cost = self._deciding_cost() if large else None
             if large and self._cholesky is not False:
                 # CHOLMOD holds Python's lock while it factors: beside an interface, only
                 # factorizations short enough for it not to notice (a Cholesky factorization
                 # takes about half the flops of the LU)
-                lu_flops = self._first_cost * 2.0 * (self.lu.L.nnz + self.lu.U.nnz)
+                lu_flops = self._first_cost * 2.0 * self.lu.lu.nnz
                 self._cholesky_child = 0.5 * lu_flops > self.cholesky_max_flops
             if large and self.points is not None and self._first_cost > self.direct_ratio:
                 # factors too costly to repeat every iteration (a thick mesh): nested
@@ -184,7 +202,7 @@ class LinearSolver:
                                                  (self._dissected,))
                     if best[0] is not self.lu:
                         self.lu, self._ordering = best
-                        self._first_cost = factor_cost(self.lu)
+                        self._first_cost = self._deciding_cost()
         else:
             # a Cholesky factor (double precision, faster than a single-precision LU) or an LU
             self.lu = self._cholesky_of(K)
@@ -194,6 +212,19 @@ class LinearSolver:
         self._lu_dtype, self._lu_of = dtype, K
         self._F_ref_inv = inv3(F)
         self.factorizations += 1
+
+    def _deciding_cost(self):
+        """:func:`factor_cost` of the first factors, or its lower bound
+        (:func:`factor_cost_bound`) where that makes the same decisions: whether the factors
+        are reused (above ``direct_ratio``), and whether CHOLMOD's factorizations go to a
+        child process (above ``cholesky_max_flops``). Counting the entries per column builds
+        SuperLU's L and U as matrices, which holds Python's lock (1.8 s on the 19k rod)."""
+        cost = factor_cost_bound(self.lu.lu, OrderedLU.RELAX)
+        flops = 0.5 * cost * 2.0 * self.lu.lu.nnz
+        if cost <= self.direct_ratio or (
+                self._cholesky is not False and flops <= self.cholesky_max_flops < np.inf):
+            cost = factor_cost(self.lu)
+        return cost
 
     def _cholesky_of(self, Kc):
         """The Cholesky factor of Kc (CSC or symmetric CSR, the mesh's pattern), or None:

@@ -5,7 +5,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from strain_morph.core.linear_solve import OrderedLU, factor_cost
+from strain_morph.core.linear_solve import OrderedLU, factor_cost, factor_cost_bound
 
 
 def test_factor_cost_of_a_dense_matrix():
@@ -16,6 +16,47 @@ def test_factor_cost_of_a_dense_matrix():
     j = np.arange(n)
     expected = float(np.sum(2 * (n - 1 - j) ** 2 + (n - 1 - j))) / (2 * n * (n + 1))
     assert factor_cost(lu) == pytest.approx(expected, rel=1e-12)
+
+
+def test_factor_cost_bound_from_the_entries_alone():
+    """The bound from the entries SuperLU stores never exceeds the cost, also where relaxed
+    supernodes store explicit zeros (a tridiagonal matrix in its natural order stores 288
+    entries for 198); on a 3-D grid of tets it is within a factor of a few."""
+    n = 50
+    tri = sp.diags([-np.ones(n - 1), 3 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1]).tocsc()
+    K, _, _ = _block_system((12, 6, 6))
+    dense = sp.csc_matrix(np.eye(30) * 30 + np.ones((30, 30)))
+    for A, spec in [(tri, "NATURAL"), (tri, "MMD_AT_PLUS_A"), (K.tocsc(), "MMD_AT_PLUS_A"),
+                    (dense, "NATURAL")]:
+        lu = OrderedLU._splu(A, spec)
+        bound, cost = factor_cost_bound(lu, OrderedLU.RELAX), factor_cost(lu)
+        assert 0.0 <= bound <= cost * (1 + 1e-12)
+        if A is K:
+            assert cost <= 5.0 * bound
+    assert OrderedLU._splu(tri, "NATURAL").nnz == 288
+
+
+def test_a_costly_first_factorization_decides_without_building_its_factors(monkeypatch):
+    """On a thick box with a low ``direct_ratio`` the bound decides (the factors are reused):
+    SuperLU's L and U are never built as matrices, which holds Python's lock; with a high
+    one the exact cost is needed and measured."""
+    from strain_morph.core import linear_solve
+    from strain_morph.core.linear_solve import LinearSolver
+    K, P, T = _block_system((40, 6, 6))
+    built = []
+    real = linear_solve.factor_cost
+    monkeypatch.setattr(linear_solve, "factor_cost", lambda lu: built.append(1) or real(lu))
+    F = np.broadcast_to(np.eye(3), (len(T), 3, 3)).copy()
+    b = np.random.default_rng(0).normal(size=K.shape[0])
+    for direct_ratio, exact in [(0.5, False), (1e9, True)]:
+        built.clear()
+        solver = LinearSolver(T, np.ones(len(T)), len(P), np.zeros(0, np.int64), reuse=True,
+                              krylov_max=40, krylov_rtol=1e-3, gmres_rtol=1e-10,
+                              factor_dtype=np.float32, krylov_restarts=2, refresh=20,
+                              direct_ratio=direct_ratio, points=P, use_cholesky=False)
+        x, _ = solver.solve(K, b, F)
+        assert bool(built) == exact and solver.direct == (direct_ratio > 1.0)
+        np.testing.assert_allclose(K @ x, b, atol=1e-6 * np.linalg.norm(b))
 
 
 def test_factors_reuse_the_first_ordering():
