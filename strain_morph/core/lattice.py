@@ -27,6 +27,8 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .meshes import unique_rows
+
 __all__ = ["lattice_tets", "DEFAULT_SPLIT"]
 
 #: Voxels per cube edge of the grid on which the solid and its pieces are found.
@@ -169,10 +171,7 @@ def _shared_corners(piece, split, count):
         low = np.take(piece, np.arange(split - 1, size - 1, split), axis=axis)
         high = np.take(piece, np.arange(split, size, split), axis=axis)
         touch = (low > 0) & (high > 0)
-        # unique (low, high) pairs, as one integer each: sorted the same as rows, several times
-        # faster than a unique of rows (which sorts them as records, holding Python's lock)
-        key = np.unique(low[touch].astype(np.int64) * (count + 1) + high[touch])
-        pairs = np.stack([key // (count + 1), key % (count + 1)], axis=1) - 1
+        pairs = unique_rows(np.stack([low[touch], high[touch]], axis=1)) - 1
         face = np.flatnonzero((np.arange(8) & _AXIS_BITS[axis]) == 0)    # corners at bit 0
         first.append((8 * pairs[:, :1] + (face | _AXIS_BITS[axis])).ravel())
         second.append((8 * pairs[:, 1:] + face).ravel())
