@@ -183,12 +183,11 @@ class LinearSolver:
         if self._ordering is None:
             self.lu, self._ordering = OrderedLU.first(Kc())
             large = K.shape[0] > self.reuse_min_size
-            self._first_cost = self._deciding_cost() if large else None
+            self._first_cost, lu_flops = self._deciding_cost() if large else (None, None)
             if large and self._cholesky is not False:
                 # CHOLMOD holds Python's lock while it factors: beside an interface, only
                 # factorizations short enough for it not to notice (a Cholesky factorization
                 # takes about half the flops of the LU)
-                lu_flops = self._first_cost * 2.0 * self.lu.lu.nnz
                 self._cholesky_child = 0.5 * lu_flops > self.cholesky_max_flops
             if large and self.points is not None and self._first_cost > self.direct_ratio:
                 # factors too costly to repeat every iteration (a thick mesh): nested
@@ -202,7 +201,7 @@ class LinearSolver:
                                                  (self._dissected,))
                     if best[0] is not self.lu:
                         self.lu, self._ordering = best
-                        self._first_cost = self._deciding_cost()
+                        self._first_cost = self._deciding_cost()[0]
         else:
             # a Cholesky factor (double precision, faster than a single-precision LU) or an LU
             self.lu = self._cholesky_of(K)
@@ -214,17 +213,19 @@ class LinearSolver:
         self.factorizations += 1
 
     def _deciding_cost(self):
-        """:func:`factor_cost` of the first factors, or its lower bound
-        (:func:`factor_cost_bound`) where that makes the same decisions: whether the factors
-        are reused (above ``direct_ratio``), and whether CHOLMOD's factorizations go to a
-        child process (above ``cholesky_max_flops``). Counting the entries per column builds
-        SuperLU's L and U as matrices, which holds Python's lock (1.8 s on the 19k rod)."""
+        """(:func:`factor_cost` of the first factors, the flops of their LU factorization), or
+        lower bounds on both (:func:`factor_cost_bound`) where they make the same decisions:
+        whether the factors are reused (above ``direct_ratio``), and whether CHOLMOD's
+        factorizations, about half the LU's flops, go to a child process (above
+        ``cholesky_max_flops``). Counting the entries per column builds SuperLU's L and U as
+        matrices, which holds Python's lock (1.8 s on the 19k rod)."""
         cost = factor_cost_bound(self.lu.lu, OrderedLU.RELAX)
-        flops = 0.5 * cost * 2.0 * self.lu.lu.nnz
+        flops = cost * 2.0 * self.lu.lu.nnz
         if cost <= self.direct_ratio or (
-                self._cholesky is not False and flops <= self.cholesky_max_flops < np.inf):
+                self._cholesky is not False and 0.5 * flops <= self.cholesky_max_flops < np.inf):
             cost = factor_cost(self.lu)
-        return cost
+            flops = cost * 2.0 * (self.lu.L.nnz + self.lu.U.nnz)
+        return cost, flops
 
     def _cholesky_of(self, Kc):
         """The Cholesky factor of Kc (CSC or symmetric CSR, the mesh's pattern), or None:
