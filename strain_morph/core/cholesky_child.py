@@ -139,12 +139,15 @@ class CholeskyProcess:
         self._keys = 0
         self._released = []  # keys of factors no longer referenced
         self.n = int(n)
-        self._reply()  # the child's import of cvxopt
         ints = [np.asarray(rows, np.int64), np.asarray(cols, np.int64)]
         if order is not None:
             ints.append(np.asarray(order, np.int64))
         head = struct.pack("<qqq", self.n, len(ints[0]), int(order is not None))
-        self._request(b"p", 0, head + np.concatenate(ints).tobytes())
+        try:
+            self._reply()  # the child's import of cvxopt
+            self._request(b"p", 0, head + np.concatenate(ints).tobytes())
+        except ArithmeticError as exc:  # the child's own error (no cvxopt there)
+            raise ChildFailed(f"the CHOLMOD process could not start ({exc})") from None
 
     def factor(self, values):
         """Factor the matrix with these lower-triangle values (nnz,); returns its key. Raises

@@ -223,3 +223,20 @@ def test_a_child_process_that_is_gone_leaves_the_lu():
     x, _ = solver.solve(K, b, F)  # a new matrix: the factor the child no longer has fails
     assert isinstance(solver.lu, OrderedLU)
     np.testing.assert_allclose(K @ x, b, atol=1e-10 * np.linalg.norm(b))
+
+
+def test_a_child_process_without_cvxopt_leaves_the_lu(monkeypatch):
+    """A child whose interpreter cannot import cvxopt: ChildFailed, and the linear solver
+    factors with LUs."""
+    from strain_morph.core import cholesky_child
+    monkeypatch.setattr(cholesky_child, "_CHILD_CODE",
+                        cholesky_child._CHILD_CODE.replace("from cvxopt import", "from no_cvxopt import"))
+    with pytest.raises(cholesky_child.ChildFailed):
+        cholesky_child.CholeskyProcess(np.zeros(1), np.zeros(1), 1)
+    solver, K, F = _bar_solver(1.0)
+    b = np.random.default_rng(2).normal(size=K.shape[0])
+    for _ in range(2):
+        x, _ = solver.solve(K, b, F)
+        K = K.copy()
+    assert isinstance(solver.lu, OrderedLU) and solver._cholesky is False
+    np.testing.assert_allclose(K @ x, b, atol=1e-10 * np.linalg.norm(b))
