@@ -173,9 +173,12 @@ class CholeskyProcess:
         self._released.append(key)
 
     def _send(self, cmd, key, body):
+        # the pipe is unbuffered: a write may take part of the bytes (a signal mid-way)
         try:
-            self._proc.stdin.write(cmd + struct.pack("<qq", key, len(body)))
-            self._proc.stdin.write(body)
+            for data in (cmd + struct.pack("<qq", key, len(body)), body):
+                view = memoryview(data)
+                while len(view):
+                    view = view[self._proc.stdin.write(view):]
         except (OSError, ValueError) as exc:
             raise ChildFailed(f"the CHOLMOD process is gone ({exc})") from None
 
