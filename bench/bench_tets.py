@@ -2,7 +2,7 @@
 solver's fast path against the previous one and a strict solve.
 
     python bench/bench_tets.py [--cases small,medium,large] [--no-previous] [--no-strict]
-                               [--fixed-grid] [--factors] [--strict-dir DIR]
+                               [--fixed-grid] [--factors] [--gmres] [--strict-dir DIR]
 
 Cases (rods twisted by 180 degrees, as Fig. 4):
   small    80 vertices, 30 frames     paper: 3.4 s
@@ -19,7 +19,9 @@ vertices, divided by the bounding-box diagonal; 1e-4 is the bound a frame may mo
 ``--fixed-grid`` adds today's solver on the grid t = j / 24 (``FIXED_GRID``); ``--factors``
 adds it with SuperLU's factors alone (``LU_ONLY``, the solver before CHOLMOD) and as it runs
 beside Blender's interface (``BESIDE_INTERFACE``: only factorizations short enough not to hold
-Python's lock long are CHOLMOD's). ``--strict-dir``
+Python's lock long are CHOLMOD's); ``--gmres`` adds it with restarted GMRES where factors are
+reused (``GMRES``: nothing recycled from one Krylov solve to the next, the solver before
+GCROT). ``--strict-dir``
 keeps the strict frames of each case in that directory and reads them from there on later runs
 (the strict solve of the 19k rod takes about 15 minutes); the file names the case, its frames and
 the strict options, and the run says when its frames were read.
@@ -42,17 +44,23 @@ CASES = {
     "large": ((210, 8, 8), (21.0, 0.8, 0.8), 80, 55 * 60.0),
     "thick": ((84, 14, 14), (21.0, 3.5, 3.5), 80, None),
 }
-#: The solver as it was before path tangents: reproduces its frames and its work.
-PREVIOUS = dict(predictor="secant", krylov_restarts=1, refresh=0, step_stop=0.0, direct_ratio=0.0,
-                xtol=1e-6)
+#: The solver's path before path tangents (the strict reference below takes it too).
+PREVIOUS_PATH = dict(predictor="secant", krylov_restarts=1, refresh=0, step_stop=0.0,
+                     direct_ratio=0.0, xtol=1e-6)
+#: The solver as it was before path tangents: reproduces its frames and its work (restarted
+#: GMRES, nothing carried from one Krylov solve to the next).
+PREVIOUS = dict(PREVIOUS_PATH, krylov_recycle=0)
 #: Today's solver on the continuation grid t = j / 24 it had before its steps followed the path.
 FIXED_GRID = dict(max_step=1.0 / 24)
 #: Today's solver with SuperLU's factors alone (no CHOLMOD), and with the bound on CHOLMOD's
 #: factorizations that a bake beside Blender's interface has (CHOLMOD holds Python's lock).
 LU_ONLY = dict(cholesky=False)
 BESIDE_INTERFACE = dict(cholesky_max_flops=CHOLESKY_MAX_FLOPS)
+#: Today's solver with restarted GMRES where factors are reused (no directions recycled from
+#: one Krylov solve to the next, as before GCROT).
+GMRES = dict(krylov_recycle=0)
 #: The reference: the previous path with a strict stop rule.
-STRICT = dict(PREVIOUS, ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200)
+STRICT = dict(PREVIOUS_PATH, ftol=1e-14, xtol=1e-11, wtol=0.0, look=0.0, max_iter=200)
 
 
 def run(name, options=None, verbose=False):
@@ -114,6 +122,8 @@ def main():
     ap.add_argument("--strict-dir", default=None, help="keep and reuse the strict frames here")
     ap.add_argument("--factors", action="store_true",
                     help="also today's solver with SuperLU alone and as beside an interface")
+    ap.add_argument("--gmres", action="store_true",
+                    help="also today's solver with restarted GMRES (no recycled directions)")
     ap.add_argument("--verbose", action="store_true", help="print a line per frame")
     args = ap.parse_args()
     print(f"{'case':7} {'run':10} {'verts':>7} {'tets':>7} {'frames':>6} {'total s':>9} {'s/frame':>8} "
@@ -121,6 +131,7 @@ def main():
     for name in args.cases.split(","):
         variants = [("new", None)] + ([("fixed grid", FIXED_GRID)] if args.fixed_grid else [])
         variants += [("LU only", LU_ONLY), ("interface", BESIDE_INTERFACE)] if args.factors else []
+        variants += [("GMRES", GMRES)] if args.gmres else []
         variants += [] if args.no_previous else [("previous", PREVIOUS)]
         variants += [] if args.no_strict else [("strict", STRICT)]
         runs = {}

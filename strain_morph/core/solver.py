@@ -70,7 +70,7 @@ import numpy as np
 
 from .block_pattern import BlockPattern
 from .errors import Cancelled, MorphError
-from .linear_solve import LinearSolver
+from .linear_solve import KRYLOV_RECYCLE, LinearSolver
 from .strain import (
     deformation_gradient,
     det3,
@@ -121,6 +121,8 @@ class StrainSolver:
     modes, after two by 1e-7);
     refresh : factor the current matrix when GMRES needed more iterations than this (0: only
     when it fails);
+    krylov_recycle : directions carried from one Krylov solve with reused factors to the next
+    (``linear_solve.KRYLOV_RECYCLE``: GCROT(m, k) instead of GMRES; 0: restarted GMRES);
     step_stop : the decrement rule ends a solve only when the Newton step also moves no
     coordinate by more than ``step_stop * xtol * L``, and the ``xtol`` rule only when the
     decrement is within 100 times ``tol`` (0: each rule alone). From a good prediction the
@@ -148,7 +150,7 @@ class StrainSolver:
                  gmres_rtol=3e-5, factor_dtype=np.float32, look=0.0, volume_weight=1.0,
                  predictor="tangent", krylov_restarts=2, refresh=20,
                  step_stop=10.0, direct_ratio=200.0, grid_step=1.0 / 24, max_step=0.25,
-                 cholesky=True, cholesky_max_flops=None):
+                 cholesky=True, cholesky_max_flops=None, krylov_recycle=KRYLOV_RECYCLE):
         if predictor not in ("tangent", "secant"):
             raise ValueError(f"predictor must be 'tangent' or 'secant', not {predictor!r}")
         self.predictor, self.step_stop = predictor, float(step_stop)
@@ -178,7 +180,8 @@ class StrainSolver:
             self.tets, self.vol, n, self.fixed, reuse=reuse, krylov_max=krylov_max,
             krylov_rtol=krylov_rtol, gmres_rtol=gmres_rtol, factor_dtype=factor_dtype,
             krylov_restarts=krylov_restarts, refresh=refresh, direct_ratio=direct_ratio,
-            points=self.rest, use_cholesky=cholesky, cholesky_max_flops=cholesky_max_flops)
+            points=self.rest, use_cholesky=cholesky, cholesky_max_flops=cholesky_max_flops,
+            krylov_recycle=krylov_recycle)
         self._last = None  # (F, K) of the last matrix assembled by solve()
         self._factored_before = -1  # factorizations when the last solve() began
         self._work = None

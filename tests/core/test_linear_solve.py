@@ -134,3 +134,44 @@ def test_nested_dissection_only_where_the_lu_is_costly(monkeypatch, direct_ratio
         assert given == []
     x, _ = solver.solve(K * 1.5, b, F)
     np.testing.assert_allclose(1.5 * (K @ x), b, atol=1e-6 * np.linalg.norm(b))
+
+
+def test_recycled_directions_cut_the_krylov_iterations_of_a_sequence():
+    """A sequence of systems as along a morph's path: matrices K0 + s diag(w) that drift from
+    the factored K0, and right-hand sides that shrink tenfold from one to the next (Newton
+    steps) while their direction drifts a little. Restarted GMRES starts each from zero;
+    GCROT(m, k) starts from the best combination of the directions it carried from the solves
+    before and needs a fraction of the iterations. Both meet their tolerance; a side solve
+    between saving and restoring the state leaves the carried directions as they were."""
+    from strain_morph.core.linear_solve import LinearSolver
+    K0, P, T = _block_system((40, 6, 6))
+    n = K0.shape[0]
+    rng = np.random.default_rng(1)
+    w = sp.diags(rng.uniform(0.0, 1.0, n))
+    b, c = rng.normal(size=n), rng.normal(size=n)
+    F = np.broadcast_to(np.eye(3), (len(T), 3, 3)).copy()
+    counts = {}
+    for recycle in (0, 10):
+        solver = LinearSolver(T, np.ones(len(T)), len(P), np.zeros(0, np.int64), reuse=True,
+                              krylov_max=40, krylov_rtol=1e-3, gmres_rtol=1e-8,
+                              factor_dtype=np.float64, krylov_restarts=2, refresh=0,
+                              direct_ratio=0.5, points=P, use_cholesky=False,
+                              krylov_recycle=recycle)
+        solver.solve(K0, b, F)  # factors K0; the solves below reuse them
+        assert solver.direct is False
+        counts[recycle] = []
+        for j in range(1, 7):
+            K = (K0 + (0.5 + 0.02 * j) * w).tocsr()
+            rhs = 0.1 ** j * (b + 0.01 * j * c)
+            x, count = solver.solve(K, rhs, F)
+            counts[recycle].append(count)
+            assert np.linalg.norm(K @ x - rhs) <= 1e-7 * np.linalg.norm(rhs)
+        if recycle:
+            saved = solver.state()
+            carried = [u.copy() for _, u in solver._recycled]
+            solver.solve((K0 + 3.0 * sp.eye(n)).tocsr(), b, F)
+            solver.restore(saved)
+            assert len(solver._recycled) == len(carried) > 0
+            for (_, u), v in zip(solver._recycled, carried):
+                np.testing.assert_array_equal(u, v)
+    assert sum(counts[10][1:]) <= 0.5 * sum(counts[0][1:]), counts
