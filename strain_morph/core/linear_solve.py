@@ -147,6 +147,14 @@ class OrderedLU:
         Kp = sp.csc_matrix((Kc.data[source], indices, indptr), shape=Kc.shape)
         return cls(cls._splu(Kp, "NATURAL"), order)
 
+    def positive_definite(self):
+        """Whether the factored (symmetric) matrix is positive definite: with its symmetric
+        ordering and no pivoting, U's diagonal is the D of L D L^T, whose signs are those of
+        the matrix's eigenvalues (Sylvester's law of inertia). Rows pivoted away from the
+        diagonal (a zero pivot) leave no such reading: False."""
+        lu = self.lu
+        return bool(np.array_equal(lu.perm_r, lu.perm_c) and np.all(lu.U.diagonal() > 0.0))
+
     def solve(self, b):
         if self.order is None:
             return self.lu.solve(b)
@@ -190,7 +198,10 @@ class LinearSolver:
         self._lu_dtype = self._F_ref_inv = self._lu_of = None
         self.factorizations = 0
 
-    def _factor(self, K, F, dtype=np.float64):
+    def _factor(self, K, F, dtype=np.float64, definite=False):
+        """Factors of K at the state F (``dtype`` for an LU). ``definite``: a K that is not
+        positive definite raises :class:`~.cholesky.NotPositiveDefinite` instead (CHOLMOD
+        refused it, or an LU has a pivot that is not positive), the factors at hand kept."""
         # K is symmetric, so its CSR arrays are also its CSC arrays
         def Kc():
             return sp.csc_matrix((K.data.astype(dtype), K.indices, K.indptr), shape=K.shape)
@@ -217,12 +228,20 @@ class LinearSolver:
                     if best[0] is not self.lu:
                         self.lu, self._ordering = best
                         self._first_cost = self._deciding_cost()[0]
+            if definite and not self.lu.positive_definite():
+                self.lu = None  # the ordering and the decisions made from it stay
+                raise cholesky.NotPositiveDefinite("the matrix has a pivot that is not positive")
         else:
             # a Cholesky factor (double precision, faster than a single-precision LU) or an LU
-            self.lu = self._cholesky_of(K)
-            dtype = np.float64 if self.lu is not None else dtype
-            if self.lu is None:
-                self.lu = OrderedLU.ordered(Kc(), self._ordering)
+            factor = self._cholesky_of(K)
+            if factor is None and definite and self._cholesky is not False:
+                raise cholesky.NotPositiveDefinite("CHOLMOD: the matrix is not positive definite")
+            dtype = np.float64 if factor is not None else dtype
+            if factor is None:
+                factor = OrderedLU.ordered(Kc(), self._ordering)
+                if definite and not factor.positive_definite():
+                    raise cholesky.NotPositiveDefinite("the matrix has a pivot that is not positive")
+            self.lu = factor
         self._lu_dtype, self._lu_of = dtype, K
         self._F_ref_inv = inv3(F)
         self.factorizations += 1
@@ -264,11 +283,12 @@ class LinearSolver:
         vertices = nested_dissection(self.points, self.tets)
         return (3 * vertices[:, None] + np.arange(3)).ravel()
 
-    def _direct_solve(self, K, F, rhs):
+    def _direct_solve(self, K, F, rhs, definite=False):
         """K^-1 rhs with the double-precision factors of K (made unless at hand); a Cholesky
-        factor whose solve fails its backward-error check is replaced by an LU."""
+        factor whose solve fails its backward-error check is replaced by an LU. ``definite``:
+        as in :meth:`solve`."""
         if self._lu_of is not K or self._lu_dtype != np.float64:
-            self._factor(K, F)
+            self._factor(K, F, definite=definite)
         try:
             return self.lu.solve(rhs)
         except cholesky.CholeskyFailed:
@@ -285,7 +305,7 @@ class LinearSolver:
         Rv[self.fixed // 3] = np.eye(3)
         return Rv
 
-    def solve(self, K, rhs, F):
+    def solve(self, K, rhs, F, definite=False):
         """Solve K x = rhs (3n,) at the state with deformation gradients F (m, 3, 3);
         returns (x (3n,), Krylov iterations).
 
@@ -293,16 +313,20 @@ class LinearSolver:
         of K (not repeated for the matrix factored last). Others: single-precision factors
         of an earlier matrix, turned by :meth:`turns`, precondition GMRES. When GMRES needs
         more than ``krylov_max`` iterations, K is factored and GMRES repeated.
+        definite : with direct solves, a K that is not positive definite raises
+        :class:`~.cholesky.NotPositiveDefinite` instead of being solved by its LU (a Newton
+        step from an indefinite Hessian, for which the caller has a positive definite matrix
+        to try instead); ignored where factors are reused.
         """
         if self._direct is None and not (self.reuse and K.shape[0] > self.reuse_min_size):
             self._direct = True
         if self._direct:
-            return self._direct_solve(K, F, rhs), 0
+            return self._direct_solve(K, F, rhs, definite), 0
         if self._direct is None:
             self._factor(K, F, self.factor_dtype)
             self._direct = self._first_cost <= self.direct_ratio
             if self._direct:
-                return self.solve(K, rhs, F)
+                return self.solve(K, rhs, F, definite)
         total = 0
         for attempt in range(2):
             if self.lu is not None:

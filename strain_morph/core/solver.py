@@ -26,14 +26,18 @@ where the first term is Gauss-Newton and the second the geometric term
 (S = the strain residual as a tensor): the exact Hessian of W. Where that
 step is not a descent direction (far from a minimum the Hessian can be
 indefinite), the geometric term is projected onto its positive part, which
-makes the matrix positive semi-definite. The six gauge constraints of 5.1
+makes the matrix positive semi-definite; with fresh factors every iteration, so
+is it where the exact Hessian is not positive definite (its factorization says
+so): the step of an indefinite matrix, solved exactly, may still descend but
+points along its negative directions (cat-0 -> cat-7 at resolution 40: 90 Newton
+iterations instead of 131). The six gauge constraints of 5.1
 are identity rows. Assembly is one vectorised pass over all elements into the
 CSR layout of the 3x3 vertex blocks, built once (``block_pattern``).
 
 Linear solves (``linear_solve``): fresh sparse factors (CHOLMOD's Cholesky where it is
 installed, beside an interface in a child process where its factorization is long; else an
-LU) where that is cheap, else GMRES
-preconditioned by reused factors turned by each vertex's rotation.
+LU) where that is cheap, else a Krylov method (GCROT, directions carried from one solve to
+the next) preconditioned by reused factors turned by each vertex's rotation.
 
 Path tangents (:meth:`tangent`): along the path of minima X(t) the gradient stays
 zero, so K dX/dt = -d phi/dt, one more solve with the last matrix of a frame.
@@ -69,6 +73,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .block_pattern import BlockPattern
+from .cholesky import NotPositiveDefinite
 from .errors import Cancelled, MorphError
 from .linear_solve import KRYLOV_RECYCLE, LinearSolver
 from .strain import (
@@ -369,7 +374,12 @@ class StrainSolver:
                 phi, K = self.linearize(F, r, mode)
                 self._last = (F, K)
                 try:
-                    step, ncg = self.linear.solve(K, -phi, F)
+                    # with direct solves an indefinite matrix gives no step while a positive
+                    # definite one is still to try (its LU's step is a poor descent direction)
+                    step, ncg = self.linear.solve(K, -phi, F, definite=mode != self.modes[-1])
+                except NotPositiveDefinite:
+                    decrement = np.nan
+                    continue
                 except RuntimeError:  # a singular matrix (a tet all but flat): no step from it
                     self.linear.reset()
                     decrement = np.nan

@@ -95,17 +95,30 @@ def test_a_matrix_that_is_not_positive_definite_is_refused():
         factor.solve(np.ones(K.shape[0]))
 
 
-def test_the_strain_solver_takes_the_same_steps_with_cholesky_as_with_lu():
+def test_the_strain_solver_takes_the_same_steps_with_cholesky_as_with_lu(monkeypatch):
     """A twisted bar solved with CHOLMOD factors and with SuperLU's: the same iterations and
-    the same positions to rounding."""
+    the same positions to rounding, also where an exact Hessian on the way is indefinite and
+    refused for the projected one (CHOLMOD finds no factor, the LU a negative pivot)."""
+    from strain_morph.core import linear_solve
     P, T = box_tets((12, 3, 3), (6.0, 1.0, 1.0))
     T = orient_tets(P, T)
     fixed = [0, 1, 2, 3 * 12 + 1, 3 * 12 + 2, 3 * 13 + 2]  # a corner, the far end, a side
     target = 0.5 * green_strain(P, T, twist(P, 1.5))
+    real, refused = linear_solve.LinearSolver.solve, []
+
+    def spy(self, K, rhs, F, definite=False):
+        try:
+            return real(self, K, rhs, F, definite)
+        except cholesky.NotPositiveDefinite:
+            refused.append(self._cholesky is not False)
+            raise
+
+    monkeypatch.setattr(linear_solve.LinearSolver, "solve", spy)
     with_cholesky = StrainSolver(P, T, fixed, cholesky=True)
     with_lu = StrainSolver(P, T, fixed, cholesky=False)
     X_c, info_c = with_cholesky.solve(target, P)
     X_l, info_l = with_lu.solve(target, P)
+    assert refused.count(True) == refused.count(False) >= 1
     assert info_c.converged and info_l.converged
     assert info_c.iterations == info_l.iterations > 1
     assert isinstance(with_cholesky.linear.lu, cholesky._Factor)
@@ -115,7 +128,9 @@ def test_the_strain_solver_takes_the_same_steps_with_cholesky_as_with_lu():
 
 def test_an_indefinite_newton_matrix_is_solved_by_lu():
     """Far from a minimum the exact Hessian can be indefinite: it has no Cholesky factor, and
-    the linear solve falls back to an LU of the same matrix."""
+    the linear solve falls back to an LU of the same matrix; asked for a positive definite
+    one (a Newton step with another matrix still to try) it refuses instead, with CHOLMOD (the
+    factors at hand kept) and with SuperLU alone (a negative pivot)."""
     P, T = box_tets((6, 2, 2), (3.0, 1.0, 1.0))
     T = orient_tets(P, T)
     fixed = [0, 1, 2, 3 * 6 + 1, 3 * 6 + 2, 3 * 7 + 2]
@@ -135,6 +150,15 @@ def test_an_indefinite_newton_matrix_is_solved_by_lu():
     assert K.nnz == nnz
     with pytest.raises(cholesky.NotPositiveDefinite):
         cholesky.SparseCholesky(K).factor(K).solve(phi)
+    held = s.linear.lu
+    with pytest.raises(cholesky.NotPositiveDefinite):  # asked for a definite one: no LU
+        s.linear.solve(K, phi, F, definite=True)
+    assert s.linear.lu is held
+    lu_only = StrainSolver(P, T, fixed, cholesky=False).linear
+    with pytest.raises(cholesky.NotPositiveDefinite):  # a negative pivot of its LU
+        lu_only.solve(K, phi, F, definite=True)
+    x, _ = lu_only.solve(K, phi, F)
+    np.testing.assert_allclose(K @ x, phi, rtol=0, atol=1e-10 * np.abs(phi).max())
     x, _ = s.linear.solve(K, phi, F)
     assert isinstance(s.linear.lu, OrderedLU)
     np.testing.assert_allclose(K @ x, phi, rtol=0, atol=1e-10 * np.abs(phi).max())

@@ -295,11 +295,11 @@ def test_a_singular_newton_matrix_fails_the_step_not_the_morph(monkeypatch):
     clean = morph_tets(P, T, target, times)
     real, calls = linear_solve.LinearSolver.solve, [0]
 
-    def singular_once(self, K, rhs, F):
+    def singular_once(self, K, rhs, F, definite=False):
         calls[0] += 1
         if calls[0] == 3:
             raise RuntimeError("Factor is exactly singular")
-        return real(self, K, rhs, F)
+        return real(self, K, rhs, F, definite)
 
     monkeypatch.setattr(linear_solve.LinearSolver, "solve", singular_once)
     r = morph_tets(P, T, target, times)
