@@ -34,7 +34,10 @@ Where CHOLMOD is installed (``cholesky``), the factors after the first are its s
 Cholesky factors in double precision instead of LUs, fresh or reused: about three times faster
 to make than a double-precision LU (twice than a single-precision one) and faster to solve
 with, the same steps to rounding. A Newton matrix that is not positive definite (the exact
-Hessian far from a minimum) gets its LU as before. CHOLMOD (through cvxopt) holds Python's
+Hessian far from a minimum) gets its LU as before, unless the caller asks for a positive
+definite one (``solve(..., definite=True)``: with direct solves the strain solver then takes the
+projected matrix instead); without CHOLMOD the LU's pivots say so (their signs are the
+matrix's inertia), so both take the same steps. CHOLMOD (through cvxopt) holds Python's
 lock while it works: beside an interface that must keep redrawing, systems whose factorization
 would hold it long (``cholesky_max_flops``, :data:`CHOLESKY_MAX_FLOPS` for an interface) are
 factored and solved in a child process that holds their factors (``cholesky_child``; a
