@@ -107,8 +107,13 @@ def find_contacts(points, faces, edge, settings=None):
     w = np.linalg.norm(centre[ce[:, 0]] - centre[ce[:, 1]], axis=1) + 1e-300
     graph = coo_matrix((np.r_[w, w], (np.r_[ce[:, 0], ce[:, 1]], np.r_[ce[:, 1], ce[:, 0]])),
                        shape=(nc, nc)).tocsr()
-    ci, cj = cl[i], cl[j]
-    src, inv = np.unique(ci, return_inverse=True)
+    # the graph is undirected: each pair's distance from the lower-numbered of its clusters, so
+    # that a pair found from both sides costs one search (the sources, their ranks by counting)
+    ci, cj = np.minimum(cl[i], cl[j]), np.maximum(cl[i], cl[j])
+    present = np.zeros(nc, bool)
+    present[ci] = True
+    src = np.flatnonzero(present)
+    inv = (np.cumsum(present) - 1)[ci]
     far = np.zeros(len(i), bool)
     chunk = max(1, int(2e6 // nc))
     for s in range(0, len(src), chunk):  # bounded Dijkstra from the candidate clusters, in chunks
