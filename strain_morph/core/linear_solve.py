@@ -18,8 +18,7 @@ slight sideways bend of a twisted rod), which is what decides where a frame ends
 With factors of an earlier matrix the Krylov method is GCROT(m, k) (Hicken and Zingg 2010;
 flexible, each cycle from the true residual too), which carries ``krylov_recycle`` directions
 from one solve to the next (Parks et al. 2006, "Recycling Krylov subspaces for sequences of
-linear systems"): the solutions of the solves before and the corrections that reduced their
-residuals most. Each solve starts from the best combination of them for its own matrix (their
+linear systems"): the solutions and the latest corrections of the solves before. Each solve starts from the best combination of them for its own matrix (their
 images under it made again), so what the stale factors leave slow to converge, mostly the same
 soft modes from one Newton step and one frame to the next, is not searched for again: on the
 19k rod a third of the preconditioner solves, the same Newton iterations and factorizations.
@@ -314,8 +313,9 @@ class LinearSolver:
 
         Small systems and those whose LU is cheap (``direct_ratio``): a double-precision LU
         of K (not repeated for the matrix factored last). Others: single-precision factors
-        of an earlier matrix, turned by :meth:`turns`, precondition GMRES. When GMRES needs
-        more than ``krylov_max`` iterations, K is factored and GMRES repeated.
+        of an earlier matrix, turned by :meth:`turns`, precondition a Krylov solve (GCROT
+        with the carried directions, :meth:`_gmres`). When it needs more than ``krylov_max``
+        iterations, K is factored and the solve repeated.
         definite : with direct solves, a K that is not positive definite raises
         :class:`~.cholesky.NotPositiveDefinite` instead of being solved by its LU (a Newton
         step from an indefinite Hessian, for which the caller has a positive definite matrix
